@@ -1,0 +1,37 @@
+# dolfdens — the two commands a user needs:
+#   make demo   set up (if needed) and run the main job
+#   make test   set up (if needed) and run the whole test suite (serial, then 2 MPI ranks)
+SHELL := /bin/bash
+VENV := .venv
+PY := $(VENV)/bin/python
+# Open MPI refuses to start as root unless told; only set when we are root.
+MPIRUN := $(if $(filter 0,$(shell id -u)),OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1) \
+          OMPI_MCA_rmaps_base_oversubscribe=1 mpirun
+PYTEST_ARGS ?=
+
+.PHONY: setup test test-serial test-mpi demo meshes bench clean-venv
+
+setup:
+	@tools/setup.sh
+
+test: setup
+	@echo "== serial tests =="
+	$(PY) -m pytest -q $(PYTEST_ARGS)
+	@echo "== MPI tests (mpirun -n 2) =="
+	$(MPIRUN) -n 2 $(PY) -m pytest -q -m mpi --with-mpi -p no:cacheprovider $(PYTEST_ARGS)
+	@echo "== all tests passed =="
+
+test-serial: setup
+	$(PY) -m pytest -q $(PYTEST_ARGS)
+
+test-mpi: setup
+	$(MPIRUN) -n 2 $(PY) -m pytest -q -m mpi --with-mpi -p no:cacheprovider $(PYTEST_ARGS)
+
+demo: setup
+	$(VENV)/bin/dolfdens demo
+
+meshes: setup
+	$(PY) meshes/regenerate.py
+
+clean-venv:
+	rm -rf $(VENV)

@@ -1,0 +1,6 @@
+"""``python -m dolfdens`` is the ``dolfdens`` command."""
+import sys
+
+from dolfdens.cli import main
+
+sys.exit(main())

@@ -1,0 +1,58 @@
+"""The ``dolfdens`` command: one entry point, one sub-command per task.
+
+Each sub-command lives in its own module of this package and provides ``register(subparsers)``;
+heavy imports happen inside the command, so ``dolfdens --help`` stays fast.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from dolfdens import __version__
+from dolfdens.errors import InputError, SimulationAborted
+
+#: Sub-command modules, in the order the pipeline uses them.
+COMMANDS = ["info", "demo"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="dolfdens",
+        description="Cell-scale simulation of wood densification (units: µm, s, MPa; SPEC §1).")
+    parser.add_argument("--version", action="version", version=f"dolfdens {__version__}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMANDS:
+        importlib.import_module(f"dolfdens.cli.{name.replace('-', '_')}").register(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the process exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 0
+    try:
+        return int(args.func(args) or 0)
+    except (InputError, FileNotFoundError) as error:
+        _report(f"dolfdens {args.command}: error: {error}")
+        return 2
+    except SimulationAborted as error:
+        _report(f"dolfdens {args.command}: aborted: {error.reason}")
+        return 3
+    except KeyboardInterrupt:
+        _report(f"dolfdens {args.command}: interrupted")
+        return 130
+
+
+def _report(message: str) -> None:
+    from mpi4py import MPI
+
+    if MPI.COMM_WORLD.rank == 0:
+        print(message, file=sys.stderr, flush=True)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

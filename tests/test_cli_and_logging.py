@@ -1,0 +1,92 @@
+"""The command line, the import guard, rank-aware logging and the progress display."""
+from __future__ import annotations
+
+import io
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from dolfdens import __version__, log
+from dolfdens.cli import main
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--version"])
+    assert exit_info.value.code == 0
+    assert __version__ in capsys.readouterr().out
+
+
+def test_info_json_has_the_stack(capsys):
+    assert main(["info", "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    for key in ("dolfinx", "petsc", "mpi", "gmsh", "ranks"):
+        assert info[key]
+    assert info["ranks"] == 1
+
+
+def test_console_script_runs(repo_root):
+    script = shutil.which("dolfdens", path=os.path.dirname(sys.executable))
+    assert script, "the dolfdens console script is not installed next to this Python"
+    out = subprocess.run([script, "info"], capture_output=True, text=True, check=True).stdout
+    assert "dolfinx" in out and "ranks" in out
+
+
+def pythons_without_dolfinx():
+    """The system Python without site packages, and the first python3 on PATH if it lacks dolfinx."""
+    candidates = [["/usr/bin/python3", "-S"]]
+    first = shutil.which("python3", path=os.environ.get("PATH", "").replace(os.path.dirname(sys.executable), ""))
+    if first and subprocess.run([first, "-c", "import dolfinx"], capture_output=True).returncode != 0:
+        candidates.append([first])
+    return candidates
+
+
+@pytest.mark.parametrize("python", pythons_without_dolfinx(), ids=lambda p: " ".join(p))
+def test_import_without_dolfinx_names_the_right_python(python, repo_root):
+    result = subprocess.run(python + ["-c", "import dolfdens"], cwd=repo_root, capture_output=True, text=True)
+    assert result.returncode != 0
+    message = result.stderr.strip().splitlines()[-1]
+    assert message.startswith("ImportError: dolfdens needs FEniCSx")
+    assert "/usr/bin/python3" in message and ".venv" in message
+    # the guard raises from the package's own __init__, not from deep inside an import chain
+    assert "dolfinx/" not in result.stderr
+
+
+def test_logger_prints_on_rank_zero_only():
+    stream = io.StringIO()
+    log.configure(stream=stream, all_ranks=False)
+    log.get_logger("test").info("hello")
+    assert stream.getvalue() == "hello\n"
+    log.configure()
+
+
+def test_progress_prints_first_last_and_rate_limited():
+    stream = io.StringIO()
+    progress = log.Progress(1000, label="steps", interval_s=3600, stream=stream)
+    printed = [progress.update(i) for i in range(1, 1001)]
+    lines = stream.getvalue().splitlines()
+    assert sum(printed) == 2 and len(lines) == 2  # the first and the last, nothing in between
+    assert lines[0].startswith("steps   0.1 %") and lines[-1].startswith("steps 100.0 %")
+
+
+@pytest.mark.parametrize("seconds, text", [(5, "5s"), (65, "1m05s"), (3725, "1h02m05s"), (float("nan"), "?")])
+def test_format_seconds(seconds, text):
+    assert log.format_seconds(seconds) == text
+
+
+@pytest.mark.mpi(min_size=2)
+def test_only_rank_zero_speaks_under_mpi():
+    from mpi4py import MPI
+
+    stream = io.StringIO()
+    log.configure(stream=stream, all_ranks=False)
+    log.get_logger().info("once")
+    progress = log.Progress(10, stream=stream)
+    progress.update(10)
+    lines = stream.getvalue().splitlines()
+    assert len(lines) == (2 if MPI.COMM_WORLD.rank == 0 else 0)
+    log.configure()
