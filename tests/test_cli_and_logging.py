@@ -40,7 +40,9 @@ def pythons_without_dolfinx():
     """The system Python without site packages, and the first python3 on PATH if it lacks dolfinx."""
     candidates = [["/usr/bin/python3", "-S"]]
     first = shutil.which("python3", path=os.environ.get("PATH", "").replace(os.path.dirname(sys.executable), ""))
-    if first and subprocess.run([first, "-c", "import dolfinx"], capture_output=True).returncode != 0:
+    # find_spec, not an import: importing dolfinx would start MPI in a child of an MPI rank
+    probe = "import importlib.util, sys; sys.exit(importlib.util.find_spec('dolfinx') is None)"
+    if first and subprocess.run([first, "-c", probe], capture_output=True).returncode == 1:
         candidates.append([first])
     return candidates
 
