@@ -79,3 +79,23 @@ def test_bad_files_give_clear_errors(tmp_path):
         TissueGeometry.load(tmp_path / "g.json")
     with pytest.raises(FileNotFoundError, match="missing.json"):
         TissueGeometry.load(tmp_path / "missing.json")
+
+
+def test_closed_spline_through_circle_points_recovers_the_circle():
+    from dolfdens.tissue import splines
+
+    samples = splines.fit_closed_spline(circle(10.0, n=40)[::-1], spacing=0.5)
+    radii = np.linalg.norm(samples, axis=1)
+    assert np.abs(radii - 10.0).max() < 1e-3 * 10.0  # cubic spline through 40 points: ~1e-4 relative
+    assert polygons.signed_area(samples) > 0
+    steps = np.linalg.norm(np.diff(samples, axis=0), axis=1)
+    assert steps.max() < 0.51 and steps.min() > 0.49  # uniform in arc length
+    shrunk = splines.offset_closed_curve(samples, 1.0)
+    assert np.abs(np.linalg.norm(shrunk, axis=1) - 9.0).max() < 2e-3
+
+
+def test_offset_larger_than_curvature_is_refused():
+    from dolfdens.tissue import splines
+
+    with pytest.raises(InputError, match="intersect itself"):
+        splines.offset_closed_curve(circle(1.0, n=100), 1.5)

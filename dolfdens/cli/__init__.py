@@ -12,8 +12,18 @@ import sys
 from dolfdens import __version__
 from dolfdens.errors import InputError, SimulationAborted
 
-#: Sub-command modules, in the order the pipeline uses them.
-COMMANDS = ["info", "demo"]
+#: Sub-commands listed first in ``--help``, in pipeline order; any other module of this package
+#: with a ``register`` function is added after them, alphabetically.
+PIPELINE_ORDER = ["info", "cellwall", "segment", "grow", "mesh", "homogenize", "run", "sweep",
+                  "ring_profile", "bench", "demo"]
+
+
+def command_modules() -> list[str]:
+    """Names of the sub-command modules of :mod:`dolfdens.cli`."""
+    import pkgutil
+
+    found = [m.name for m in pkgutil.iter_modules(__path__) if not m.name.startswith("_")]
+    return [n for n in PIPELINE_ORDER if n in found] + sorted(n for n in found if n not in PIPELINE_ORDER)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -22,8 +32,10 @@ def build_parser() -> argparse.ArgumentParser:
         description="Cell-scale simulation of wood densification (units: µm, s, MPa; SPEC §1).")
     parser.add_argument("--version", action="version", version=f"dolfdens {__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMANDS:
-        importlib.import_module(f"dolfdens.cli.{name.replace('-', '_')}").register(subparsers)
+    for name in command_modules():
+        module = importlib.import_module(f"dolfdens.cli.{name}")
+        if hasattr(module, "register"):
+            module.register(subparsers)
     return parser
 
 
