@@ -64,7 +64,9 @@ def offset_closed_curve(points: np.ndarray, distance: float) -> np.ndarray:
     tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
     inward = np.column_stack([-tangent[:, 1], tangent[:, 0]])  # left of a CCW curve is inside
     result = p + distance * inward
-    if not polygons.is_simple(result) or polygons.signed_area(result) <= 0:
+    # an offset past a centre of curvature reverses the local direction of travel
+    reversed_edges = ((np.roll(result, -1, axis=0) - result) * (np.roll(p, -1, axis=0) - p)).sum(axis=1) <= 0
+    if reversed_edges.any() or not polygons.is_simple(result) or polygons.signed_area(result) <= 0:
         raise InputError(f"offsetting a closed curve by {distance:g} µm makes it intersect itself "
                          "(the offset is larger than the curve's radius of curvature)")
     return result
