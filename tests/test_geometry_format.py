@@ -68,7 +68,7 @@ def test_checks_name_the_tracheid():
         bad.check()
     twin = one_cell_geometry()
     twin.tracheids.append(Tracheid(2, square(5.0, (3.0, 0.0)), square(4.0, (3.0, 0.0)), 1.35))
-    twin.outline = square(20.0)
+    twin.outlines = [square(20.0)]
     with pytest.raises(InputError, match="tracheids 1 and 2 overlap"):
         twin.check()
 
@@ -99,3 +99,20 @@ def test_offset_larger_than_curvature_is_refused():
 
     with pytest.raises(InputError, match="intersect itself"):
         splines.offset_closed_curve(circle(1.0, n=100), 1.5)
+
+
+def test_two_outlines_and_a_hole():
+    left = Tracheid(1, square(5.0, (-10, 0)), square(4.0, (-10, 0)), 1.35)
+    right = Tracheid(2, square(5.0, (10, 0)), square(4.0, (10, 0)), 1.35)
+    geometry = TissueGeometry([left, right], [square(6.0, (-10, 0)), square(8.0, (10, 0))],
+                              holes=[square(0.5, (10, 6.5))])
+    geometry.check()
+    assert geometry.section_area == pytest.approx(144 + 256 - 1)
+    assert geometry.bounding_box.tolist() == [[-16, -8], [18, 8]]
+    geometry.holes = [square(0.5, (14.8, 0))]  # cuts tracheid 2's wall
+    with pytest.raises(InputError, match="tracheid 2 overlaps hole 0"):
+        geometry.check()
+    geometry.holes = []
+    geometry.outlines = [square(6.0, (-10, 0)), square(8.0, (-5, 0))]
+    with pytest.raises(InputError, match="outlines 0 and 1 overlap"):
+        geometry.check()

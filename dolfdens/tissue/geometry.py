@@ -1,17 +1,21 @@
 """The one tissue geometry format, shared by micrograph segmentation and in-silico growth (SPEC §3).
 
-A tissue is a set of tracheids inside an outline. Each tracheid has a closed outer perimeter (the
+A tissue is a set of tracheids inside one or more outlines. Each tracheid has a closed outer perimeter (the
 skeleton boundary shrunk inward by the CML thickness) and a closed lumen perimeter, both given as
 points sampled densely on closed smooth (periodic cubic spline) curves, counter-clockwise, in µm,
-in tissue axes (x = T, y = R). The compound middle lamella (CML) fills the outline outside the
-tracheids' outer perimeters.
+in tissue axes (x = T, y = R). The compound middle lamella (CML) fills the outlines outside the
+tracheids' outer perimeters and outside the holes.
+
+``outlines`` are disjoint simple polygons (a section cut in two by a ray that was removed has two);
+``holes`` are voids inside them that are not lumens (a masked defect): free surfaces, part of the
+outer boundary of the section.
 
 On disk it is one JSON file (``geometry.json``), versioned::
 
     {"format": "dolfdens-tissue-geometry", "version": 1, "units": "um",
      "cml_thickness_um": 0.35, "pixel_size_um": 0.441 | null,
      "provenance": {...},
-     "outline": [[x, y], ...],
+     "outlines": [[[x, y], ...], ...], "holes": [[[x, y], ...], ...],
      "tracheids": [{"id": 1, "outer": [[x, y], ...], "lumen": [[x, y], ...],
                     "wall_thickness_um": 2.1, "centroid": [x, y], "lumen_area_um2": 812.3,
                     "attributes": {...}}, ...]}
@@ -75,18 +79,30 @@ class Tracheid:
         return polygons.centroid(self.lumen)
 
 
+def _polygon_list(curves) -> list[np.ndarray]:
+    """One polygon (n, 2) or a list of them → a list of counter-clockwise (n, 2) arrays."""
+    if isinstance(curves, np.ndarray) and curves.ndim == 2:
+        curves = [curves]
+    return [polygons.counter_clockwise(np.asarray(c, dtype=float).reshape(-1, 2)) for c in curves]
+
+
 @dataclasses.dataclass
 class TissueGeometry:
-    """Tracheids inside an outline; the CML is the outline minus the tracheids' outer perimeters."""
+    """Tracheids inside outlines; the CML is the outlines minus the tracheids and the holes.
+
+    ``outlines`` accepts one polygon or a list of them; it is stored as a list.
+    """
 
     tracheids: list[Tracheid]
-    outline: np.ndarray
+    outlines: list[np.ndarray]
+    holes: list[np.ndarray] = dataclasses.field(default_factory=list)
     cml_thickness: float = DEFAULT_CML_THICKNESS
     pixel_size_um: float | None = None
     provenance: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self):
-        self.outline = polygons.counter_clockwise(np.asarray(self.outline, dtype=float).reshape(-1, 2))
+        self.outlines = _polygon_list(self.outlines)
+        self.holes = _polygon_list(self.holes)
 
     # ---------------------------------------------------------------- measures
     @property
@@ -95,8 +111,14 @@ class TissueGeometry:
 
     @property
     def section_area(self) -> float:
-        """Area inside the outline, µm² (lumens included)."""
-        return polygons.area(self.outline)
+        """Area inside the outlines less the holes, µm² (lumens included)."""
+        return sum(map(polygons.area, self.outlines)) - sum(map(polygons.area, self.holes))
+
+    @property
+    def bounding_box(self) -> np.ndarray:
+        """``[[x_min, y_min], [x_max, y_max]]`` of the outlines, µm."""
+        points = np.vstack(self.outlines)
+        return np.array([points.min(axis=0), points.max(axis=0)])
 
     @property
     def lumen_areas(self) -> np.ndarray:
@@ -123,15 +145,27 @@ class TissueGeometry:
 
         Checks: unique positive ids; each outer and lumen curve is a simple closed polygon; the lumen
         lies inside the outer perimeter without touching it; no two tracheids overlap; every
-        tracheid lies inside the outline; every wall is at least ``min_wall_um`` thick (µm).
+        tracheid lies inside one outline and outside every hole; outlines are simple and disjoint;
+        every wall is at least ``min_wall_um`` thick (µm).
         """
         ids = self.ids
         if len(ids) == 0:
             raise InputError("tissue geometry has no tracheids")
         if np.any(ids < 1) or len(set(ids.tolist())) != len(ids):
             raise InputError(f"tracheid ids must be unique and ≥ 1, got {sorted(ids.tolist())}")
-        if not polygons.is_simple(self.outline):
-            raise InputError("the tissue outline intersects itself")
+        if not self.outlines:
+            raise InputError("tissue geometry has no outline")
+        for k, outline in enumerate(self.outlines):
+            if not polygons.is_simple(outline):
+                raise InputError(f"tissue outline {k} intersects itself")
+            for m in range(k + 1, len(self.outlines)):
+                other = self.outlines[m]
+                if (polygons.curves_cross(outline, other) or polygons.contains_points(outline, other[:1]).any()
+                        or polygons.contains_points(other, outline[:1]).any()):
+                    raise InputError(f"tissue outlines {k} and {m} overlap")
+        for k, hole in enumerate(self.holes):
+            if not polygons.is_simple(hole) or not any(polygons.contains_points(o, hole).all() for o in self.outlines):
+                raise InputError(f"hole {k} is not a simple polygon inside an outline")
         for t in self.tracheids:
             for name, curve in (("outer perimeter", t.outer), ("lumen perimeter", t.lumen)):
                 if len(curve) < 3:
@@ -144,8 +178,12 @@ class TissueGeometry:
             if gap < min_wall_um:
                 raise InputError(f"tracheid {t.id}: wall is {gap:.3g} µm thin at its thinnest, "
                                  f"below the {min_wall_um:.3g} µm the mesh can resolve")
-            if polygons.curves_cross(self.outline, t.outer) or not polygons.contains_points(self.outline, t.outer).all():
-                raise InputError(f"tracheid {t.id}: outer perimeter is not inside the tissue outline")
+            if not any(polygons.contains_points(o, t.outer).all() and not polygons.curves_cross(o, t.outer)
+                       for o in self.outlines):
+                raise InputError(f"tracheid {t.id}: outer perimeter is not inside a tissue outline")
+            for k, hole in enumerate(self.holes):
+                if polygons.curves_cross(hole, t.outer) or polygons.contains_points(t.outer, hole[:1]).any():
+                    raise InputError(f"tracheid {t.id} overlaps hole {k}")
         boxes = np.array([[*t.outer.min(0), *t.outer.max(0)] for t in self.tracheids])
         for i, a in enumerate(self.tracheids):
             near = np.nonzero((boxes[i + 1:, 0] < boxes[i, 2]) & (boxes[i + 1:, 2] > boxes[i, 0])
@@ -165,7 +203,8 @@ class TissueGeometry:
             "cml_thickness_um": self.cml_thickness,
             "pixel_size_um": self.pixel_size_um,
             "provenance": self.provenance,
-            "outline": np.round(self.outline, 6).tolist(),
+            "outlines": [np.round(o, 6).tolist() for o in self.outlines],
+            "holes": [np.round(h, 6).tolist() for h in self.holes],
             "tracheids": [
                 {"id": t.id, "outer": np.round(t.outer, 6).tolist(), "lumen": np.round(t.lumen, 6).tolist(),
                  "wall_thickness_um": t.wall_thickness, "centroid": t.centroid.round(6).tolist(),
@@ -191,7 +230,9 @@ class TissueGeometry:
         try:
             tracheids = [Tracheid(t["id"], t["outer"], t["lumen"], t["wall_thickness_um"], t.get("attributes", {}))
                          for t in data["tracheids"]]
-            return cls(tracheids, data["outline"], float(data.get("cml_thickness_um", DEFAULT_CML_THICKNESS)),
+            return cls(tracheids, [np.asarray(o, dtype=float) for o in data["outlines"]],
+                       [np.asarray(h, dtype=float) for h in data.get("holes", [])],
+                       float(data.get("cml_thickness_um", DEFAULT_CML_THICKNESS)),
                        data.get("pixel_size_um"), data.get("provenance", {}))
         except (KeyError, TypeError, ValueError) as error:
             raise InputError(f"{source}: malformed tissue geometry ({error!r})") from None
