@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import re
 
+from dolfdens.errors import InputError
+
 LENGTH = "µm"
 TIME = "s"
 STRESS = "MPa"
@@ -53,7 +55,7 @@ def density_to_internal(density_kg_per_m3: float) -> float:
     1.5e-15
     """
     if not density_kg_per_m3 > 0.0:
-        raise ValueError(f"density must be positive (kg/m³), got {density_kg_per_m3!r}")
+        raise InputError(f"density must be positive (kg/m³), got {density_kg_per_m3!r}")
     return float(density_kg_per_m3) * KG_PER_M3_TO_INTERNAL
 
 
@@ -92,14 +94,14 @@ def parse_fraction(text: str | float | int, name: str = "value") -> float:
 
     Raises
     ------
-    ValueError
-        When the input is not a number or a percentage.
+    InputError
+        When the input is not a number or a percentage (a ``ValueError``).
     """
     if isinstance(text, (int, float)) and not isinstance(text, bool):
         return float(text)
     match = _FRACTION_RE.match(str(text))
     if match is None:
-        raise ValueError(f"{name}: cannot read {text!r}; write a fraction such as 0.24 or a percentage such as 24%")
+        raise InputError(f"{name}: cannot read {text!r}; write a fraction such as 0.24 or a percentage such as 24%")
     number = float(match.group(1))
     return number / 100.0 if match.group(2) == "%" else number
 
@@ -124,7 +126,7 @@ def parse_moisture(text: str | float | int) -> float:
 def check_moisture(omega: float) -> None:
     """Refuse a moisture content outside 0 ≤ ω ≤ 0.30 (the fibre saturation point), naming it."""
     if not (0.0 <= omega <= MOISTURE_MAX + 1e-12):
-        raise ValueError(
+        raise InputError(
             f"moisture content ω = {omega!r} ({100 * omega:g} %) is outside the model's range "
             f"0–{100 * MOISTURE_MAX:g} % (0 to the fibre saturation point, SPEC §2)")
 
@@ -132,4 +134,4 @@ def check_moisture(omega: float) -> None:
 def check_red(red: float) -> None:
     """Refuse a lignin reduction factor outside 0 < red ≤ 1 (1 = intact, 0.2 = strongly delignified)."""
     if not (0.0 < red <= 1.0):
-        raise ValueError(f"lignin reduction factor red = {red!r} must lie in (0, 1] (1 = intact lignin)")
+        raise InputError(f"lignin reduction factor red = {red!r} must lie in (0, 1] (1 = intact lignin)")
