@@ -44,10 +44,22 @@ _NEW = DOLFINX_VERSION >= (0, 8, 0)
 if _NEW:  # pragma: no cover - exercised on Debian 13
     import basix.ufl
 
-# dolfinx 0.5's JIT (through setuptools) sets the root logger to INFO and prints compiler command
-# lines on every new form; keep the root logger at WARNING so user output stays readable.
-if logging.getLogger().level < logging.WARNING:
-    logging.getLogger().setLevel(logging.WARNING)
+
+
+class _QuietJitFilter(logging.Filter):
+    """Drop INFO/DEBUG records logged on the root logger itself.
+
+    The JIT of dolfinx 0.5 compiles forms through setuptools, which sets the root logger to INFO
+    at each compilation and logs every compiler command line on it; records of named loggers
+    (dolfdens's own included) do not pass through this filter.
+    """
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return record.levelno >= logging.WARNING
+
+
+if not any(isinstance(f, _QuietJitFilter) for f in logging.getLogger().filters):
+    logging.getLogger().addFilter(_QuietJitFilter())
 
 ScalarType = PETSc.ScalarType
 
@@ -95,6 +107,14 @@ def interpolation_points(V: dolfinx.fem.FunctionSpace) -> np.ndarray:
     """Reference points at which ``fem.Expression`` must be evaluated to interpolate into ``V``."""
     points = V.element.interpolation_points
     return points() if callable(points) else points
+
+
+def eval_expression(expression, mesh: dolfinx.mesh.Mesh, cells: np.ndarray) -> np.ndarray:
+    """Evaluate a ``fem.Expression`` on ``cells``: array (num_cells, num_points * value_size)."""
+    cells = np.ascontiguousarray(cells, dtype=np.int32)
+    if _NEW:  # pragma: no cover
+        return expression.eval(mesh, cells)
+    return expression.eval(cells)
 
 
 # --------------------------------------------------------------------------------------------

@@ -1,0 +1,1 @@
+"""Solvers (SPEC §4): the explicit central-difference stepper and the implicit static solvers."""

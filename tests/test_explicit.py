@@ -1,0 +1,253 @@
+"""Explicit central-difference dynamics (SPEC §4): waves, energy, stability, buckling, health
+checks, restart and MPI — each against an independent reference named in its docstring."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+import dolfinx
+from dolfdens import _compat
+from dolfdens.errors import SimulationAborted
+from dolfdens.meshing import tags
+from dolfdens.micromechanics import rotate_plane_strain
+from dolfdens.model import materials
+from dolfdens.solvers import amplitudes
+from dolfdens.solvers.explicit import Body, ExplicitSettings, ExplicitSolver, PrescribedMotion
+
+from mechanics_util import (E_TEST, NU_TEST, RHO_TEST, component_dofs, isotropic_stiffness,
+                            orthotropic_wall_stiffness, rectangle)
+
+#: mass-scaled density used by the dynamic tests, as in the study's set-up (factor 1e12)
+RHO = RHO_TEST * 1e12
+
+
+def clamp(V, marker, name="clamp"):
+    dofs = np.concatenate([component_dofs(V, 0, marker), component_dofs(V, 1, marker)])
+    return PrescribedMotion(name, dofs, lambda t: 0.0)
+
+
+def test_plane_wave_arrives_at_the_speed_of_sound():
+    """A smooth compressive front in a strip on rollers (u_x = 0 on both sides: a plane wave) travels
+    at c = sqrt(C22/ρ) (1-D wave equation). The half-amplitude point of the front is timed at two
+    probes; tolerance 2 %."""
+    width, length = 2.0, 200.0
+    mesh = rectangle(MPI.COMM_SELF, width, length, 1, 100)
+    V = _compat.vector_function_space(mesh)
+    C = orthotropic_wall_stiffness()  # C22 = 5000 MPa along y
+    body = Body(V, materials.stiffness_function(mesh, C), RHO)
+    rise = 20.0 / np.sqrt(C[1, 1] / RHO)  # front 20 µm wide
+    rollers = np.concatenate([component_dofs(V, 0, lambda x: np.isclose(x[0], 0.0)),
+                              component_dofs(V, 0, lambda x: np.isclose(x[0], width))])
+    driver = component_dofs(V, 1, lambda x: np.isclose(x[1], 0.0))
+    motions = [PrescribedMotion("rollers", rollers, lambda t: 0.0),
+               PrescribedMotion("driver", driver, lambda t: 0.01 * amplitudes.smooth_step(t, 0.0, rise))]
+    solver = ExplicitSolver(body, motions)
+    x = V.tabulate_dof_coordinates()[:, :2]
+    probes = [int(np.argmin(np.linalg.norm(x - [0.0, y], axis=1))) for y in (60.0, 140.0)]
+    times, values = [], []
+
+    def record(s, _):
+        times.append(s.time)
+        values.append(s.u.x.array[[2 * p + 1 for p in probes]].copy())
+
+    c = np.sqrt(C[1, 1] / RHO)
+    solver.run(t_end=(150.0 + 20.0) / c + rise, output_every=1, callback=record)
+    times, values = np.array(times), np.array(values) / 0.01
+    arrival = [np.interp(0.5, values[:, k], times) for k in range(2)]  # u rises monotonically at a probe
+    measured = (x[probes[1], 1] - x[probes[0], 1]) / (arrival[1] - arrival[0])
+    assert measured == pytest.approx(c, rel=0.02)
+
+
+def cantilever(nx=20, ny=2, length=40.0, height=4.0):
+    mesh = rectangle(MPI.COMM_SELF, length, height, nx, ny)
+    V = _compat.vector_function_space(mesh)
+    body = Body(V, materials.stiffness_function(mesh, isotropic_stiffness()), RHO)
+    return body, [clamp(V, lambda x: np.isclose(x[0], 0.0))]
+
+
+def test_free_vibration_conserves_energy():
+    """Undamped free vibration of a cantilever released with a bending velocity: KE + IE stays at its
+    initial value within 0.1 % over thousands of steps (the central-difference scheme is symplectic;
+    no external work, no dissipation)."""
+    body, motions = cantilever()
+    solver = ExplicitSolver(body, motions, settings=ExplicitSettings(energy_balance_tolerance=None))
+    x = body.V.tabulate_dof_coordinates()[:, :2]
+    solver.v.x.array[1::2] = 2.0 * (x[:, 0] / 40.0) ** 2  # µm/s, first-mode-like
+    records = solver.run(n_steps=4000, output_every=50)
+    totals = np.array([r.kinetic + r.internal for r in records])
+    assert solver.step == 4000
+    assert max(r.internal for r in records) > 0.5 * totals[0]  # energy really sloshes between KE and IE
+    assert np.abs(totals / totals[0] - 1).max() < 1e-3
+
+
+def test_mass_damping_dissipation_closes_the_balance():
+    """With mass-proportional damping the energy lost by KE + IE is what the damping forces dissipated."""
+    body, motions = cantilever(nx=10, ny=1)
+    solver = ExplicitSolver(body, motions, settings=ExplicitSettings(mass_damping=20.0, bulk_viscosity=0.06))
+    x = body.V.tabulate_dof_coordinates()[:, :2]
+    solver.v.x.array[1::2] = 2.0 * (x[:, 0] / 40.0) ** 2
+    records = solver.run(n_steps=3000, output_every=100)
+    first, last = records[0], records[-1]
+    assert last.kinetic + last.internal < 0.5 * (first.kinetic + first.internal)
+    assert last.dissipated > 0
+    assert abs(last.balance_error) < 0.01 * first.total_energy
+
+
+@pytest.mark.parametrize("factor, stable", [(0.9, True), (1.2, False)])
+def test_stability_limit_is_the_power_iteration_estimate(factor, stable):
+    """Δt = 0.9 Δt_crit (global, power iteration) stays bounded; 1.2 Δt_crit blows up. Rough initial
+    velocities excite the highest mode, whose amplification factor exceeds 1 beyond Δt_crit."""
+    mesh = rectangle(MPI.COMM_SELF, 12.0, 6.0, 6, 3, "crossed")
+    V = _compat.vector_function_space(mesh)
+    C = rotate_plane_strain(orthotropic_wall_stiffness(), 0.5)
+    body = Body(V, materials.stiffness_function(mesh, C), RHO, materials.MaterialModel("linear"))
+    probe = ExplicitSolver(body, [clamp(V, lambda x: np.isclose(x[0], 0.0))])
+    assert probe.estimate["element"] <= probe.estimate["global"] * (1 + 1e-12)
+    dt = factor * probe.estimate["global"]
+    solver = ExplicitSolver(body, [clamp(V, lambda x: np.isclose(x[0], 0.0))],
+                            settings=ExplicitSettings(time_increment=dt, energy_balance_tolerance=None, health_interval=50))
+    solver.v.x.array[:] = np.random.default_rng(0).standard_normal(solver.v.x.array.size) * 1e-3
+    if stable:
+        records = solver.run(n_steps=3000, output_every=500)
+        energies = np.array([r.kinetic + r.internal for r in records])
+        # bounded: no growth from the first outputs to the last (KE of v_n oscillates for modes near
+        # the limit, so the measure itself fluctuates by a factor of a few)
+        assert energies[-3:].max() < 2.0 * energies[:3].max()
+    else:
+        with pytest.raises(SimulationAborted, match="NaN/Inf|inverted"):
+            solver.run(n_steps=3000)
+
+
+def test_slender_column_buckles_at_the_euler_load():
+    """A clamped–clamped plane-strain column (L/h = 30) under slow displacement loading carries
+    P_cr = 4π² E' I / L² (E' = E/(1 − ν²), I = h³/12 per µm of depth) on its post-buckling plateau
+    within 5 % and deflects sideways; before buckling its axial stiffness is E' h / L within 2 %.
+    A geometric imperfection of 1 % of h in the first mode triggers the buckling; mass damping keeps
+    the loading quasi-static."""
+    length, h = 60.0, 2.0
+    mesh = rectangle(MPI.COMM_SELF, h, length, 1, 30, "crossed")
+    geometry = mesh.geometry.x
+    geometry[:, 0] += 0.01 * h * 0.5 * (1 - np.cos(2 * np.pi * geometry[:, 1] / length))
+    V = _compat.vector_function_space(mesh)
+    body = Body(V, materials.stiffness_function(mesh, isotropic_stiffness()), RHO)
+    E_plane = E_TEST / (1 - NU_TEST ** 2)
+    P_cr = 4 * np.pi ** 2 * E_plane * h ** 3 / 12 / length ** 2
+    shortening_cr = P_cr / (E_plane * h) * length
+    end_time, shortening = 6.0, 2.0 * shortening_cr
+    motions = [clamp(V, lambda x: np.isclose(x[1], 0.0), "bottom"),
+               PrescribedMotion("top_x", component_dofs(V, 0, lambda x: np.isclose(x[1], length)), lambda t: 0.0),
+               PrescribedMotion("top_y", component_dofs(V, 1, lambda x: np.isclose(x[1], length)),
+                                lambda t: -shortening * amplitudes.smooth_step(t, 0.0, end_time))]
+    solver = ExplicitSolver(body, motions, settings=ExplicitSettings(mass_damping=6.0))
+    x = V.tabulate_dof_coordinates()[:, :2]
+    middle = int(np.argmin(np.abs(x[:, 1] - length / 2) + np.abs(x[:, 0] - x[:, 0].max())))
+    history = []
+    solver.run(t_end=end_time, output_every=100, callback=lambda s, r: history.append(
+        (shortening * amplitudes.smooth_step(r.time, 0.0, end_time), -r.reactions["top_y"][1], s.u.x.array[2 * middle])))
+    d, force, deflection = np.array(history).T
+    pre = (d > 0.2 * shortening_cr) & (d < 0.5 * shortening_cr)
+    assert np.median(force[pre] / d[pre]) == pytest.approx(E_plane * h / length, rel=0.02)
+    plateau = d >= 1.8 * shortening_cr
+    assert force[plateau].mean() == pytest.approx(P_cr, rel=0.05)
+    assert abs(deflection[-1]) > h / 2
+
+
+def tagged_block(comm=MPI.COMM_SELF):
+    mesh = rectangle(comm, 4.0, 2.0, 2, 1)
+    n_cells = mesh.topology.index_map(2).size_local
+    midpoints = dolfinx.mesh.compute_midpoints(mesh, 2, np.arange(n_cells, dtype=np.int32))
+    values = np.where(midpoints[:, 0] < 2.0, tags.tracheid_tag(7), tags.CML_TAG)
+    cell_tags = _compat.meshtags(mesh, 2, np.arange(n_cells), values)
+    V = _compat.vector_function_space(mesh)
+    return Body(V, materials.stiffness_function(mesh, isotropic_stiffness()), RHO, cell_tags=cell_tags)
+
+
+def test_inverted_element_stops_the_run_naming_the_tracheid_and_saves_the_last_good_state(tmp_path):
+    body = tagged_block()
+    solver = ExplicitSolver(body, failure_dir=tmp_path / "failed")
+    x = body.V.tabulate_dof_coordinates()[:, :2]
+    good = solver.u.x.array.copy()
+    # fold the left half (tracheid 7) through itself: x → −x there
+    left = x[:, 0] < 1.9
+    solver.u.x.array.reshape(-1, 2)[left, 0] = -2 * x[left, 0] + 0.5
+    with pytest.raises(SimulationAborted, match=r"step 0, t = 0 s: element inverted .* in tracheid 7 at"):
+        solver.check_health()
+    restored = ExplicitSolver(body)
+    restored.load_checkpoint(tmp_path / "failed")
+    assert np.array_equal(restored.u.x.array, good)
+
+
+def test_nan_stops_the_run_with_a_clear_message():
+    body = tagged_block()
+    solver = ExplicitSolver(body)
+    solver.v.x.array[3] = np.nan
+    with pytest.raises(SimulationAborted, match="NaN/Inf in the displacement or velocity near"):
+        solver.check_health()
+
+
+def compression_solver(comm, dt=None):
+    mesh = rectangle(comm, 8.0, 8.0, 4, 4, "crossed")
+    V = _compat.vector_function_space(mesh)
+    C = rotate_plane_strain(orthotropic_wall_stiffness(), 0.3)
+    body = Body(V, materials.stiffness_function(mesh, C), RHO)
+    motions = [clamp(V, lambda x: np.isclose(x[1], 0.0), "bottom"),
+               PrescribedMotion("top", component_dofs(V, 1, lambda x: np.isclose(x[1], 8.0)),
+                                lambda t: -0.8 * amplitudes.smooth_step(t, 0.0, 0.05))]
+    return ExplicitSolver(body, motions, settings=ExplicitSettings(time_increment=dt))
+
+
+def test_restart_continues_bit_for_bit(tmp_path):
+    straight = compression_solver(MPI.COMM_SELF)
+    straight.run(n_steps=400, output_every=100)
+    halves = compression_solver(MPI.COMM_SELF)
+    halves.run(n_steps=200, output_every=100)
+    halves.save_checkpoint(tmp_path / "ck")
+    resumed = compression_solver(MPI.COMM_SELF)
+    resumed.load_checkpoint(tmp_path / "ck")
+    records = resumed.run(n_steps=200, output_every=100)
+    assert resumed.step == straight.step == 400
+    assert np.array_equal(resumed.u.x.array, straight.u.x.array)
+    assert np.array_equal(resumed.v.x.array, straight.v.x.array)
+    final = straight.energy()
+    assert records[-1].motion_work == pytest.approx(straight._energy_record(straight.v.x.array).motion_work, rel=1e-12)
+    assert final.internal > 0
+
+
+@pytest.mark.mpi(min_size=2)
+def test_two_ranks_give_the_serial_displacement_history():
+    """Same problem on all ranks and on each rank alone: displacements agree to 1e-10 relative."""
+    comm = MPI.COMM_WORLD
+    serial = compression_solver(MPI.COMM_SELF)
+    dt = serial.dt
+    parallel = compression_solver(comm, dt=dt)
+    from scipy.spatial import cKDTree
+
+    x_par = parallel.V.tabulate_dof_coordinates()[:, :2]
+    x_ser = serial.V.tabulate_dof_coordinates()[:, :2]
+    distance, match = cKDTree(x_ser).query(x_par)
+    assert distance.max() < 1e-12
+    scale = 0.0
+    for _ in range(3):
+        parallel.run(n_steps=150)
+        serial.run(n_steps=150)
+        u_par = parallel.u.x.array.reshape(-1, 2)
+        u_ser = serial.u.x.array.reshape(-1, 2)[match]
+        scale = max(scale, np.abs(u_ser).max())
+        assert np.abs(u_par - u_ser).max() <= 1e-10 * scale
+    assert scale > 0.1
+
+
+@pytest.mark.mpi(min_size=2)
+def test_restart_on_two_ranks_is_bit_for_bit(tmp_path_factory):
+    comm = MPI.COMM_WORLD
+    directory = comm.bcast(str(tmp_path_factory.mktemp("ck")) if comm.rank == 0 else None, root=0)
+    straight = compression_solver(comm)
+    straight.run(n_steps=200)
+    first = compression_solver(comm)
+    first.run(n_steps=100)
+    first.save_checkpoint(directory)
+    resumed = compression_solver(comm)
+    resumed.load_checkpoint(directory)
+    resumed.run(n_steps=100)
+    assert np.array_equal(resumed.u.x.array, straight.u.x.array)
