@@ -117,6 +117,42 @@ def eval_expression(expression, mesh: dolfinx.mesh.Mesh, cells: np.ndarray) -> n
     return expression.eval(cells)
 
 
+def pack_coefficients(form) -> dict:
+    """Packed coefficient arrays of a compiled form, {(integral type, id): (entities, width)}."""
+    if _NEW:  # pragma: no cover
+        from dolfinx.fem.assemble import pack_coefficients as pack
+
+        return pack(form)
+    return dolfinx.cpp.fem.pack_coefficients(form)
+
+
+def pack_constants(form) -> np.ndarray:
+    """Packed constants of a compiled form."""
+    if _NEW:  # pragma: no cover
+        from dolfinx.fem.assemble import pack_constants as pack
+
+        return pack(form)
+    return dolfinx.cpp.fem.pack_constants(form)
+
+
+def coefficient_columns(form, coefficient: dolfinx.fem.Function) -> slice:
+    """Columns of ``coefficient`` in the arrays of :func:`pack_coefficients` of ``form``.
+
+    Coefficients are packed one after another in the order of the compiled form, each taking
+    (dofs per cell × block size) columns.
+    """
+    cpp_form = form._cpp_object if _NEW else form
+    target = coefficient.x.array.__array_interface__["data"][0]
+    start = 0
+    for c in cpp_form.coefficients:
+        dofmap = c.function_space.dofmap
+        width = dofmap.dof_layout.num_dofs * dofmap.bs
+        if c.x.array.__array_interface__["data"][0] == target:
+            return slice(start, start + width)
+        start += width
+    raise ValueError("the coefficient does not appear in the form")
+
+
 # --------------------------------------------------------------------------------------------
 # vectors
 

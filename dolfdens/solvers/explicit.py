@@ -121,16 +121,29 @@ class ForceHook(Protocol):
     def report(self) -> dict: ...
 
 
-@dataclasses.dataclass
 class StepState:
-    """What a hook sees at step n: time, displacement u_n, velocity v_{n-½}, current positions."""
+    """What a hook sees at step n: time, displacement u_n, velocity v_{n-½}, current positions.
 
-    step: int
-    time: float
-    time_increment: float
-    displacement: np.ndarray  # (local dofs,) owned and ghost
-    velocity: np.ndarray      # v_{n-1/2}
-    positions: np.ndarray     # (local nodes, 2) = X + u_n
+    ``displacement`` and ``velocity`` are the solver's own arrays (owned and ghost entries), not
+    copies: hooks read them and must not write to them. ``positions`` (X + u_n per local node, µm)
+    is computed on first access.
+    """
+
+    def __init__(self, step: int, time: float, time_increment: float, displacement: np.ndarray,
+                 velocity: np.ndarray, reference_positions: np.ndarray):
+        self.step = step
+        self.time = time
+        self.time_increment = time_increment
+        self.displacement = displacement
+        self.velocity = velocity
+        self._reference = reference_positions
+        self._positions = None
+
+    @property
+    def positions(self) -> np.ndarray:
+        if self._positions is None:
+            self._positions = self._reference + self.displacement.reshape(-1, 2)
+        return self._positions
 
 
 @dataclasses.dataclass
@@ -298,6 +311,7 @@ class ExplicitSolver:
         else:
             self._K = None
             self._force_form = dolfinx.fem.form(materials.internal_force_form(self.u, w, body.stiffness, model, dx))
+            self._prepack_force_form()
         self._Ku = self._force_vec.duplicate() if self._linear else None
 
         # mass, with mass scaling
@@ -327,6 +341,8 @@ class ExplicitSolver:
         self._owned_mask = np.zeros(self.n_local, dtype=bool)
         self._owned_mask[: self.n_owned] = True
         self._motion_owned = [m.dofs[m.dofs < self.n_owned] for m in self.motions]
+        self._motion_owned_pos = [np.nonzero(m.dofs < self.n_owned)[0] for m in self.motions]
+        self._buffers = {"a": np.empty(self.n_local), "v_mid": np.empty(self.n_local)}
         for motion in self.motions:
             if np.any(motion.dofs >= self.n_local) or np.any(motion.dofs < 0):
                 raise InputError(f"prescribed motion {motion.name!r} has dofs outside the local range")
@@ -343,6 +359,34 @@ class ExplicitSolver:
         self._save_good_state()
 
     # ---------------------------------------------------------------- set-up helpers
+    def _prepack_force_form(self) -> None:
+        """Pack the force form's coefficients once; each step then only refreshes u's columns.
+
+        dolfinx packs every coefficient on every assembly; the stiffness field never changes, so
+        the solver gathers u into its columns with one numpy ``take``. The gather is checked
+        against dolfinx's own packing here, and the solver falls back to dolfinx packing if they
+        differ (as they would for an element that needs dof transformations).
+        """
+        self._constants = _compat.pack_constants(self._force_form)
+        self._coefficients = _compat.pack_coefficients(self._force_form)
+        self._u_columns = None
+        if len(self._coefficients) != 1:
+            return
+        (array,) = self._coefficients.values()
+        columns = _compat.coefficient_columns(self._force_form, self.u)
+        n_rows = array.shape[0]
+        index = (self._cell_nodes[:n_rows, :, None] * self.bs + np.arange(self.bs)).reshape(n_rows, -1)
+        saved = self.u.x.array.copy()
+        pattern = np.arange(self.u.x.array.size, dtype=float)  # shows any mix-up of rows or columns
+        self.u.x.array[:] = pattern
+        probe = list(_compat.pack_coefficients(self._force_form).values())[0]
+        self.u.x.array[:] = saved
+        if index.shape[1] == columns.stop - columns.start and np.array_equal(probe[:, columns], pattern[index]):
+            self._u_columns = columns
+            self._u_gather = index
+            self._u_packed = np.empty(index.shape)
+            self._coefficient_array = array
+
     def _cell_stiffness(self) -> np.ndarray:
         Q = self.body.stiffness.function_space
         cell_dofs = _compat.dofmap_array(Q)[:, 0]
@@ -442,7 +486,13 @@ class ExplicitSolver:
         f = self.force.x.array
         f[:] = 0.0
         if not self._linear:
-            dolfinx.fem.petsc.assemble_vector(self._force_vec, self._force_form)
+            if self._u_columns is not None:
+                np.take(self.u.x.array, self._u_gather, out=self._u_packed)
+                self._coefficient_array[:, self._u_columns] = self._u_packed
+                dolfinx.fem.petsc.assemble_vector(self._force_vec, self._force_form, self._constants,
+                                                  self._coefficients)
+            else:
+                dolfinx.fem.petsc.assemble_vector(self._force_vec, self._force_form)
             np.negative(f, out=f)
         contributions = []
         for hook in self.hooks:
@@ -471,22 +521,31 @@ class ExplicitSolver:
         dt = self.dt
         u = self.u.x.array
         v = self.v.x.array
-        state = StepState(self.step, self.time, dt, u, v, self.positions())
+        state = StepState(self.step, self.time, dt, u, v, self.reference_positions)
         contributions = self._assemble_forces(state)
         f = self.force.x.array
-        v_old = v.copy()
-        v += dt * self._m_inv * f
+        buffers = self._buffers
+        acceleration, v_mid = buffers["a"], buffers["v_mid"]
+        np.multiply(f, self._m_inv, out=acceleration)
+        v_old_prescribed = [v[m.dofs] for m in self.motions]
+        # v_mid = v_{n-1/2} + dt/2 a;  v_{n+1/2} = 2 v_mid − v_{n-1/2}
+        np.multiply(acceleration, 0.5 * dt, out=v_mid)
+        v_mid += v
+        v *= -1.0
+        v += v_mid
+        v += v_mid
         t_next = self.time + dt
         u_next_prescribed = []
-        for motion in self.motions:
+        for motion, v_old_m in zip(self.motions, v_old_prescribed):
             target = np.broadcast_to(np.asarray(motion.displacement(t_next), dtype=float), motion.dofs.shape)
             v[motion.dofs] = (target - u[motion.dofs]) / dt
+            v_mid[motion.dofs] = 0.5 * (v_old_m + v[motion.dofs])
             u_next_prescribed.append(target)
-        v_mid = 0.5 * (v_old + v)
         # power of each force at step n (local partial sums); work is its trapezoidal integral in time
         motion_power = np.zeros(len(self.motions))
-        for k, owned in enumerate(self._motion_owned):
-            reaction = self._m[owned] * (v[owned] - v_old[owned]) / dt - f[owned]
+        for k, (owned, v_old_m) in enumerate(zip(self._motion_owned, v_old_prescribed)):
+            # v_mid − v_{n-1/2} = dt/2 · (true acceleration) on prescribed dofs too
+            reaction = self._m[owned] * 2.0 * (v_mid[owned] - v_old_m[self._motion_owned_pos[k]]) / dt - f[owned]
             motion_power[k] = float(np.dot(reaction, v_mid[owned]))
             comp = owned % 2
             self._reactions[k] = np.array([reaction[comp == 0].sum(), reaction[comp == 1].sum()])
@@ -507,7 +566,8 @@ class ExplicitSolver:
             record = self._energy_record(v_mid, self._motion_work - half * motion_power,
                                          self._hook_work - half * hook_power,
                                          self._dissipated - half * dissipation_power)
-        u += dt * v
+        np.multiply(v, dt, out=acceleration)  # reuse the buffer: dt · v_{n+1/2}
+        u += acceleration
         for motion, target in zip(self.motions, u_next_prescribed):
             u[motion.dofs] = target
         self.time = t_next
