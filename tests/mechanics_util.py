@@ -72,3 +72,73 @@ def isotropic_stiffness():
 def orthotropic_wall_stiffness():
     """A cell-wall-like orthotropic plane-strain stiffness in wall axes (MPa): stiff along the wall."""
     return np.array([[12000.0, 2500.0, 0.0], [2500.0, 5000.0, 0.0], [0.0, 0.0, 1500.0]])
+
+
+def gmsh_mesh(comm: MPI.Comm, build, h: float):
+    """Mesh a gmsh OCC geometry made by ``build(gmsh)`` in 6-node triangles on rank 0 and distribute it.
+
+    ``build`` adds the geometry and its physical groups (cells and facets).
+    """
+    model = None
+    session = None
+    if comm.rank == 0:
+        session = _compat.gmsh_session()
+        gmsh = session.__enter__()
+        gmsh.model.add("test")
+        build(gmsh)
+        gmsh.option.setNumber("Mesh.CharacteristicLengthMax", h)
+        gmsh.option.setNumber("Mesh.CharacteristicLengthMin", h / 4)
+        gmsh.model.mesh.generate(2)
+        gmsh.model.mesh.setOrder(2)
+        model = gmsh.model
+    try:
+        return _compat.model_to_mesh(model, comm, 0, gdim=2)
+    finally:
+        if session is not None:
+            session.__exit__(None, None, None)
+
+
+def block_geometry(width: float, height: float):
+    """A rectangle with its cells tagged 1 and its whole boundary tagged 1 (the outer boundary)."""
+    def build(gmsh):
+        surface = gmsh.model.occ.addRectangle(0, 0, 0, width, height)
+        gmsh.model.occ.synchronize()
+        gmsh.model.addPhysicalGroup(2, [surface], 1)
+        curves = [abs(t) for _, t in gmsh.model.getBoundary([(2, surface)], oriented=False)]
+        gmsh.model.addPhysicalGroup(1, curves, 1)
+    return build
+
+
+def ring_geometry(radius_out: float, radius_in: float, center=(0.0, 0.0)):
+    """An annulus: cells tagged 1001 (tracheid 1), outer boundary tagged 1, lumen tagged 1001."""
+    def build(gmsh):
+        outer = gmsh.model.occ.addDisk(center[0], center[1], 0, radius_out, radius_out)
+        inner = gmsh.model.occ.addDisk(center[0], center[1], 0, radius_in, radius_in)
+        (surface_dim_tag,), _ = gmsh.model.occ.cut([(2, outer)], [(2, inner)])
+        gmsh.model.occ.synchronize()
+        gmsh.model.addPhysicalGroup(2, [surface_dim_tag[1]], 1001)
+        curves = [abs(t) for _, t in gmsh.model.getBoundary([surface_dim_tag], oriented=False)]
+        lengths = {c: gmsh.model.occ.getMass(1, c) for c in curves}
+        outer_curve = max(lengths, key=lengths.get)
+        gmsh.model.addPhysicalGroup(1, [outer_curve], 1)
+        gmsh.model.addPhysicalGroup(1, [c for c in curves if c != outer_curve], 1001)
+    return build
+
+
+def hollow_square_geometry(size: float, wall: float, corner_radius: float):
+    """A square tube: outer square, inner rounded square lumen (cell tag 1001, lumen facet tag 1001)."""
+    def build(gmsh):
+        outer = gmsh.model.occ.addRectangle(0, 0, 0, size, size)
+        inner = gmsh.model.occ.addRectangle(wall, wall, 0, size - 2 * wall, size - 2 * wall, roundedRadius=corner_radius)
+        (surface_dim_tag,), _ = gmsh.model.occ.cut([(2, outer)], [(2, inner)])
+        gmsh.model.occ.synchronize()
+        gmsh.model.addPhysicalGroup(2, [surface_dim_tag[1]], 1001)
+        curves = [abs(t) for _, t in gmsh.model.getBoundary([surface_dim_tag], oriented=False)]
+        inner_curves = []
+        for c in curves:
+            x0, y0, _, x1, y1, _ = gmsh.model.getBoundingBox(1, c)
+            if min(x0, y0) > wall / 2 and max(x1, y1) < size - wall / 2:
+                inner_curves.append(c)
+        gmsh.model.addPhysicalGroup(1, [c for c in curves if c not in inner_curves], 1)
+        gmsh.model.addPhysicalGroup(1, inner_curves, 1001)
+    return build

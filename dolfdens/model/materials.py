@@ -16,10 +16,16 @@ zero* for J ≥ J₀ and grows without bound as J → 0::
     W_barrier(J) = ½ κ (ln(J / J₀))²   for J < J₀,   0 otherwise,
 
 with κ the element's plane-strain bulk modulus ``(C11 + C22 + 2 C12) / 4`` times a factor
-(default 1) and J₀ = 0.5 by default. The barrier is C¹ at J₀ (value and slope zero), so for every
+(default 1) and J₀ = 0.7 by default. The barrier is C¹ at J₀ (value and slope zero), so for every
 state with J ≥ J₀ — the whole small-strain range and most of a densification — the response is
 exactly SVK, whose linearisation is exactly the linear orthotropic law. Its stress is
 ``P_barrier = κ ln(J/J₀) F⁻ᵀ`` (J < J₀).
+
+Why J₀ = 0.7: in uniaxial compression SVK's stress peaks at the stretch λ = 1/√3 ≈ 0.58 and then
+falls, so without help a compressed fold hinge localises and inverts. The barrier must take over
+before that stretch is reached, also when the material expands sideways (then J > λ); with
+J₀ = 0.7 the tangent stays positive down to J → 0 (checked in the ring-crush test, where the
+fold tips reach J ≈ 0.4). Cell-wall substance does not lose 30 % of its volume elastically anyway.
 
 Units: stiffness MPa, stress MPa, strain energy density MPa = pJ/µm³.
 """
@@ -52,7 +58,7 @@ class MaterialModel:
     """
 
     kind: str = "svk"
-    barrier_j0: float | None = 0.5
+    barrier_j0: float | None = 0.7
     barrier_factor: float = 1.0
     quadrature_degree: int = DEFAULT_QUADRATURE_DEGREE
 

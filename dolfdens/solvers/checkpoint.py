@@ -59,6 +59,7 @@ def write(directory: str | pathlib.Path, comm: MPI.Comm, state: dict) -> pathlib
     if comm.rank == 0:
         meta = {"format": FORMAT, "version": VERSION, "ranks": comm.size, "step": int(state["step"]),
                 "time": float(state["time"]).hex(), "dt": float(state["dt"]).hex(),
+                "dt_previous": float(state.get("dt_previous", state["dt"])).hex(),
                 "time_s": float(state["time"]), "dt_s": float(state["dt"])}
         (directory / "state.json").write_text(json.dumps(meta, indent=1))
     comm.barrier()
@@ -80,5 +81,6 @@ def read(directory: str | pathlib.Path, comm: MPI.Comm, n_hooks: int) -> dict:
     with h5py.File(directory / f"rank{comm.rank}.h5", "r") as h5:
         state = {key: h5[key][()] for key in ("u", "v", "accumulators")}
         hooks = [_read_tree(h5["hooks"][str(k)]) if str(k) in h5["hooks"] else {} for k in range(n_hooks)]
-    state.update(step=meta["step"], time=float.fromhex(meta["time"]), dt=float.fromhex(meta["dt"]), hooks=hooks)
+    state.update(step=meta["step"], time=float.fromhex(meta["time"]), dt=float.fromhex(meta["dt"]),
+                 dt_previous=float.fromhex(meta.get("dt_previous", meta["dt"])), hooks=hooks)
     return state

@@ -176,6 +176,11 @@ class ExplicitSettings:
         Abort when |balance error| exceeds this fraction of the largest energy (None: never).
     energy_floor
         Energies below this (pJ) are too small to judge the balance.
+    reestimate_interval
+        Every so many steps the increment is re-estimated on the deformed mesh (element by element,
+        scaled by the ratio of the initial global to the initial element estimate, so it stays as
+        sharp as the initial global one); compacted elements are stiffer and need a smaller
+        increment. ``None`` keeps the increment fixed (also when ``time_increment`` is given).
     energy_check_after
         The balance is not judged in the first steps, where the start-up of prescribed motions
         leaves an O(Δt) error on energies that are still tiny; it is judged against the largest
@@ -195,6 +200,7 @@ class ExplicitSettings:
     energy_balance_tolerance: float | None = 0.05
     energy_floor: float = 1e-12
     energy_check_after: int = 100
+    reestimate_interval: int | None = 200
 
     def __post_init__(self):
         if self.time_increment is not None and not self.time_increment > 0:
@@ -347,6 +353,7 @@ class ExplicitSolver:
             if np.any(motion.dofs >= self.n_local) or np.any(motion.dofs < 0):
                 raise InputError(f"prescribed motion {motion.name!r} has dofs outside the local range")
         self._jacobian_expression = None
+        self._stretch_expression = None
         self._warned_near_inversion = False
         self._last_good = None
         self.estimate = None
@@ -355,6 +362,8 @@ class ExplicitSolver:
             self.estimate = self.estimate_time_increment()
             dt = self.settings.safety * self.estimate["critical"]
         self.dt = float(dt)
+        self._dt_previous = self.dt  # Δt_{n-1/2}; differs from Δt_{n+1/2} after a re-estimate
+        self._estimate_ratio = (self.estimate["critical"] / self.estimate["element"]) if self.estimate else None
         self._apply_motions(self.u.x.array, 0.0)
         self._save_good_state()
 
@@ -401,8 +410,45 @@ class ExplicitSolver:
     def _element_omega2(self, element_mass: np.ndarray, deformed: bool = False, include_ghosts: bool = False) -> np.ndarray:
         n = len(self._cell_nodes) if include_ghosts else self.n_cells
         positions = self._cell_node_positions(deformed)[:n]
-        return stable.element_omega2(positions, self._cell_stiffness()[:n], element_mass[:n],
-                                     self.body.model.quadrature_degree)
+        stiffness = self._cell_stiffness()[:n]
+        if deformed and not include_ghosts:
+            stiffness = self._effective_stiffness(stiffness)
+        return stable.element_omega2(positions, stiffness, element_mass[:n], self.body.model.quadrature_degree)
+
+    def _effective_stiffness(self, stiffness: np.ndarray) -> np.ndarray:
+        """Per-cell stiffness that bounds the current tangent, for the element estimate on a deformed mesh.
+
+        SVK's tangent grows like λ²_max C in stretched material (λ the largest principal stretch);
+        below J₀ the inversion barrier adds a volumetric tangent κ_b (1 − ln(J/J₀)) (its bulk
+        modulus in the current configuration). Both use the extreme value over the cell's points.
+        """
+        if self._linear:
+            return stiffness
+        if self._stretch_expression is None:
+            F = materials.deformation_gradient(self.u)
+            self._stretch_expression = dolfinx.fem.Expression(ufl.as_vector([ufl.det(F), ufl.tr(F.T * F)]),
+                                                              self._evaluation_points())
+        cells = np.arange(self.n_cells, dtype=np.int32)
+        values = _compat.eval_expression(self._stretch_expression, self.mesh, cells).reshape(self.n_cells, -1, 2)
+        J = np.maximum(values[..., 0], 1e-6)
+        trace = values[..., 1]
+        # largest eigenvalue of FᵀF (2 × 2): tr/2 + sqrt(tr²/4 − J²)
+        lam2 = (0.5 * trace + np.sqrt(np.maximum(0.25 * trace ** 2 - J ** 2, 0.0))).max(axis=1)
+        effective = stiffness * np.maximum(lam2, 1.0)[:, None, None]
+        model = self.body.model
+        if model.barrier_j0 is not None and model.barrier_factor > 0:
+            J_min = J.min(axis=1)
+            kappa = model.barrier_factor * (stiffness[:, 0, 0] + stiffness[:, 1, 1] + 2 * stiffness[:, 0, 1]) / 4
+            extra = np.where(J_min < model.barrier_j0, kappa * (1.0 - np.log(J_min / model.barrier_j0)), 0.0)
+            volumetric = np.array([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 0.0]])
+            effective = effective + extra[:, None, None] * volumetric
+        return effective
+
+    def _evaluation_points(self) -> np.ndarray:
+        """Quadrature points and the six nodes of the reference triangle."""
+        points, _ = stable.triangle_quadrature(self.body.model.quadrature_degree)
+        nodes = np.array([[0, 0], [1, 0], [0, 1], [.5, .5], [0, .5], [.5, 0]], dtype=float)
+        return np.vstack([points, nodes])
 
     def _bulk_viscosity_matrix(self, density: np.ndarray, areas: np.ndarray) -> PETSc.Mat:
         """C_bv with f = −C_bv v: ∫ b₁ ρ c_d L_e div(v) div(w) dX (ABAQUS-like linear bulk viscosity)."""
@@ -448,7 +494,8 @@ class ExplicitSolver:
                   "global": None, "hooks_omega2": hooks_omega2, "power_iterations": None}
         omega2 = omega2_element
         if self.settings.estimate == "global":
-            power = stable.power_iteration_omega2(self.stiffness_matrix(deformed), self.mass.inverse)
+            start = stable.rough_start_vector(self.reference_positions[: self.n_owned // self.bs], self.bs)
+            power = stable.power_iteration_omega2(self.stiffness_matrix(deformed), self.mass.inverse, start)
             result["global"] = stable.critical_time_increment(power.omega2, hooks_omega2)
             result["power_iterations"] = power.iterations
             result["critical"] = result["global"]
@@ -458,7 +505,8 @@ class ExplicitSolver:
         # damping lowers the limit: Δt = (2/ω)(sqrt(1 + ξ²) − ξ) with ξ ≤ γ/(2ω), γ = λ_max(M⁻¹C)
         gamma = self.settings.mass_damping
         if self._C_bv is not None:
-            gamma += stable.power_iteration_omega2(self._C_bv, self.mass.inverse, rtol=1e-4).omega2
+            start = stable.rough_start_vector(self.reference_positions[: self.n_owned // self.bs], self.bs)
+            gamma += stable.power_iteration_omega2(self._C_bv, self.mass.inverse, start, rtol=1e-4).omega2
         xi = gamma / (2.0 * np.sqrt(omega2 + hooks_omega2))
         result["damping_ratio_bound"] = xi
         factor = np.sqrt(1.0 + xi ** 2) - xi
@@ -467,9 +515,19 @@ class ExplicitSolver:
                 result[key] *= factor
         return result
 
-    def update_time_increment(self) -> float:
-        """Re-estimate on the deformed configuration and take ``safety`` × the new critical increment."""
-        self.estimate = self.estimate_time_increment(deformed=True)
+    def update_time_increment(self, cheap: bool = False) -> float:
+        """Re-estimate on the deformed configuration and take ``safety`` × the new critical increment.
+
+        ``cheap`` uses the element-by-element estimate only, scaled by the initial ratio of the
+        global to the element estimate (no power iteration). Returns the new Δt (s).
+        """
+        if cheap and self._estimate_ratio is not None:
+            omega2 = stable.global_max(self.comm, self._element_omega2(self._element_mass, deformed=True))
+            hooks = self.comm.allreduce(max([h.omega2_bound(self.mass) for h in self.hooks], default=0.0), op=MPI.MAX)
+            critical = stable.critical_time_increment(omega2, hooks) * self._estimate_ratio
+            self.estimate = dict(self.estimate, critical=critical, element=critical / self._estimate_ratio)
+        else:
+            self.estimate = self.estimate_time_increment(deformed=True)
         self.dt = self.settings.safety * self.estimate["critical"]
         return self.dt
 
@@ -519,6 +577,8 @@ class ExplicitSolver:
 
     def _advance(self, record_energy: bool) -> EnergyRecord | None:
         dt = self.dt
+        # Δt_n for the velocity update: the mean of the half-step increments around t_n
+        dt_velocity = 0.5 * (self._dt_previous + dt)
         u = self.u.x.array
         v = self.v.x.array
         state = StepState(self.step, self.time, dt, u, v, self.reference_positions)
@@ -528,8 +588,8 @@ class ExplicitSolver:
         acceleration, v_mid = buffers["a"], buffers["v_mid"]
         np.multiply(f, self._m_inv, out=acceleration)
         v_old_prescribed = [v[m.dofs] for m in self.motions]
-        # v_mid = v_{n-1/2} + dt/2 a;  v_{n+1/2} = 2 v_mid − v_{n-1/2}
-        np.multiply(acceleration, 0.5 * dt, out=v_mid)
+        # v_mid = v_{n-1/2} + Δt_n/2 a;  v_{n+1/2} = 2 v_mid − v_{n-1/2}
+        np.multiply(acceleration, 0.5 * dt_velocity, out=v_mid)
         v_mid += v
         v *= -1.0
         v += v_mid
@@ -545,7 +605,7 @@ class ExplicitSolver:
         motion_power = np.zeros(len(self.motions))
         for k, (owned, v_old_m) in enumerate(zip(self._motion_owned, v_old_prescribed)):
             # v_mid − v_{n-1/2} = dt/2 · (true acceleration) on prescribed dofs too
-            reaction = self._m[owned] * 2.0 * (v_mid[owned] - v_old_m[self._motion_owned_pos[k]]) / dt - f[owned]
+            reaction = self._m[owned] * 2.0 * (v_mid[owned] - v_old_m[self._motion_owned_pos[k]]) / dt_velocity - f[owned]
             motion_power[k] = float(np.dot(reaction, v_mid[owned]))
             comp = owned % 2
             self._reactions[k] = np.array([reaction[comp == 0].sum(), reaction[comp == 1].sum()])
@@ -556,7 +616,7 @@ class ExplicitSolver:
             dissipation_power = float(np.dot(self._damping_vec.array, v_mid[: self.n_owned]))
         # trapezoid: the first step counts half, and a record at step n leaves out the half of
         # step n that lies after t_n
-        weight = 0.5 * dt if self.step == 0 else dt
+        weight = 0.5 * dt if self.step == 0 else dt_velocity
         self._motion_work += weight * motion_power
         self._hook_work += weight * hook_power
         self._dissipated += weight * dissipation_power
@@ -572,6 +632,7 @@ class ExplicitSolver:
             u[motion.dofs] = target
         self.time = t_next
         self.step += 1
+        self._dt_previous = dt
         return record
 
     # ---------------------------------------------------------------- energies and checks
@@ -606,11 +667,8 @@ class ExplicitSolver:
     def _jacobian_at_points(self) -> np.ndarray:
         """det F at the quadrature points and the six nodes of every owned cell, (cells, points)."""
         if self._jacobian_expression is None:
-            points, _ = stable.triangle_quadrature(self.body.model.quadrature_degree)
-            nodes = np.array([[0, 0], [1, 0], [0, 1], [.5, .5], [0, .5], [.5, 0]], dtype=float)
-            self._jacobian_points = np.vstack([points, nodes])
             J = ufl.det(materials.deformation_gradient(self.u))
-            self._jacobian_expression = dolfinx.fem.Expression(J, self._jacobian_points)
+            self._jacobian_expression = dolfinx.fem.Expression(J, self._evaluation_points())
         cells = np.arange(self.n_cells, dtype=np.int32)
         return _compat.eval_expression(self._jacobian_expression, self.mesh, cells).reshape(self.n_cells, -1)
 
@@ -692,7 +750,7 @@ class ExplicitSolver:
     # ---------------------------------------------------------------- state, checkpoints
     def state(self) -> dict:
         """A copy of everything needed to continue bit-for-bit (this rank's part)."""
-        return {"step": self.step, "time": self.time, "dt": self.dt,
+        return {"step": self.step, "time": self.time, "dt": self.dt, "dt_previous": self._dt_previous,
                 "u": self.u.x.array.copy(), "v": self.v.x.array.copy(),
                 "accumulators": np.concatenate([[self._dissipated, np.nan if self._initial_energy is None
                                                  else self._initial_energy], self._motion_work, self._hook_work]),
@@ -702,6 +760,7 @@ class ExplicitSolver:
         if state["u"].shape != self.u.x.array.shape:
             raise InputError("checkpoint does not match this mesh partition (different size on this rank)")
         self.step, self.time, self.dt = int(state["step"]), float(state["time"]), float(state["dt"])
+        self._dt_previous = float(state.get("dt_previous", self.dt))
         self.u.x.array[:] = state["u"]
         self.v.x.array[:] = state["v"]
         acc = np.asarray(state["accumulators"], dtype=float)
@@ -751,6 +810,9 @@ class ExplicitSolver:
             record = self._advance(record_energy=output)
             if self.step % interval == 0 or record is not None:
                 self.check_health()
+            reestimate = self.settings.reestimate_interval
+            if reestimate and self.settings.time_increment is None and self.step % reestimate == 0:
+                self.update_time_increment(cheap=True)
             if record is not None:
                 records.append(record)
                 self.check_energy(record)

@@ -108,25 +108,36 @@ class PowerIterationResult:
     converged: bool
 
 
-def power_iteration_omega2(stiffness: PETSc.Mat, inverse_mass: PETSc.Vec, start: PETSc.Vec | None = None,
+def rough_start_vector(coordinates: np.ndarray, block_size: int = 2) -> np.ndarray:
+    """A rough, deterministic vector (owned dofs) that excites every mode: a hash of the node positions.
+
+    It depends on the geometry only, not on the mesh partition, so the power iteration (and so the
+    time increment) is the same on any number of ranks.
+    """
+    x, y = coordinates[:, 0], coordinates[:, 1]
+    values = [np.modf(np.abs(np.sin(12.9898 * x + 78.233 * y + 37.719 * c) * 43758.5453))[0] - 0.5
+              for c in range(block_size)]
+    return np.stack(values, axis=1).ravel()
+
+
+def power_iteration_omega2(stiffness: PETSc.Mat, inverse_mass: PETSc.Vec, start: np.ndarray | None = None,
                            rtol: float = 1e-6, max_iterations: int = 500) -> PowerIterationResult:
     """Largest eigenvalue of M⁻¹K by power iteration on M^{-1/2} K M^{-1/2} (1/s²).
 
     The Rayleigh quotient of the symmetric operator never exceeds the true λ_max and converges to
     it; iteration stops when it changes by less than ``rtol`` relative between iterations.
-    ``start`` should excite all modes (the default is a deterministic hash of the dof index pattern
-    on the global vector).
+    ``start`` (owned entries) should excite all modes, e.g. :func:`rough_start_vector`; the default
+    is a hash of the global dof index.
     """
     scale = inverse_mass.copy()
     scale.sqrtabs()
     x = stiffness.createVecRight()
     if start is None:
-        # a fixed, partition-independent rough vector: a hash of the global index
         lo, hi = x.getOwnershipRange()
         index = np.arange(lo, hi, dtype=float)
         x.array[:] = np.modf(np.sin(index * 12.9898 + 78.233) * 43758.5453)[0] - 0.5
     else:
-        start.copy(x)
+        x.array[:] = start
     y = x.duplicate()
     z = x.duplicate()
     x.scale(1.0 / x.norm())

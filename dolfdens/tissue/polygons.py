@@ -110,3 +110,26 @@ def distance_to_polygon(polygon: np.ndarray, points: np.ndarray) -> np.ndarray:
     t = np.clip(((x - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-300), 0.0, 1.0)
     nearest = a + t[..., None] * ab
     return np.linalg.norm(x - nearest, axis=-1).min(axis=1)
+
+
+def self_intersection_depth(points: np.ndarray) -> float:
+    """How deep the worst crossing of a polygon goes (µm); 0 for a simple polygon.
+
+    For two crossing edges, the depth is the shortest distance an end point must move back across
+    the other edge's line to undo the crossing — a shallow penalty penetration gives a depth of the
+    order of the penetration, a wall passing through another gives a depth of the order of the
+    element size.
+    """
+    pairs = self_intersections(points)
+    if len(pairs) == 0:
+        return 0.0
+    a0, a1 = _segments(points)
+
+    def line_distance(p, q0, q1):
+        d = q1 - q0
+        return np.abs(d[:, 0] * (p[:, 1] - q0[:, 1]) - d[:, 1] * (p[:, 0] - q0[:, 0])) / np.linalg.norm(d, axis=1)
+
+    i, j = pairs[:, 0], pairs[:, 1]
+    depth = np.minimum.reduce([line_distance(a0[i], a0[j], a1[j]), line_distance(a1[i], a0[j], a1[j]),
+                               line_distance(a0[j], a0[i], a1[i]), line_distance(a1[j], a0[i], a1[i])])
+    return float(depth.max())

@@ -1,0 +1,282 @@
+"""Penalty contact hooks for the explicit stepper: self-contact of a surface and rigid plates (SPEC §5).
+
+Discretisation: node-to-segment over the quadratic facets, applied symmetrically — every node of
+a surface is a slave against every (non-neighbouring) segment of the same surface, so both sides
+of a closing lumen push each other apart. The penalty of a node is k · (its Simpson share of the
+adjacent segments' length), k = factor · C_nn / h_n per unit length (see
+:func:`dolfdens.contact.surfaces.contact_surface`). Frictionless and hard in the normal direction up
+to the penalty compliance.
+
+Why it neither locks nor chatters: a penalty adds no constraint equations, so there is nothing to
+over-constrain (the classic locking of node-to-segment with Lagrange multipliers on quadratic
+elements does not arise); the contact force is continuous in the gap (zero at touch, linear in
+penetration), the penalty's stiffness enters the stable time increment, and the node's own and
+neighbouring segments (within ``exclusion`` segments along the loop) are never masters, so a
+sharply folded wall does not contact itself across its own hinge.
+
+Pair search: a KD-tree over the segment centres, queried from each slave node with the radius
+``margin + largest segment radius``. It is refreshed whenever some surface node has moved more than
+``margin / 2`` since the last search, so no pair that comes into contact can have been farther
+apart than the search radius: no contact is missed at any velocity. Per step only vectorised
+numpy over candidate pairs.
+
+Units: µm, µN, pJ.
+"""
+from __future__ import annotations
+
+import numpy as np
+from mpi4py import MPI
+from scipy.spatial import cKDTree
+
+from dolfdens.contact.projection import project, shape_functions
+from dolfdens.contact.surfaces import ContactSurface
+from dolfdens.errors import InputError
+
+
+def _owned_dofs(surface: ContactSurface) -> np.ndarray:
+    return (surface.owned_local_nodes[:, None] * 2 + np.arange(2)).ravel()
+
+
+def _surface_node_masses(surface: ContactSurface, mass) -> np.ndarray:
+    with mass.vector.localForm() as local:
+        nodal = local.array.reshape(-1, 2)[:, 0]
+    return surface.gather_node_values(nodal[surface.owned_local_nodes])[:, 0]
+
+
+class SelfContact:
+    """Frictionless penalty self-contact of one surface (a lumen, or the outer boundary).
+
+    Parameters
+    ----------
+    name
+        Label in reports.
+    surface
+        The contact surface (from :func:`dolfdens.contact.surfaces.contact_surface`).
+    margin
+        Search margin (µm); default half the shortest segment.
+    exclusion
+        Segments within this many segments along the loop from a node are never its masters.
+    max_penetration
+        A node further than this fraction of the segment's local wall thickness behind a segment is
+        on the other side of the wall, not in contact with it.
+    """
+
+    def __init__(self, name: str, surface: ContactSurface, margin: float | None = None, exclusion: float = 1.0,
+                 max_penetration: float = 0.5):
+        self.name = name
+        self.surface = surface
+        lengths = surface.reference_lengths()
+        self.margin = float(0.5 * lengths.min()) if margin is None else float(margin)
+        if not self.margin > 0:
+            raise InputError(f"contact search margin {self.margin!r} must be positive (µm)")
+        self.exclusion = float(exclusion)
+        self.max_penetration = float(max_penetration)
+        self.penalty = surface.node_penalty()
+        self.thickness = surface.node_thickness()
+        self._slaves = surface.owned_surface_nodes
+        self._owned_dofs = _owned_dofs(surface)
+        self._positions = np.empty((surface.n_nodes, 2))
+        self._search_positions = None
+        self._candidate_nodes = np.zeros(0, dtype=np.int64)
+        self._candidate_segments = np.zeros(0, dtype=np.int64)
+        self.searches = 0
+        self._energy = 0.0
+        self._active = np.zeros(0, dtype=np.int64)
+        self._gaps = np.zeros(0)
+        self._forces = np.zeros((surface.n_nodes, 2))
+
+    # ---------------------------------------------------------------- search
+    def search(self, positions: np.ndarray) -> None:
+        """Find the candidate (slave node, segment) pairs around the current positions."""
+        segments = self.surface.segments
+        centres = positions[segments].mean(axis=1)
+        radius = np.linalg.norm(positions[segments] - centres[:, None, :], axis=2).max()
+        tree = cKDTree(centres)
+        hits = tree.query_ball_point(positions[self._slaves], r=self.margin + radius)
+        counts = np.fromiter((len(h) for h in hits), dtype=np.int64, count=len(hits))
+        nodes = np.repeat(self._slaves, counts)
+        segs = np.fromiter((s for h in hits for s in h), dtype=np.int64, count=int(counts.sum()))
+        keep = self.surface.loop_distance(nodes, segs) > 2 * self.exclusion
+        self._candidate_nodes, self._candidate_segments = nodes[keep], segs[keep]
+        self._search_positions = positions.copy()
+        self.searches += 1
+
+    @property
+    def candidate_pairs(self) -> int:
+        """Candidate pairs on this rank after the last search."""
+        return len(self._candidate_nodes)
+
+    # ---------------------------------------------------------------- forces
+    def compute(self, state) -> tuple[np.ndarray, np.ndarray]:
+        positions = self.surface.gather_positions(state.positions, out=self._positions)
+        if self._search_positions is None or \
+                np.max(np.abs(positions - self._search_positions), initial=0.0) * 2.0 > self.margin:
+            self.search(positions)
+        forces = self._forces
+        forces[:] = 0.0
+        self._energy = 0.0
+        nodes, segs = self._candidate_nodes, self._candidate_segments
+        if len(nodes):
+            segment_nodes = self.surface.segments[segs]
+            p = project(positions[nodes], positions[segment_nodes[:, 0]], positions[segment_nodes[:, 1]],
+                        positions[segment_nodes[:, 2]])
+            depth = self.max_penetration * self.surface.segment_thickness[segs]
+            valid = p.inside & (p.gap < 0.0) & (p.gap > -depth)
+            if np.any(valid):
+                index = np.nonzero(valid)[0]
+                # one master per slave: the segment with the least penetration
+                order = np.lexsort((-p.gap[index], nodes[index]))
+                index = index[order]
+                first = np.concatenate([[True], nodes[index][1:] != nodes[index][:-1]])
+                index = index[first]
+                slave = nodes[index]
+                gap = p.gap[index]
+                k = self.penalty[slave]
+                force = (-k * gap)[:, None] * p.normal[index]
+                weights = shape_functions(p.xi[index])
+                masters = segment_nodes[index]
+                n = self.surface.n_nodes
+                for c in range(2):
+                    forces[:, c] += np.bincount(slave, force[:, c], n)
+                    for j in range(3):
+                        forces[:, c] -= np.bincount(masters[:, j], force[:, c] * weights[:, j], n)
+                self._energy = float(0.5 * np.sum(k * gap * gap))
+                self._active, self._gaps = slave, gap
+            else:
+                self._active, self._gaps = np.zeros(0, dtype=np.int64), np.zeros(0)
+        else:
+            self._active, self._gaps = np.zeros(0, dtype=np.int64), np.zeros(0)
+        if self.surface.comm.size > 1:
+            self.surface.comm.Allreduce(MPI.IN_PLACE, forces, op=MPI.SUM)
+        return self._owned_dofs, forces[self._slaves].ravel()
+
+    def stored_energy(self) -> float:
+        """This rank's share of the penalty energy ½ Σ k g² (pJ)."""
+        return self._energy
+
+    def omega2_bound(self, mass) -> float:
+        """Upper bound of the ω² a penalty spring adds: k (1/m_slave + max 1/m_master) ≤ 2 max k / min m."""
+        masses = _surface_node_masses(self.surface, mass)
+        return float(2.0 * self.penalty.max() / masses.min())
+
+    def report(self) -> dict:
+        """Active contacts, deepest penetration (µm and fraction of the local wall), on all ranks."""
+        comm = self.surface.comm
+        active = comm.allreduce(len(self._active), op=MPI.SUM)
+        depth = float(-self._gaps.min()) if len(self._gaps) else 0.0
+        relative = float(np.max(-self._gaps / self.thickness[self._active])) if len(self._gaps) else 0.0
+        return {"active": active, "max_penetration_um": comm.allreduce(depth, op=MPI.MAX),
+                "max_penetration_fraction": comm.allreduce(relative, op=MPI.MAX),
+                "energy_pJ": comm.allreduce(self._energy, op=MPI.SUM),
+                "candidate_pairs": comm.allreduce(self.candidate_pairs, op=MPI.SUM)}
+
+    def state_dict(self) -> dict:
+        if self._search_positions is None:
+            return {}
+        return {"search_positions": self._search_positions, "candidate_nodes": self._candidate_nodes,
+                "candidate_segments": self._candidate_segments}
+
+    def load_state_dict(self, state: dict) -> None:
+        if not state:
+            self._search_positions = None
+            return
+        self._search_positions = np.asarray(state["search_positions"], dtype=float)
+        self._candidate_nodes = np.asarray(state["candidate_nodes"], dtype=np.int64)
+        self._candidate_segments = np.asarray(state["candidate_segments"], dtype=np.int64)
+
+
+class RigidPlate:
+    """A rigid straight plate y = y₀ + Δy(t) pressing on a surface from above or below.
+
+    Parameters
+    ----------
+    name
+        Label in reports (``"top"``, ``"bottom"``).
+    surface
+        The surface it touches (the outer boundary of the section).
+    position
+        Initial height y₀ of the plate (µm).
+    side
+        ``"top"`` (the plate is above the section, its normal points down) or ``"bottom"``.
+    motion
+        t (s) → (Δx, Δy) of the plate (µm).
+    tie_tangential
+        Couple the horizontal motion of the nodes in contact to the plate's (P1 holds them, P2
+        oscillates them): a penalty spring, of the same stiffness as the normal one, to the point
+        of the plate where the node first touched it. Otherwise frictionless.
+    """
+
+    def __init__(self, name: str, surface: ContactSurface, position: float, side: str, motion,
+                 tie_tangential: bool = False):
+        if side not in ("top", "bottom"):
+            raise InputError(f"plate side {side!r} must be 'top' or 'bottom'")
+        self.name = name
+        self.surface = surface
+        self.position = float(position)
+        self.sign = -1.0 if side == "top" else 1.0  # plate normal, pointing into the section
+        self.motion = motion
+        self.tie_tangential = tie_tangential
+        self.penalty = surface.node_penalty()[surface.owned_surface_nodes]
+        self.thickness = surface.node_thickness()[surface.owned_surface_nodes]
+        self._nodes = surface.owned_local_nodes
+        self._dofs = _owned_dofs(surface)
+        self._anchor = np.full(len(self._nodes), np.nan)  # x of the node relative to the plate at first touch
+        self._energy = 0.0
+        self._force = np.zeros(2)
+        self._active = 0
+        self._depth = 0.0
+        self._relative_depth = 0.0
+
+    def plate_position(self, t: float) -> tuple[float, float]:
+        dx, dy = self.motion(t)
+        return float(dx), self.position + float(dy)
+
+    def compute(self, state) -> tuple[np.ndarray, np.ndarray]:
+        x = state.positions[self._nodes]
+        dx, y_plate = self.plate_position(state.time)
+        gap = self.sign * (x[:, 1] - y_plate)
+        touching = gap < 0.0
+        values = np.zeros((len(self._nodes), 2))
+        k = self.penalty
+        values[:, 1] = np.where(touching, -k * gap * self.sign, 0.0)
+        energy = 0.5 * np.sum(np.where(touching, k * gap * gap, 0.0))
+        if self.tie_tangential:
+            new = touching & np.isnan(self._anchor)
+            self._anchor[new] = x[new, 0] - dx
+            self._anchor[~touching] = np.nan
+            slip = np.where(touching, x[:, 0] - dx - self._anchor, 0.0)
+            values[:, 0] = -k * slip
+            energy += 0.5 * np.sum(k * slip * slip)
+        self._energy = float(energy)
+        self._force = -values.sum(axis=0)
+        self._active = int(touching.sum())
+        self._depth = float(-gap[touching].min()) if self._active else 0.0
+        self._relative_depth = float(np.max(-gap[touching] / self.thickness[touching])) if self._active else 0.0
+        return self._dofs, values.ravel()
+
+    def stored_energy(self) -> float:
+        return self._energy
+
+    def omega2_bound(self, mass) -> float:
+        masses = _surface_node_masses(self.surface, mass)[self.surface.owned_surface_nodes]
+        local = float(np.max(self.penalty / masses)) if len(masses) else 0.0
+        return self.surface.comm.allreduce(local, op=MPI.MAX) * (2.0 if self.tie_tangential else 1.0)
+
+    def reaction(self) -> np.ndarray:
+        """Force (µN per µm of depth) the section exerts on the plate, summed over ranks."""
+        return self.surface.comm.allreduce(self._force, op=MPI.SUM)
+
+    def report(self) -> dict:
+        comm = self.surface.comm
+        force = self.reaction()
+        return {"active": comm.allreduce(self._active, op=MPI.SUM), "force_x_uN": float(force[0]),
+                "force_y_uN": float(force[1]), "max_penetration_um": comm.allreduce(self._depth, op=MPI.MAX),
+                "max_penetration_fraction": comm.allreduce(self._relative_depth, op=MPI.MAX),
+                "energy_pJ": comm.allreduce(self._energy, op=MPI.SUM)}
+
+    def state_dict(self) -> dict:
+        return {"anchor": self._anchor}
+
+    def load_state_dict(self, state: dict) -> None:
+        if "anchor" in state:
+            self._anchor = np.asarray(state["anchor"], dtype=float)

@@ -1,0 +1,62 @@
+"""Closest-point projection onto quadratic segments, vectorised over node–segment pairs (SPEC §5).
+
+A segment with ends A (ξ = −1), B (ξ = +1) and mid-side node M (ξ = 0) is the curve
+
+    x(ξ) = A ξ(ξ − 1)/2 + B ξ(ξ + 1)/2 + M (1 − ξ²),
+
+the same quadratic map as the 6-node triangle's edge, so contact sees the curved boundary the
+elements have. The projection of a point p minimises ½|x(ξ) − p|² by Newton's method started from
+the projection on the chord AB. Units: µm.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+
+def shape_functions(xi: np.ndarray) -> np.ndarray:
+    """(n, 3) weights of A, B, M at ξ."""
+    return np.stack([0.5 * xi * (xi - 1.0), 0.5 * xi * (xi + 1.0), 1.0 - xi * xi], axis=-1)
+
+
+@dataclasses.dataclass
+class Projection:
+    """Closest points of points on segments: parameter, point, unit outward normal, signed gap."""
+
+    xi: np.ndarray
+    point: np.ndarray
+    normal: np.ndarray
+    gap: np.ndarray
+    inside: np.ndarray  # the closest point lies within the segment (not clamped at an end)
+
+
+def project(points: np.ndarray, A: np.ndarray, B: np.ndarray, M: np.ndarray, iterations: int = 4,
+            end_tolerance: float = 0.02) -> Projection:
+    """Project ``points`` (n, 2) on the segments (A, B, M), each (n, 2), pairwise.
+
+    The outward normal is the tangent dx/dξ turned clockwise (solid on the left of A→B); the gap
+    (p − x(ξ)) · n is negative when p lies behind the segment, in the solid. ``inside`` is False when
+    the closest point falls beyond an end by more than ``end_tolerance`` in ξ: the point is then not
+    in front of this segment, and a neighbouring segment (or none) is the right master.
+    """
+    chord = B - A
+    xi = 2.0 * np.einsum("ij,ij->i", points - A, chord) / np.maximum(np.einsum("ij,ij->i", chord, chord), 1e-300) - 1.0
+    np.clip(xi, -1.5, 1.5, out=xi)
+    curvature = A + B - 2.0 * M  # x''(ξ), constant
+    for _ in range(iterations):
+        x = A * (0.5 * xi * (xi - 1.0))[:, None] + B * (0.5 * xi * (xi + 1.0))[:, None] + M * (1.0 - xi * xi)[:, None]
+        dx = A * (xi - 0.5)[:, None] + B * (xi + 0.5)[:, None] - 2.0 * M * xi[:, None]
+        r = x - points
+        g1 = np.einsum("ij,ij->i", r, dx)
+        g2 = np.einsum("ij,ij->i", dx, dx) + np.einsum("ij,ij->i", r, curvature)
+        step = np.where(g2 > 1e-300, g1 / np.where(g2 > 1e-300, g2, 1.0), 0.0)
+        xi = np.clip(xi - step, -1.5, 1.5)
+    inside = np.abs(xi) <= 1.0 + end_tolerance
+    xi = np.clip(xi, -1.0, 1.0)
+    x = A * (0.5 * xi * (xi - 1.0))[:, None] + B * (0.5 * xi * (xi + 1.0))[:, None] + M * (1.0 - xi * xi)[:, None]
+    dx = A * (xi - 0.5)[:, None] + B * (xi + 0.5)[:, None] - 2.0 * M * xi[:, None]
+    length = np.maximum(np.linalg.norm(dx, axis=1), 1e-300)
+    normal = np.column_stack([dx[:, 1], -dx[:, 0]]) / length[:, None]
+    gap = np.einsum("ij,ij->i", points - x, normal)
+    return Projection(xi, x, normal, gap, inside)

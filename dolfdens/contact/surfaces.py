@@ -1,0 +1,312 @@
+"""Contact surfaces from facet tags: quadratic segments, their loops, and the MPI bookkeeping (SPEC §5).
+
+A contact surface is a set of tagged boundary facets of the 6-node triangle mesh. Each facet is a
+3-node quadratic segment (end A, end B, mid-side node M) of the displacement space, oriented so
+that the solid lies on its left going from A to B: its outward normal (out of the solid, into the
+lumen or the surroundings) is the tangent turned clockwise.
+
+Every rank holds the whole surface (all segments, in a global numbering of the surface nodes), so
+the search and the gap computation need no halo logic: each step, the positions of the surface
+nodes are all-gathered (each rank contributes the nodes it owns), each rank treats the nodes it
+owns as slaves, and the contact forces are summed over ranks with one all-reduce. For the
+surfaces of a tissue section (a few ten thousand nodes) this costs a fraction of the element
+assembly.
+
+Units: µm.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from mpi4py import MPI
+
+import dolfinx
+from dolfdens import _compat
+from dolfdens.errors import InputError
+
+#: Local nodes of facet i of a 6-node triangle (DOLFINx order): the two vertices, then the mid-side node.
+_FACET_NODES = np.array([[1, 2, 3], [0, 2, 4], [0, 1, 5]])
+
+
+@dataclasses.dataclass
+class ContactSurface:
+    """The quadratic segments of one or more tagged boundaries, replicated on every rank.
+
+    Attributes
+    ----------
+    segments
+        (n_segments, 3) surface-node indices (A, B, M) of each segment, solid on the left of A→B.
+    segment_tags
+        Facet tag of each segment.
+    segment_cells_owner
+        Rank that owns the cell of each segment.
+    node_global
+        Global (index-map) number of each surface node, sorted.
+    owned_local_nodes
+        Local node indices (into the displacement space) of the surface nodes this rank owns.
+    owned_surface_nodes
+        Their surface-node indices.
+    gather_order
+        Surface-node index of each entry of the all-gathered owned-node arrays (rank by rank).
+    counts
+        Number of owned surface nodes of each rank.
+    loop
+        Loop id of each surface node (each closed boundary curve is one loop).
+    loop_position
+        Position of each node along its loop, in half-segments (ends even, mid-side nodes odd).
+    loop_length
+        Length of each loop in half-segments.
+    """
+
+    segments: np.ndarray
+    segment_tags: np.ndarray
+    node_global: np.ndarray
+    owned_local_nodes: np.ndarray
+    owned_surface_nodes: np.ndarray
+    gather_order: np.ndarray
+    counts: np.ndarray
+    loop: np.ndarray
+    loop_position: np.ndarray
+    loop_length: np.ndarray
+    comm: MPI.Comm
+    reference_positions: np.ndarray
+    segment_penalty: np.ndarray
+    segment_thickness: np.ndarray
+
+    @property
+    def n_nodes(self) -> int:
+        return len(self.node_global)
+
+    @property
+    def n_segments(self) -> int:
+        return len(self.segments)
+
+    def gather_positions(self, local_positions: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Current positions (n_nodes, 2) of all surface nodes, from each rank's local node positions."""
+        mine = np.ascontiguousarray(local_positions[self.owned_local_nodes], dtype=np.float64)
+        return self.gather_node_values(mine, out)
+
+    def gather_node_values(self, owned_values: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """All-gather per-node values (owned nodes of each rank, (n_owned, k)) into surface order."""
+        owned_values = np.ascontiguousarray(owned_values, dtype=np.float64).reshape(len(self.owned_surface_nodes), -1)
+        width = owned_values.shape[1]
+        gathered = np.empty((self.n_nodes, width))
+        if self.comm.size == 1:
+            gathered[:] = owned_values
+        else:
+            counts = self.counts * width
+            displacements = np.concatenate([[0], np.cumsum(counts)[:-1]])
+            self.comm.Allgatherv(owned_values, [gathered, counts, displacements, MPI.DOUBLE])
+        if out is None:
+            out = np.empty_like(gathered)
+        out[self.gather_order] = gathered
+        return out
+
+    def loop_distance(self, nodes: np.ndarray, segments: np.ndarray) -> np.ndarray:
+        """Distance along the loop (half-segments) from each node to the mid-side node of each segment;
+        ``inf`` for a node and a segment on different loops."""
+        mid = self.segments[segments, 2]
+        same = self.loop[nodes] == self.loop[mid]
+        length = self.loop_length[self.loop[nodes]]
+        raw = np.abs(self.loop_position[nodes] - self.loop_position[mid])
+        distance = np.minimum(raw, length - raw).astype(float)
+        distance[~same] = np.inf
+        return distance
+
+    def loop_polygons(self, positions: np.ndarray) -> list[np.ndarray]:
+        """The closed polygon of each loop through all its nodes (ends and mid-side), in loop order.
+
+        ``positions`` are the surface nodes' positions (n_nodes, 2), e.g. from :meth:`gather_positions`.
+        """
+        polygons = []
+        for loop_id in range(len(self.loop_length)):
+            nodes = np.nonzero(self.loop == loop_id)[0]
+            polygons.append(positions[nodes[np.argsort(self.loop_position[nodes])]])
+        return polygons
+
+    def enclosed_areas(self, positions: np.ndarray) -> np.ndarray:
+        """Area enclosed by each loop (µm²), from the polygon through its nodes."""
+        from dolfdens.tissue.polygons import area
+
+        return np.array([area(p) for p in self.loop_polygons(positions)])
+
+    def reference_lengths(self) -> np.ndarray:
+        """Length of each segment's chord in the reference configuration (µm)."""
+        x = self.reference_positions
+        return np.linalg.norm(x[self.segments[:, 1]] - x[self.segments[:, 0]], axis=1)
+
+    def node_penalty(self) -> np.ndarray:
+        """Penalty stiffness of each surface node (µN/µm): k_seg · L_seg shared by Simpson's weights.
+
+        Simpson's rule (1/6, 1/6, 4/6 of the segment to A, B, M) integrates a contact pressure that
+        varies quadratically along the segment exactly, so a uniform pressure gives the nodal forces
+        of the quadratic element's consistent load vector.
+        """
+        share = self.segment_penalty * self.reference_lengths()
+        k = np.bincount(self.segments[:, 0], share / 6, self.n_nodes)
+        k += np.bincount(self.segments[:, 1], share / 6, self.n_nodes)
+        k += np.bincount(self.segments[:, 2], share * 4 / 6, self.n_nodes)
+        return k
+
+    def node_thickness(self) -> np.ndarray:
+        """The thinnest local wall thickness (µm) of the segments at each node (for reports)."""
+        t = np.full(self.n_nodes, np.inf)
+        for column in range(3):
+            np.minimum.at(t, self.segments[:, column], self.segment_thickness)
+        return t
+
+
+def _owned_cell_count(mesh) -> int:
+    return mesh.topology.index_map(mesh.topology.dim).size_local
+
+
+def local_tagged_segments(V: dolfinx.fem.FunctionSpace, facet_tags, tag_values) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Segments on this rank: local nodes (n, 3) oriented solid-on-the-left, their tags and cells.
+
+    Only facets whose (single) cell this rank owns are taken, so each boundary facet appears on
+    exactly one rank.
+    """
+    mesh = V.mesh
+    tdim = mesh.topology.dim
+    mesh.topology.create_connectivity(tdim - 1, tdim)
+    mesh.topology.create_connectivity(tdim, tdim - 1)
+    tags = np.asarray(facet_tags.values)
+    facets = np.asarray(facet_tags.indices)[np.isin(tags, np.asarray(tag_values))]
+    tags = tags[np.isin(tags, np.asarray(tag_values))]
+    f_to_c = mesh.topology.connectivity(tdim - 1, tdim)
+    c_to_f = mesh.topology.connectivity(tdim, tdim - 1)
+    f2c_array, f2c_offsets = _compat.adjacency_links(f_to_c)
+    c2f_array, c2f_offsets = _compat.adjacency_links(c_to_f)
+    n_cells_of_facet = f2c_offsets[facets + 1] - f2c_offsets[facets]
+    if np.any(n_cells_of_facet != 1):
+        bad = facets[n_cells_of_facet != 1][0]
+        raise InputError(f"contact facet {bad} is not on the boundary (it has {n_cells_of_facet.max()} cells)")
+    cells = f2c_array[f2c_offsets[facets]]
+    keep = cells < _owned_cell_count(mesh)
+    facets, tags, cells = facets[keep], tags[keep], cells[keep]
+    cell_facets = c2f_array.reshape(-1, 3)[cells]  # triangles: 3 facets per cell
+    local_index = np.argmax(cell_facets == facets[:, None], axis=1)
+    dofmap = _compat.dofmap_array(V)
+    if dofmap.shape[1] != 6:
+        raise InputError("contact needs the P2 displacement space of 6-node triangles")
+    cell_nodes = dofmap[cells]
+    nodes = np.take_along_axis(cell_nodes, _FACET_NODES[local_index], axis=1)
+    opposite = cell_nodes[np.arange(len(cells)), local_index]
+    x = V.tabulate_dof_coordinates()[:, :2]
+    a, b, c = x[nodes[:, 0]], x[nodes[:, 1]], x[opposite]
+    left = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+    swap = left < 0
+    nodes[swap, 0], nodes[swap, 1] = nodes[swap, 1].copy(), nodes[swap, 0].copy()
+    return nodes.astype(np.int64), tags.astype(np.int32), cells.astype(np.int32)
+
+
+def _loops(segments: np.ndarray, n_nodes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Order the segments into closed loops; returns (loop id, position, loop lengths) per node.
+
+    Walks each loop once (a Python loop over loops and their segments happens only at set-up).
+    """
+    next_segment = {}
+    for k, (a, _, _) in enumerate(segments):
+        if a in next_segment:
+            raise InputError("a contact surface node starts two segments: the surface is not a set of "
+                             "simple closed curves (check the facet tags)")
+        next_segment[int(a)] = k
+    loop = np.full(n_nodes, -1, dtype=np.int64)
+    position = np.zeros(n_nodes, dtype=np.int64)
+    lengths = []
+    visited = np.zeros(len(segments), dtype=bool)
+    for start in range(len(segments)):
+        if visited[start]:
+            continue
+        loop_id = len(lengths)
+        k, step = start, 0
+        while not visited[k]:
+            visited[k] = True
+            a, b, m = segments[k]
+            loop[a], position[a] = loop_id, step
+            loop[m], position[m] = loop_id, step + 1
+            step += 2
+            nxt = next_segment.get(int(b))
+            if nxt is None:
+                raise InputError("a contact surface is not closed (a segment end has no successor)")
+            k = nxt
+        lengths.append(step)
+    return loop, position, np.array(lengths, dtype=np.int64)
+
+
+def normal_stiffness(stiffness: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """(n⊗n) : C : (n⊗n) for Voigt stiffnesses (n, 3, 3) and unit normals (n, 2), MPa."""
+    strain = np.column_stack([normal[:, 0] ** 2, normal[:, 1] ** 2, 2 * normal[:, 0] * normal[:, 1]])
+    return np.einsum("ni,nij,nj->n", strain, stiffness, strain)
+
+
+def cell_stiffness_array(stiffness: dolfinx.fem.Function) -> np.ndarray:
+    """Per local cell (n, 3, 3) values of a DG0 (3, 3) stiffness field."""
+    cell_dofs = _compat.dofmap_array(stiffness.function_space)[:, 0]
+    return stiffness.x.array.reshape(-1, 9)[cell_dofs].reshape(-1, 3, 3)
+
+
+def contact_surface(V: dolfinx.fem.FunctionSpace, facet_tags, tag_values, stiffness: dolfinx.fem.Function,
+                    penalty_factor: float = 5.0, thickness_by_tag: dict[int, float] | None = None) -> ContactSurface:
+    """Build the replicated :class:`ContactSurface` of the facets tagged with any of ``tag_values``.
+
+    Parameters
+    ----------
+    V
+        P2 vector displacement space.
+    facet_tags
+        Facet tags of the mesh.
+    tag_values
+        Tags whose facets form the surface.
+    stiffness
+        DG0 (3, 3) Voigt stiffness per cell (MPa): the penalty follows the underlying element.
+    penalty_factor
+        Penalty per unit length k = factor · C_nn / h_n (MPa/µm), with C_nn the cell's stiffness
+        normal to the facet and h_n = 2 A_cell / L_facet its height over the facet: ``factor`` times
+        the normal stiffness of the element layer under the surface.
+    thickness_by_tag
+        Local wall thickness (µm) of each tag, used to report penetration as a fraction of it;
+        defaults to h_n.
+    """
+    if not penalty_factor > 0:
+        raise InputError(f"penalty_factor = {penalty_factor!r} must be positive")
+    comm = V.mesh.comm
+    nodes_local, tags, cells = local_tagged_segments(V, facet_tags, tag_values)
+    x = V.tabulate_dof_coordinates()[:, :2]
+    chord = x[nodes_local[:, 1]] - x[nodes_local[:, 0]]
+    length = np.linalg.norm(chord, axis=1)
+    normal = np.column_stack([chord[:, 1], -chord[:, 0]]) / np.maximum(length, 1e-300)[:, None]
+    from dolfdens.model.mass import cell_areas
+
+    height = 2.0 * cell_areas(V.mesh)[cells] / np.maximum(length, 1e-300)
+    penalty = penalty_factor * normal_stiffness(cell_stiffness_array(stiffness)[cells], normal) / height
+    thickness = height.copy()
+    if thickness_by_tag:
+        for tag, value in thickness_by_tag.items():
+            thickness[tags == tag] = value
+    index_map = V.dofmap.index_map
+    nodes_global_local = index_map.local_to_global(nodes_local.ravel().astype(np.int32)).reshape(-1, 3)
+
+    def gather(a):
+        return np.concatenate(comm.allgather(a)) if comm.size > 1 else a
+
+    all_segments = np.vstack(comm.allgather(nodes_global_local)) if comm.size > 1 else nodes_global_local
+    all_tags, all_penalty, all_thickness = gather(tags), gather(penalty), gather(thickness)
+    if len(all_segments) == 0:
+        raise InputError(f"no facets carry the contact tags {sorted(set(np.atleast_1d(tag_values).tolist()))}")
+    node_global, segments = np.unique(all_segments, return_inverse=True)
+    segments = segments.reshape(-1, 3)
+    owned_all = np.arange(index_map.size_local, dtype=np.int32)
+    owned = owned_all[np.isin(index_map.local_to_global(owned_all), node_global)]
+    owned_surface = np.searchsorted(node_global, index_map.local_to_global(owned.astype(np.int32)))
+    counts = np.array(comm.allgather(len(owned)), dtype=np.int64)
+    gather_order = gather(owned_surface)
+    if len(gather_order) != len(node_global) or len(np.unique(gather_order)) != len(node_global):
+        raise RuntimeError("contact surface nodes are not owned exactly once across ranks")
+    loop, position, lengths = _loops(segments, len(node_global))
+    surface = ContactSurface(segments, all_tags, node_global, owned.astype(np.int64), owned_surface.astype(np.int64),
+                             gather_order.astype(np.int64), counts, loop, position, lengths, comm,
+                             np.zeros((len(node_global), 2)), all_penalty, all_thickness)
+    surface.reference_positions = surface.gather_positions(x)
+    return surface

@@ -1,0 +1,229 @@
+"""Penalty contact (SPEC §5): plate on block, ring crush, folding without interpenetration, energy in
+an elastic impact, and the same reactions on 1 and 2 ranks. References are stated per test."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from dolfdens import _compat
+from dolfdens.contact import RigidPlate, SelfContact, contact_surface
+from dolfdens.contact.projection import project
+from dolfdens.model import materials
+from dolfdens.solvers import amplitudes
+from dolfdens.solvers.explicit import Body, ExplicitSettings, ExplicitSolver, PrescribedMotion
+from dolfdens.tissue import polygons
+
+from mechanics_util import (E_TEST, NU_TEST, RHO_TEST, block_geometry, component_dofs, gmsh_mesh,
+                            hollow_square_geometry, isotropic_stiffness, ring_geometry)
+
+RHO = RHO_TEST * 1e12
+
+
+def test_projection_on_a_curved_segment():
+    """A quarter circle as one quadratic segment: the closest point of a point on the radius through
+    ξ is found by Newton; the outward normal of a solid on the left points away from the centre."""
+    A, B, M = np.array([[1.0, 0.0]]), np.array([[0.0, 1.0]]), np.array([[np.sqrt(0.5), np.sqrt(0.5)]])
+    # solid on the left of A→B (counter-clockwise about the origin) is the disc: normal points outward
+    points = np.array([[0.8 * np.sqrt(0.5), 0.8 * np.sqrt(0.5)], [1.3 * np.sqrt(0.5), 1.3 * np.sqrt(0.5)]])
+    p = project(points, np.repeat(A, 2, 0), np.repeat(B, 2, 0), np.repeat(M, 2, 0))
+    assert np.allclose(p.xi, 0.0, atol=1e-12)
+    assert np.allclose(p.normal, np.sqrt(0.5), atol=1e-12)
+    assert p.gap == pytest.approx([-0.2, 0.3], abs=1e-12)
+    far = project(np.array([[2.0, -1.0]]), A, B, M)
+    assert not far.inside[0]  # beyond the end A: not in front of this segment
+
+
+def block(comm, width=10.0, height=10.0, h=1.0):
+    mesh, cell_tags, facet_tags = gmsh_mesh(comm, block_geometry(width, height), h)
+    V = _compat.vector_function_space(mesh)
+    stiffness = materials.stiffness_function(mesh, isotropic_stiffness())
+    return mesh, V, stiffness, facet_tags
+
+
+def test_plate_on_block_gives_the_reaction_of_the_block_stiffness():
+    """A frictionless rigid plate compresses a block on rollers by 1 %: the reaction equals the
+    homogeneous SVK solution F = W E' λ(1 − λ²)/2, λ = 1 − (δ − g)/H (plane strain, free sides,
+    E' = E/(1 − ν²), g the penetration) within 0.5 %, and g < 1 % of the element size."""
+    width = height = 10.0
+    h = 1.0
+    mesh, V, stiffness, facet_tags = block(MPI.COMM_SELF, width, height, h)
+    surface = contact_surface(V, facet_tags, [1], stiffness)
+    delta, ramp = 0.1, 0.3
+    plate = RigidPlate("top", surface, height, "top", lambda t: (0.0, -delta * amplitudes.smooth_step(t, 0.0, ramp)))
+    motions = [PrescribedMotion("rollers", component_dofs(V, 1, lambda x: np.isclose(x[1], 0.0)), lambda t: 0.0),
+               PrescribedMotion("pin", component_dofs(V, 0, lambda x: np.isclose(x[1], 0.0) & np.isclose(x[0], 0.0)),
+                                lambda t: 0.0)]
+    solver = ExplicitSolver(Body(V, stiffness, RHO), motions, [plate], ExplicitSettings(mass_damping=30.0))
+    solver.run(t_end=1.5 * ramp, output_every=500)
+    report = plate.report()
+    stretch = 1.0 - (delta - report["max_penetration_um"]) / height
+    E_plane = E_TEST / (1 - NU_TEST ** 2)
+    expected = width * E_plane * stretch * (1 - stretch ** 2) / 2
+    assert report["force_y_uN"] == pytest.approx(expected, rel=5e-3)
+    assert 0 < report["max_penetration_um"] < 0.01 * h
+    assert report["active"] > 5
+
+
+def ring_crush(comm, ramp=0.4, travel_fraction=0.95, time_increment=None, run=True):
+    radius, wall, h = 4.0, 0.8, 0.4
+    mesh, cell_tags, facet_tags = gmsh_mesh(comm, ring_geometry(radius, radius - wall), h)
+    V = _compat.vector_function_space(mesh)
+    stiffness = materials.stiffness_function(mesh, isotropic_stiffness())
+    outer = contact_surface(V, facet_tags, [1], stiffness)
+    lumen_surface = contact_surface(V, facet_tags, [1001], stiffness, thickness_by_tag={1001: wall})
+    travel = radius - travel_fraction * wall  # each plate: the walls end up pressed together
+    top = RigidPlate("top", outer, radius, "top",
+                     lambda t: (0.0, -travel * amplitudes.smooth_step(t, 0.0, ramp)), tie_tangential=True)
+    bottom = RigidPlate("bottom", outer, -radius, "bottom",
+                        lambda t: (0.0, travel * amplitudes.smooth_step(t, 0.0, ramp)), tie_tangential=True)
+    lumen = SelfContact("lumen", lumen_surface)
+    solver = ExplicitSolver(Body(V, stiffness, RHO, cell_tags=cell_tags), [], [top, bottom, lumen],
+                            ExplicitSettings(mass_damping=40.0, time_increment=time_increment))
+    history = []
+    if not run:
+        return history, solver.dt
+
+    def callback(s, r):
+        positions = lumen_surface.gather_positions(s.positions())
+        history.append({"d": travel * amplitudes.smooth_step(r.time, 0.0, ramp), "force": top.report()["force_y_uN"],
+                        "lumen": lumen.report(), "area": lumen_surface.enclosed_areas(positions)[0],
+                        "crossing": polygons.self_intersection_depth(lumen_surface.loop_polygons(positions)[0]),
+                        "kinetic": r.kinetic, "internal": r.internal})
+    solver.run(t_end=ramp * 1.05, output_every=250, callback=callback)
+    return history, solver.dt
+
+
+def test_ring_squeezed_flat_closes_with_walls_carrying_load():
+    """A thin ring (R/t = 5) between two plates closes: opposite lumen walls touch and carry the load,
+    penetration stays under 2 % of the wall thickness — measured by the contact and, independently,
+    as the depth of any crossing of the deformed lumen polygon — and the plate force stiffens steeply
+    once the walls meet (the slope after contact ≫ the bending slope)."""
+    history, _ = ring_crush(MPI.COMM_SELF)
+    wall = 0.8
+    initial_area = history[0]["area"]
+    final = history[-1]
+    assert final["area"] < 0.03 * initial_area
+    assert final["lumen"]["active"] > 30
+    assert max(h["lumen"]["max_penetration_fraction"] for h in history) < 0.02
+    assert max(h["crossing"] for h in history) < 0.02 * wall
+    d = np.array([h["d"] for h in history])
+    force = np.array([h["force"] for h in history])
+    touched = np.array([h["lumen"]["active"] > 0 for h in history])
+    first_contact = np.argmax(touched)
+    before = np.polyfit(d[first_contact - 6:first_contact - 1], force[first_contact - 6:first_contact - 1], 1)[0]
+    after = (force[-1] - force[first_contact]) / (d[-1] - d[first_contact])
+    assert after > 5 * before
+
+
+def test_folding_hollow_square_never_interpenetrates():
+    """A square tube with slightly inward-curved side walls, crushed to 40 % of its height, folds
+    both side walls into the lumen until they meet, and folds its outer surface onto itself. At every
+    output step neither the deformed lumen polygon nor the outer boundary polygon has a crossing
+    deeper than 2 % of the wall (a wall passing through another would cross by about an element
+    size; penalty contact leaves only its small penetration); lumen and outer self-contact are both
+    active in the end."""
+    size, wall = 10.0, 0.8
+    mesh, cell_tags, facet_tags = gmsh_mesh(MPI.COMM_SELF, hollow_square_geometry(size, wall, 1.0), 0.5)
+    geometry = mesh.geometry.x
+    bulge = 0.4 * np.sin(np.pi * np.clip(geometry[:, 1] / size, 0, 1))
+    geometry[:, 0] += np.where(geometry[:, 0] < size / 2, bulge * (1 - geometry[:, 0] / (size / 2)),
+                               -bulge * (geometry[:, 0] - size / 2) / (size / 2))
+    V = _compat.vector_function_space(mesh)
+    stiffness = materials.stiffness_function(mesh, isotropic_stiffness())
+    outer_surface = contact_surface(V, facet_tags, [1], stiffness)
+    lumen_surface = contact_surface(V, facet_tags, [1001], stiffness, thickness_by_tag={1001: wall})
+    ramp, travel = 0.25, 0.6 * size
+    top = RigidPlate("top", outer_surface, size, "top",
+                     lambda t: (0.0, -travel * amplitudes.smooth_step(t, 0.0, ramp)), tie_tangential=True)
+    bottom = RigidPlate("bottom", outer_surface, 0.0, "bottom", lambda t: (0.0, 0.0), tie_tangential=True)
+    lumen = SelfContact("lumen", lumen_surface)
+    outer = SelfContact("outer", outer_surface)
+    solver = ExplicitSolver(Body(V, stiffness, RHO, cell_tags=cell_tags), [], [top, bottom, lumen, outer],
+                            ExplicitSettings(mass_damping=40.0))
+    crossings, active = [], []
+
+    def callback(s, r):
+        for surface in (lumen_surface, outer_surface):
+            loop = surface.loop_polygons(surface.gather_positions(s.positions()))[0]
+            crossings.append(polygons.self_intersection_depth(loop))
+        active.append((lumen.report()["active"], outer.report()["active"]))
+    solver.run(t_end=ramp * 1.05, output_every=200, callback=callback)
+    assert max(crossings) < 0.02 * wall
+    assert active[-1][0] > 0 and active[-1][1] > 0
+
+
+def test_elastic_impact_on_a_plate_conserves_energy():
+    """A block thrown at a fixed frictionless plate bounces back; without damping, KE + IE + penalty
+    energy stays within 2 % of the initial kinetic energy (penalty contact is conservative up to the
+    time discretisation of contact onset)."""
+    mesh, V, stiffness, facet_tags = block(MPI.COMM_SELF, 4.0, 4.0, 0.8)
+    surface = contact_surface(V, facet_tags, [1], stiffness)
+    plate = RigidPlate("wall", surface, 4.2, "top", lambda t: (0.0, 0.0))
+    solver = ExplicitSolver(Body(V, stiffness, RHO), [], [plate], ExplicitSettings(energy_balance_tolerance=None))
+    speed = 20.0  # µm/s towards the plate
+    solver.v.x.array[1::2] = speed
+    records = solver.run(t_end=0.03, output_every=20)
+    initial = records[0].kinetic
+    totals = np.array([r.kinetic + r.internal + r.hook_energy["wall"] for r in records])
+    assert max(r.hook_energy["wall"] for r in records) > 0.01 * initial  # it did hit
+    assert np.mean(solver.v.x.array[1::2]) < 0  # and bounced back
+    assert np.abs(totals / initial - 1).max() < 0.02
+
+
+def squashed_ring_contact(comm):
+    """A ring whose middle part is moved analytically so that the top and bottom lumen walls overlap by
+    about 0.1 µm; returns the self-contact forces at every lumen node (by position), the penalty
+    energy and the report."""
+    from dolfdens.solvers.explicit import StepState
+
+    radius, wall = 4.0, 0.8
+    mesh, cell_tags, facet_tags = gmsh_mesh(comm, ring_geometry(radius, radius - wall), 0.4)
+    V = _compat.vector_function_space(mesh)
+    stiffness = materials.stiffness_function(mesh, isotropic_stiffness())
+    surface = contact_surface(V, facet_tags, [1001], stiffness)
+    contact = SelfContact("lumen", surface)
+    x = V.tabulate_dof_coordinates()[:, :2]
+    u = np.zeros_like(x)
+    weight = np.clip((3.0 - np.abs(x[:, 0])) / 0.5, 0.0, 1.0)  # the middle |x| < 2.5, fading out by |x| = 3
+    u[:, 1] = -np.sign(x[:, 1]) * 3.25 * weight
+    state = StepState(0, 0.0, 1e-6, u.ravel(), np.zeros(u.size), x)
+    dofs, values = contact.compute(state)
+    forces = surface.gather_node_values(values.reshape(-1, 2))
+    positions = surface.reference_positions
+    energy = comm.allreduce(contact.stored_energy(), op=MPI.SUM)
+    return positions, forces, energy, contact.report()
+
+
+@pytest.mark.mpi(min_size=2)
+def test_self_contact_forces_are_the_same_on_two_ranks():
+    """Pairs spanning partitions are found and their forces reach the owning ranks: the contact
+    force at every lumen node and the penalty energy of an overlapping state agree with one rank to
+    1e-12 relative (only the order of summation differs)."""
+    from scipy.spatial import cKDTree
+
+    x_par, f_par, e_par, report = squashed_ring_contact(MPI.COMM_WORLD)
+    x_ser, f_ser, e_ser, _ = squashed_ring_contact(MPI.COMM_SELF)
+    distance, match = cKDTree(x_ser).query(x_par)
+    assert distance.max() < 1e-12
+    assert report["active"] > 5 and e_ser > 0
+    assert np.abs(f_par - f_ser[match]).max() <= 1e-12 * np.abs(f_ser).max()
+    assert e_par == pytest.approx(e_ser, rel=1e-12)
+
+
+@pytest.mark.mpi(min_size=2)
+def test_plate_crush_gives_the_same_reactions_on_two_ranks():
+    """The ring crushed by plates on 2 ranks and on 1 with the same increment: the reaction history
+    agrees to 1e-4 of its maximum until the ring snaps through at the end of the ramp (contact onset
+    is a discrete event, so round-off can move it by a step; after the snap-through the difference is
+    amplified and no longer meaningful)."""
+    ramp, fraction = 0.2, 1.3
+    _, dt = ring_crush(MPI.COMM_SELF, ramp, fraction, run=False)
+    serial, _ = ring_crush(MPI.COMM_SELF, ramp, fraction, time_increment=0.8 * dt)
+    parallel, _ = ring_crush(MPI.COMM_WORLD, ramp, fraction, time_increment=0.8 * dt)
+    d = np.array([h["d"] for h in serial])
+    f_serial = np.array([h["force"] for h in serial])
+    f_parallel = np.array([h["force"] for h in parallel])
+    before_snap = d < 0.97 * d.max()
+    assert len(f_serial) == len(f_parallel) and before_snap.sum() > 20
+    assert np.abs(f_serial - f_parallel)[before_snap].max() <= 1e-4 * np.abs(f_serial).max()
