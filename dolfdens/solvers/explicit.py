@@ -510,6 +510,7 @@ class ExplicitSolver:
         xi = gamma / (2.0 * np.sqrt(omega2 + hooks_omega2))
         result["damping_ratio_bound"] = xi
         factor = np.sqrt(1.0 + xi ** 2) - xi
+        result["damping_factor"] = factor
         for key in ("element", "global", "critical"):
             if result[key] is not None:
                 result[key] *= factor
@@ -524,8 +525,8 @@ class ExplicitSolver:
         if cheap and self._estimate_ratio is not None:
             omega2 = stable.global_max(self.comm, self._element_omega2(self._element_mass, deformed=True))
             hooks = self.comm.allreduce(max([h.omega2_bound(self.mass) for h in self.hooks], default=0.0), op=MPI.MAX)
-            critical = stable.critical_time_increment(omega2, hooks) * self._estimate_ratio
-            self.estimate = dict(self.estimate, critical=critical, element=critical / self._estimate_ratio)
+            element = stable.critical_time_increment(omega2, hooks) * self.estimate["damping_factor"]
+            self.estimate = dict(self.estimate, critical=element * self._estimate_ratio, element=element)
         else:
             self.estimate = self.estimate_time_increment(deformed=True)
         self.dt = self.settings.safety * self.estimate["critical"]
