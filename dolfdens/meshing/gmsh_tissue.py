@@ -1,0 +1,593 @@
+"""Mesh a tissue geometry with gmsh: conforming 6-node triangles in walls and CML (SPEC §3).
+
+The geometry is built in gmsh's built-in kernel, where conformity holds by construction: each
+tracheid's outer perimeter is *one* set of gmsh curves, used both as the outer loop of the
+tracheid's wall surface and as a hole of the CML surface, so wall and CML share their nodes on
+it (the job a boolean fragment does in the OpenCASCADE kernel, without the cost of booleans on a
+few hundred splines, and the same in gmsh 4.8 and 4.13). Lumens are holes of the wall surfaces
+and are not meshed.
+
+Curves. The stored perimeter points are thinned to control points about one element apart (and
+at most 15° of turning apart, so rounded corners keep their shape); a closed curve is split at
+its sharp corners (turning > 30°, e.g. the corners of a polygonal outline), or else into four
+pieces, and each piece is a gmsh ``Spline`` through its control points (a line when it has only
+two). The mid-side nodes of the second-order elements lie on these splines.
+
+Element size. ``size_um`` applies on the lumens and through the walls; ``cml_size_um`` on the
+tracheids' outer perimeters and the outline, so in the CML (the walls grade between the two).
+Defaults: ``size_um`` = (thinnest wall, t_wall − t_CML) / 2, so that there are at least two
+elements across every wall (SPEC §3), and ``cml_size_um`` = 0.75·``size_um``, the ratio of the
+study's 1.5 µm in the CML to 2 µm in the walls (SPEC §6). The CML between two tracheids is
+2·t_CML = 0.7 µm thick (t_CML on the free surface), so it has at least one element across
+whatever the size.
+
+Valid curved elements. A CML element between an outer perimeter that bends towards it and the
+next curve has all its nodes on curves; if an element edge spans too much of the bend, its
+mid-side node folds the element. So the outer perimeters are refined at bends tighter than
+``cml_size_um / ARC_PER_ELEMENT`` (an element edge turns at most 45° there), growing back to the
+CML size along the curve; then gmsh's high-order optimisers run where an element is still
+inverted, and as a last resort the curved edges of the few elements left are made straight
+(moving a mid-side node by the sagitta of its edge, hundredths of a µm). The Jacobian of every
+element is checked (:func:`count_inverted`) and the mesh refused if one is inverted.
+
+Checks before meshing (:func:`check_geometry`): :meth:`TissueGeometry.check` (simple, nested,
+non-overlapping curves, naming the tracheid), and that no wall is thinner than half an element
+(``RESOLVABLE_ELEMENTS_ACROSS``): below that gmsh can only fill it with slivers.
+
+Lengths µm, areas µm².
+"""
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import time
+from typing import Any
+
+import numpy as np
+from mpi4py import MPI
+
+from dolfdens import _compat
+from dolfdens.errors import InputError
+from dolfdens.meshing import tags as tagging
+from dolfdens.tissue import polygons
+from dolfdens.tissue.geometry import TissueGeometry
+
+#: Elements across the thinnest wall that the default element size gives (SPEC §3).
+DEFAULT_ELEMENTS_ACROSS = 2.0
+#: A wall must be at least this many element sizes thick to be meshed at all.
+RESOLVABLE_ELEMENTS_ACROSS = 0.5
+#: cml_size / size by default: the study's 1.5 µm / 2 µm (SPEC §6).
+CML_SIZE_RATIO = 0.75
+#: Turning (radians) above which a curve point is a corner that splits the curve.
+CORNER_ANGLE = np.radians(30.0)
+#: Largest turning (radians) between two spline control points.
+CONTROL_TURN = np.radians(15.0)
+#: Largest turning (radians) of a curve along one element edge at tight bends (45°).
+ARC_PER_ELEMENT = np.radians(45.0)
+#: Growth of the element size along a curve away from a tight bend (µm per µm).
+SIZE_GRADING = 0.5
+#: gmsh element type of the 6-node triangle.
+GMSH_TRIANGLE6 = 9
+
+
+@dataclasses.dataclass
+class MeshReport:
+    """What :func:`mesh_tissue` made (lengths µm, areas µm², time s).
+
+    ``min_elements_across`` is measured on the mesh (:func:`elements_across_walls`) and
+    ``thinnest_tracheid`` is the tracheid where it is smallest. Areas ``*_mesh`` are integrals
+    over the mesh (lumen areas from boundary integrals over the lumen facets), ``*_geometry`` the
+    polygon areas of the geometry. ``mesh``, ``cell_tags`` and ``facet_tags`` are the dolfinx
+    objects (on the communicator of the call).
+    """
+
+    elements: int
+    nodes: int
+    tracheids: int
+    size_um: float
+    cml_size_um: float
+    min_elements_across: float
+    thinnest_tracheid: int
+    porosity: float
+    porosity_geometry: float
+    material_area_mesh: float
+    material_area_geometry: float
+    lumen_area_mesh: float
+    lumen_area_geometry: float
+    section_area_mesh: float
+    section_area_geometry: float
+    inverted_elements: int
+    meshing_time_s: float
+    files: dict[str, str] = dataclasses.field(default_factory=dict)
+    mesh: Any = dataclasses.field(default=None, repr=False, compare=False)
+    cell_tags: Any = dataclasses.field(default=None, repr=False, compare=False)
+    facet_tags: Any = dataclasses.field(default=None, repr=False, compare=False)
+
+    @property
+    def area_error(self) -> float:
+        """Relative difference of the meshed wall + CML area from the geometry's."""
+        return abs(self.material_area_mesh - self.material_area_geometry) / self.material_area_geometry
+
+    @property
+    def lumen_area_error(self) -> float:
+        """Relative difference of the meshed lumen area from the geometry's."""
+        return abs(self.lumen_area_mesh - self.lumen_area_geometry) / max(self.lumen_area_geometry, 1e-300)
+
+    def to_dict(self) -> dict[str, Any]:
+        data = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+                if f.name not in ("mesh", "cell_tags", "facet_tags")}
+        data.update(area_error=self.area_error, lumen_area_error=self.lumen_area_error)
+        return data
+
+    def summary(self) -> str:
+        """A few lines for people: counts, resolution, porosity, area check."""
+        return "\n".join([
+            f"elements {self.elements}  nodes {self.nodes}  tracheids {self.tracheids}  "
+            f"(6-node triangles, size {self.size_um:.3g} µm in walls, {self.cml_size_um:.3g} µm in the CML)",
+            f"minimum elements across a wall {self.min_elements_across:.2f} (tracheid {self.thinnest_tracheid})",
+            f"mesh porosity {self.porosity:.4f} (geometry {self.porosity_geometry:.4f})",
+            f"area check: walls + CML {self.material_area_mesh:.1f} µm² vs {self.material_area_geometry:.1f} µm² "
+            f"({100 * self.area_error:.2f} %), lumens {self.lumen_area_mesh:.1f} µm² vs "
+            f"{self.lumen_area_geometry:.1f} µm² ({100 * self.lumen_area_error:.2f} %)",
+            f"meshing time {self.meshing_time_s:.1f} s",
+        ])
+
+
+# --------------------------------------------------------------------------------------------
+# checks and sizes
+
+
+def wall_gaps(geometry: TissueGeometry) -> np.ndarray:
+    """Per tracheid, the thinnest distance from its lumen to its outer perimeter (t_wall − t_CML), µm."""
+    return np.array([polygons.distance_to_polygon(t.outer, t.lumen).min() for t in geometry.tracheids])
+
+
+def default_size(geometry: TissueGeometry, elements_across: float = DEFAULT_ELEMENTS_ACROSS) -> float:
+    """Element size (µm) that puts ``elements_across`` elements across the thinnest wall."""
+    return float(wall_gaps(geometry).min() / elements_across)
+
+
+def check_geometry(geometry: TissueGeometry, size_um: float) -> None:
+    """Fail loudly, naming the tracheid, on geometry that cannot be meshed at element size ``size_um`` (µm)."""
+    geometry.check(min_wall_um=RESOLVABLE_ELEMENTS_ACROSS * size_um)
+
+
+def _positive(name: str, value) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name} must be a number (µm), got {value!r}") from None
+    if not np.isfinite(value) or value <= 0:
+        raise InputError(f"{name} must be a positive length in µm, got {value!r}")
+    return value
+
+
+# --------------------------------------------------------------------------------------------
+# gmsh model
+
+
+def control_points(points: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Thin a closed curve to spline control points.
+
+    A point is kept every ``spacing`` µm of arc length, every ``CONTROL_TURN`` of turning, and at
+    every corner (turning > ``CORNER_ANGLE`` at that point).
+
+    Returns
+    -------
+    index, corner, radius
+        Indices of the kept points, which of them are corners, and the curve's radius of
+        curvature there (µm; ∞ where straight, and at corners): segment length over turning,
+        averaged over the point and its two neighbours.
+    """
+    p = np.asarray(points, dtype=float)
+    step = np.roll(p, -1, axis=0) - p
+    length = np.linalg.norm(step, axis=1)
+    heading = np.arctan2(step[:, 1], step[:, 0])
+    turn = np.abs(np.angle(np.exp(1j * (heading - np.roll(heading, 1)))))  # turning at each point
+    corner = turn > CORNER_ANGLE
+    arc = np.concatenate([[0.0], np.cumsum(length)[:-1]])
+    turned = np.cumsum(turn)
+    keep = ((np.diff(np.floor(arc / spacing), prepend=-1) > 0)
+            | (np.diff(np.floor(turned / CONTROL_TURN), prepend=-1) > 0))
+    keep |= corner
+    keep[0] = True
+    index = np.nonzero(keep)[0]
+    # drop kept points closer than a tenth of the spacing to the previous one (not corners)
+    gap = np.linalg.norm(p[index] - p[np.roll(index, 1)], axis=1)
+    close = (gap < 0.1 * spacing) & ~corner[index]
+    close[0] = False
+    index = index[~close]
+    smooth_turn = np.where(corner, 0.0, turn)
+    local_turn = (np.roll(smooth_turn, 1) + smooth_turn + np.roll(smooth_turn, -1)) / 3
+    local_length = (np.roll(length, 1) + length) / 2
+    radius = np.full(len(p), np.inf)
+    bent = local_turn > 1e-9
+    radius[bent] = local_length[bent] / local_turn[bent]
+    return index, corner[index], radius[index]
+
+
+def _add_closed_curve(geo, points: np.ndarray, mesh_size: float, refine_bends: bool = False) -> list[int]:
+    """Add a closed curve as splines through its control points; returns the curve tags in order.
+
+    The curve is split into pieces at its corners, at both ends of every tight bend (radius
+    below ``mesh_size / ARC_PER_ELEMENT``) and where the size has grown back to ``mesh_size``
+    beside a bend. gmsh grades the element size along each piece between the sizes of its end
+    points: ``mesh_size`` (µm), except at the ends of a tight bend, where it is
+    ``radius · ARC_PER_ELEMENT``, so that an element edge turns by at most that angle there and
+    a curved 6-node triangle in the thin CML beside it cannot fold. Only the tracheids' outer
+    perimeters need this (``refine_bends``): there the CML lies on the concave side of the bend.
+    Lumens, holes and the outline bulge away from the elements beside them.
+    """
+    index, corner, radius = control_points(points, mesh_size)
+    p = np.asarray(points, dtype=float)[index]
+    n = len(p)
+    if n < 4:
+        raise InputError(f"a closed curve has only {n} control points at a spacing of {mesh_size:.3g} µm")
+    tight = (radius * ARC_PER_ELEMENT < mesh_size) & refine_bends
+    sizes = np.where(tight, np.maximum(radius * ARC_PER_ELEMENT, 0.02 * mesh_size), mesh_size)
+    starts = tight & ~np.roll(tight, 1)
+    ends = tight & ~np.roll(tight, -1)
+    breaks = set(np.nonzero(corner | starts | ends)[0].tolist())
+    # from each end of a tight bend the size grows back to mesh_size over (mesh_size − size)/SIZE_GRADING
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(np.vstack([p, p[:1]]), axis=0), axis=1))])
+    total = arc[-1]
+    for k in np.nonzero(starts | ends)[0]:
+        ramp = (mesh_size - sizes[k]) / SIZE_GRADING
+        direction = 1 if ends[k] else -1
+        distance = (direction * (arc[:-1] - arc[k])) % total  # arc length from k in that direction
+        beyond = np.nonzero((distance >= ramp) & ~tight)[0]
+        if len(beyond):
+            first = beyond[np.argmin(distance[beyond])]
+            path = (k + direction * np.arange(1, (direction * (first - k)) % n + 1)) % n
+            if not tight[path[:-1]].any():  # does not run into the next bend
+                breaks.add(int(first))
+    breaks = sorted(breaks)
+    if len(breaks) < 2:  # smooth, gentle curve: four pieces (plus the single break, if any)
+        breaks = sorted(set(breaks) | {int(round(k * n / 4)) % n for k in range(4)})
+    point_tags = [geo.addPoint(float(x), float(y), 0.0, float(h)) for (x, y), h in zip(p, sizes)]
+    curves = []
+    for a, b in zip(breaks, breaks[1:] + [breaks[0] + n]):
+        piece = [point_tags[k % n] for k in range(a, b + 1)]
+        curves.append(geo.addLine(*piece) if len(piece) == 2 else geo.addSpline(piece))
+    return curves
+
+
+def _build_model(gmsh, geometry: TissueGeometry, size: float, cml_size: float) -> dict[str, Any]:
+    """The gmsh geometry, surfaces and physical groups of ``geometry`` (built-in kernel)."""
+    geo = gmsh.model.geo
+    outer_size = min(size, cml_size)
+    outline_loops, hole_loops = [], []
+    outline_curves, hole_curves = [], []
+    for outline in geometry.outlines:
+        curves = _add_closed_curve(geo, outline, cml_size)
+        outline_curves += curves
+        outline_loops.append(geo.addCurveLoop(curves))
+    for hole in geometry.holes:
+        curves = _add_closed_curve(geo, hole, cml_size)
+        hole_curves += curves
+        hole_loops.append(geo.addCurveLoop(curves))
+    walls, lumens, outer_loops = {}, {}, []
+    for t in geometry.tracheids:
+        outer = geo.addCurveLoop(_add_closed_curve(geo, t.outer, outer_size, refine_bends=True))
+        lumen_curves = _add_closed_curve(geo, t.lumen, size)
+        walls[t.id] = geo.addPlaneSurface([outer, geo.addCurveLoop(lumen_curves)])
+        lumens[t.id] = lumen_curves
+        outer_loops.append(outer)
+    # each hole and tracheid goes into the CML surface of the outline that contains it
+    def owner(point: np.ndarray) -> int:
+        inside = [k for k, o in enumerate(geometry.outlines) if polygons.contains_points(o, point[None])[0]]
+        return inside[0] if inside else 0
+
+    cml_surfaces = []
+    for k, loop in enumerate(outline_loops):
+        holes = [h for h, c in zip(hole_loops, geometry.holes) if owner(c[0]) == k]
+        holes += [o for o, t in zip(outer_loops, geometry.tracheids) if owner(t.outer[0]) == k]
+        cml_surfaces.append(geo.addPlaneSurface([loop] + holes))
+    geo.synchronize()
+    gmsh.model.addPhysicalGroup(2, cml_surfaces, tagging.CML_TAG)
+    gmsh.model.setPhysicalName(2, tagging.CML_TAG, "CML")
+    for tid, surface in walls.items():
+        gmsh.model.addPhysicalGroup(2, [surface], tagging.tracheid_tag(tid))
+        gmsh.model.setPhysicalName(2, tagging.tracheid_tag(tid), f"wall {tid}")
+    gmsh.model.addPhysicalGroup(1, outline_curves + hole_curves, tagging.OUTER_BOUNDARY_TAG)
+    gmsh.model.setPhysicalName(1, tagging.OUTER_BOUNDARY_TAG, "outer boundary")
+    for tid, curves in lumens.items():
+        gmsh.model.addPhysicalGroup(1, curves, tagging.tracheid_tag(tid))
+        gmsh.model.setPhysicalName(1, tagging.tracheid_tag(tid), f"lumen {tid}")
+    return {"walls": walls, "cml": cml_surfaces}
+
+
+def _set_options(gmsh, size: float, cml_size: float, algorithm: int) -> None:
+    option = gmsh.option.setNumber
+    option("Mesh.ElementOrder", 2)
+    option("Mesh.SecondOrderLinear", 0)  # mid-side nodes on the curves
+    option("Mesh.HighOrderOptimize", 0)  # run on demand, see _untangle
+    option("Mesh.Algorithm", algorithm)
+    option("Mesh.MeshSizeFromPoints", 1)
+    option("Mesh.MeshSizeExtendFromBoundary", 1)
+    option("Mesh.MeshSizeFromCurvature", 0)  # slow on many splines in gmsh 4.8
+    option("Mesh.MeshSizeMax", max(size, cml_size))
+    option("Mesh.MeshSizeMin", 0.0)
+    option("Mesh.Binary", 1)
+    option("Mesh.MshFileVersion", 4.1)
+
+
+def _wall_elements(gmsh, surfaces: dict[int, int]) -> tuple[np.ndarray, dict[int, np.ndarray]]:
+    """Node coordinates (indexed by gmsh node tag) and each wall's 6-node triangles (node tags)."""
+    node_tags, coords, _ = gmsh.model.mesh.getNodes()
+    x = np.zeros((int(node_tags.max()) + 1, 2))
+    x[node_tags.astype(np.int64)] = coords.reshape(-1, 3)[:, :2]
+    elements = {}
+    for tid, surface in surfaces.items():
+        types, _, nodes = gmsh.model.mesh.getElements(2, surface)
+        for kind, node_list in zip(types, nodes):
+            if kind != GMSH_TRIANGLE6:
+                raise RuntimeError(f"gmsh made elements of type {kind} in the wall of tracheid {tid}, "
+                                   "expected 6-node triangles")
+            elements[tid] = node_list.astype(np.int64).reshape(-1, 6)
+    return x, elements
+
+
+# --------------------------------------------------------------------------------------------
+# measures on the mesh
+
+
+def elements_across_walls(geometry: TissueGeometry, x: np.ndarray, wall_elements: dict[int, np.ndarray],
+                          rays: int = 48, samples: int = 40) -> dict[int, float]:
+    """Per tracheid: how many elements there are across its wall, measured on the mesh.
+
+    From ``rays`` points spread along the lumen, a ray runs along the outward normal across the
+    wall; ``samples`` points on it are located in the wall's elements (their straight-sided
+    corner triangles). Along each ray the piece inside each element is measured; the ray's
+    count is its length in the wall divided by its longest piece (2 when the wall is split in
+    two equal pieces, 1 when one element spans it). The tracheid's value is the smallest over
+    its rays. ``x`` are node coordinates by node index, ``wall_elements`` each wall's elements
+    (first three columns the corners).
+    """
+    result = {}
+    for t in geometry.tracheids:
+        cells = wall_elements[t.id][:, :3]
+        corners = x[cells]  # (n, 3, 2)
+        lumen = t.lumen
+        pick = np.linspace(0, len(lumen), rays, endpoint=False).astype(int)
+        tangent = np.roll(lumen, -1, axis=0)[pick] - np.roll(lumen, 1, axis=0)[pick]
+        normal = np.column_stack([tangent[:, 1], -tangent[:, 0]])  # outward for a CCW lumen
+        normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+        length = 2.0 * t.wall_thickness
+        s = (np.arange(samples) + 0.5) / samples * length
+        points = lumen[pick][:, None, :] + s[None, :, None] * normal[:, None, :]  # (rays, samples, 2)
+        owner = _locate(points.reshape(-1, 2), corners).reshape(rays, samples)
+        counts = np.zeros((rays, len(cells) + 1), dtype=int)
+        np.add.at(counts, (np.repeat(np.arange(rays), samples), owner.ravel() + 1), 1)
+        inside = counts[:, 1:]
+        total = inside.sum(axis=1)
+        longest = inside.max(axis=1)
+        valid = longest > 0
+        result[t.id] = float((total[valid] / longest[valid]).min()) if valid.any() else 0.0
+    return result
+
+
+def _locate(points: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """Index of the triangle ``corners`` (n, 3, 2) that contains each point, −1 where none."""
+    a, b, c = corners[:, 0], corners[:, 1], corners[:, 2]
+    v0, v1 = b - a, c - a
+    det = v0[:, 0] * v1[:, 1] - v0[:, 1] * v1[:, 0]
+    d = points[:, None, :] - a[None]
+    l1 = (d[..., 0] * v1[None, :, 1] - d[..., 1] * v1[None, :, 0]) / det
+    l2 = (v0[None, :, 0] * d[..., 1] - v0[None, :, 1] * d[..., 0]) / det
+    inside = (l1 >= -1e-12) & (l2 >= -1e-12) & (l1 + l2 <= 1 + 1e-12)
+    return np.where(inside.any(axis=1), inside.argmax(axis=1), -1)
+
+
+#: DOLFINx's node order of the 6-node triangle in gmsh's: v0 v1 v2, then the mid-side nodes of
+#: edges (1,2), (0,2), (0,1) (gmsh: (0,1), (1,2), (2,0)).
+GMSH_TO_DOLFINX_TRIANGLE6 = np.array([0, 1, 2, 4, 5, 3])
+
+
+def p2_jacobians(x: np.ndarray) -> np.ndarray:
+    """Jacobian determinants of 6-node triangles ``x`` (cells, 6, 2) in DOLFINx order, at the three
+    corners, the three mid-side nodes and the centroid: shape (7, cells)."""
+    points = np.array([[0, 0], [1, 0], [0, 1], [0.5, 0.5], [0, 0.5], [0.5, 0], [1 / 3, 1 / 3]])
+    det = np.empty((len(points), len(x)))
+    for k, (xi, eta) in enumerate(points):
+        l0 = 1 - xi - eta
+        # derivatives of the P2 shape functions (DOLFINx order) with respect to xi and eta
+        dxi = np.array([-(4 * l0 - 1), 4 * xi - 1, 0, 4 * eta, -4 * eta, 4 * (l0 - xi)])
+        deta = np.array([-(4 * l0 - 1), 0, 4 * eta - 1, 4 * xi, 4 * (l0 - eta), -4 * xi])
+        jx = np.einsum("k,cki->ci", dxi, x)
+        je = np.einsum("k,cki->ci", deta, x)
+        det[k] = jx[:, 0] * je[:, 1] - jx[:, 1] * je[:, 0]
+    return det
+
+
+def count_inverted(x: np.ndarray) -> int:
+    """How many 6-node triangles ``x`` (cells, 6, 2; DOLFINx order) have a Jacobian that changes
+    sign or vanishes: the determinant at the corners, mid-side nodes and centroid must all have
+    the sign of the straight-sided triangle."""
+    det = p2_jacobians(x)
+    a, b, c = x[:, 0], x[:, 1], x[:, 2]
+    straight = np.sign((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+    return int(np.count_nonzero(np.any(det * straight <= 0, axis=0) | (straight == 0)))
+
+
+def inverted_cells(mesh) -> int:
+    """Number of local cells of a 6-node triangle dolfinx mesh that are inverted (:func:`count_inverted`)."""
+    return count_inverted(mesh.geometry.x[:, :2][_compat.geometry_dofmap(mesh)])
+
+
+def _gmsh_triangles(gmsh) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """All 6-node triangles of the current gmsh model: node tags (cells, 6) in DOLFINx order,
+    node coordinates by tag, and which cells are inverted (:func:`count_inverted`)."""
+    node_tags, coords, _ = gmsh.model.mesh.getNodes()
+    x = np.zeros((int(node_tags.max()) + 1, 2))
+    x[node_tags.astype(np.int64)] = coords.reshape(-1, 3)[:, :2]
+    _, nodes = gmsh.model.mesh.getElementsByType(GMSH_TRIANGLE6)
+    cells = nodes.astype(np.int64).reshape(-1, 6)[:, GMSH_TO_DOLFINX_TRIANGLE6]
+    xc = x[cells]
+    det = p2_jacobians(xc)
+    a, b, c = xc[:, 0], xc[:, 1], xc[:, 2]
+    straight = np.sign((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+    return cells, x, np.any(det * straight <= 0, axis=0) | (straight == 0)
+
+
+def _untangle(gmsh) -> int:
+    """Make every curved 6-node triangle valid; returns how many remain inverted (0 on success).
+
+    First gmsh's high-order optimisers (those of gmsh 4.8 raise when they miss their quality
+    target even when they did untangle every element, so their errors are caught and the
+    elements checked instead). A CML sliver whose nodes all lie on curves cannot be untangled by
+    moving inner nodes; its curved edges are then made straight (the mid-side node moved to the
+    middle of its chord, by the sagitta of the edge).
+    """
+    inverted = _gmsh_triangles(gmsh)[2].sum()
+    for method in ("HighOrder", "HighOrderElastic"):
+        if inverted == 0:
+            return 0
+        try:
+            gmsh.model.mesh.optimize(method)
+        except Exception:  # noqa: BLE001 - gmsh raises a bare Exception; the check below decides
+            pass
+        inverted = _gmsh_triangles(gmsh)[2].sum()
+    for _ in range(3):
+        cells, x, bad = _gmsh_triangles(gmsh)
+        if not bad.any():
+            return 0
+        # DOLFINx order: mid-side node 3 on edge (1, 2), 4 on (0, 2), 5 on (0, 1)
+        for cell in cells[bad]:
+            for mid, (i, j) in ((3, (1, 2)), (4, (0, 2)), (5, (0, 1))):
+                middle = 0.5 * (x[cell[i]] + x[cell[j]])
+                parametric = gmsh.model.mesh.getNode(int(cell[mid]))[1]  # 2 values in 4.8, 4 in 4.13
+                gmsh.model.mesh.setNode(int(cell[mid]), [float(middle[0]), float(middle[1]), 0.0], list(parametric))
+    return int(_gmsh_triangles(gmsh)[2].sum())
+
+
+def mesh_areas(mesh, cell_tags, facet_tags, tracheid_ids) -> tuple[float, float]:
+    """(wall + CML area, Σ lumen areas) of a tissue mesh, µm², summed over all ranks.
+
+    The lumen of tracheid i is a hole; its area is −½∮ x·n ds over its facets (n the outward
+    normal of the mesh, which points into the lumen).
+    """
+    import dolfinx.fem
+    import ufl
+
+    one = dolfinx.fem.Constant(mesh, _compat.ScalarType(1.0))
+    material = dolfinx.fem.assemble_scalar(dolfinx.fem.form(one * ufl.dx(domain=mesh)))
+    x = ufl.SpatialCoordinate(mesh)
+    n = ufl.FacetNormal(mesh)
+    ds = ufl.Measure("ds", domain=mesh, subdomain_data=facet_tags)
+    lumen_tags = [int(tagging.tracheid_tag(i)) for i in tracheid_ids]
+    lumen = 0.0
+    if lumen_tags:
+        measure = ds(lumen_tags[0])
+        for tag in lumen_tags[1:]:
+            measure = measure + ds(tag)
+        lumen = dolfinx.fem.assemble_scalar(dolfinx.fem.form(-0.5 * ufl.dot(x, n) * measure))
+    return (float(mesh.comm.allreduce(material, op=MPI.SUM)), float(mesh.comm.allreduce(lumen, op=MPI.SUM)))
+
+
+# --------------------------------------------------------------------------------------------
+# the mesher
+
+
+def mesh_tissue(geometry: TissueGeometry, size_um: float | None = None, cml_size_um: float | None = None,
+                out: str | pathlib.Path | None = None, comm: MPI.Comm = MPI.COMM_WORLD, verbose: bool = False,
+                algorithm: int = 6, write_geometry: bool = True) -> MeshReport:
+    """Mesh ``geometry`` with conforming 6-node triangles and write it next to its geometry.
+
+    Parameters
+    ----------
+    geometry
+        The tissue (µm).
+    size_um
+        Element size in the walls, µm; default: two elements across the thinnest wall.
+    cml_size_um
+        Element size in the CML and on the tracheids' outer perimeters, µm; default 0.75·size.
+    out
+        Path stem: writes ``STEM.msh`` (binary msh 4.1), ``STEM.xdmf`` + ``STEM.h5`` (mesh, cell
+        and facet tags) and ``STEM.geometry.json``. None writes nothing.
+    comm
+        Communicator of the dolfinx mesh; gmsh runs on its rank 0.
+    verbose
+        Let gmsh print its progress.
+    algorithm
+        gmsh 2-D algorithm (6 = Frontal-Delaunay).
+    write_geometry
+        Write ``STEM.geometry.json`` (False when the geometry already lives there).
+
+    Returns
+    -------
+    MeshReport
+        Counts, measured resolution, porosity and area checks, the files written and the dolfinx
+        mesh with its tags. Tags follow :mod:`dolfdens.meshing.tags`.
+    """
+    if not isinstance(geometry, TissueGeometry):
+        raise InputError(f"mesh_tissue needs a TissueGeometry, got {type(geometry).__name__}")
+    size = default_size(geometry) if size_um is None else _positive("element size", size_um)
+    cml_size = CML_SIZE_RATIO * size if cml_size_um is None else _positive("CML element size", cml_size_um)
+    check_geometry(geometry, size)
+    start = time.perf_counter()
+    stem = None if out is None else pathlib.Path(out)
+    if stem is not None and stem.suffix in (".msh", ".xdmf", ".h5"):
+        stem = stem.with_suffix("")
+    across, failure = None, None
+    files: dict[str, str] = {}
+    with _compat.gmsh_session(verbose) as gmsh:
+        if comm.rank == 0:
+            gmsh.model.add("tissue")
+            try:
+                entities = _build_model(gmsh, geometry, size, cml_size)
+                _set_options(gmsh, size, cml_size, int(algorithm))
+                gmsh.model.mesh.generate(2)
+                left = _untangle(gmsh)
+                if left:
+                    raise InputError(f"{left} curved 6-node triangles stay inverted at element size {size:.3g} µm "
+                                     f"(CML {cml_size:.3g} µm); choose smaller sizes")
+                x, walls = _wall_elements(gmsh, entities["walls"])
+                across = elements_across_walls(geometry, x, walls)
+                if stem is not None:
+                    stem.parent.mkdir(parents=True, exist_ok=True)
+                    gmsh.write(str(stem.with_suffix(".msh")))
+            except Exception as error:  # noqa: BLE001 - re-raised on every rank below
+                failure = error
+            # the other ranks wait in model_to_mesh: tell them first whether there is a mesh
+            if comm.bcast(failure is None, root=0):
+                mesh, cell_tags, facet_tags = _compat.model_to_mesh(gmsh.model, comm, 0, gdim=2)
+            gmsh.model.remove()
+            if failure is not None:
+                comm.bcast(f"{type(failure).__name__}: {failure}", root=0)
+                raise failure
+        else:
+            if not comm.bcast(None, root=0):
+                message = comm.bcast(None, root=0)
+                raise (InputError if message.startswith("InputError") else RuntimeError)(
+                    f"meshing failed on rank 0: {message}")
+            mesh, cell_tags, facet_tags = _compat.model_to_mesh(None, comm, 0, gdim=2)
+    across = comm.bcast(across, root=0)
+    thinnest = min(across, key=across.get)  # the tracheid with the fewest elements across
+    if stem is not None:
+        _compat.write_mesh_xdmf(stem.with_suffix(".xdmf"), mesh, cell_tags, facet_tags)
+        if comm.rank == 0 and write_geometry:
+            geometry.save(stem.parent / (stem.name + ".geometry.json"))
+        files = {kind: str(stem.parent / (stem.name + suffix))
+                 for kind, suffix in (("msh", ".msh"), ("xdmf", ".xdmf"), ("h5", ".h5"),
+                                      ("geometry", ".geometry.json"))}
+    elapsed = time.perf_counter() - start
+    material, lumen = mesh_areas(mesh, cell_tags, facet_tags, geometry.ids)
+    lumen_geometry = float(geometry.lumen_areas.sum())
+    section_geometry = geometry.section_area
+    inverted = comm.allreduce(inverted_cells(mesh), op=MPI.SUM)
+    report = MeshReport(
+        elements=int(mesh.topology.index_map(2).size_global),
+        nodes=int(mesh.geometry.index_map().size_global),
+        tracheids=len(geometry.tracheids), size_um=size, cml_size_um=cml_size,
+        min_elements_across=float(across[thinnest]), thinnest_tracheid=int(thinnest),
+        porosity=lumen / (material + lumen), porosity_geometry=geometry.porosity,
+        material_area_mesh=material, material_area_geometry=section_geometry - lumen_geometry,
+        lumen_area_mesh=lumen, lumen_area_geometry=lumen_geometry,
+        section_area_mesh=material + lumen, section_area_geometry=section_geometry,
+        inverted_elements=int(inverted), meshing_time_s=elapsed, files=files,
+        mesh=mesh, cell_tags=cell_tags, facet_tags=facet_tags)
+    if inverted:
+        raise InputError(f"the mesh has {inverted} inverted 6-node triangles at element size {size:.3g} µm "
+                         f"(CML {cml_size:.3g} µm); choose smaller sizes")
+    return report

@@ -1,0 +1,349 @@
+"""Meshing of tissue geometry (gmsh), wall orientation and the tissue-mesh loader.
+
+References: the polygon areas of the geometry (the mesh must reproduce them within 1 %), the
+tag conventions of dolfdens.meshing.tags, closed-form tangents of a circle and a rectangle, and
+the committed meshes in meshes/ (loaded, and one regenerated).
+"""
+from __future__ import annotations
+
+import pathlib
+import shutil
+
+import numpy as np
+import pytest
+import ufl
+from mpi4py import MPI
+
+import dolfinx.fem
+from dolfdens import _compat
+from dolfdens.errors import InputError
+from dolfdens.meshing import tags as tagging
+from dolfdens.meshing.gmsh_tissue import count_inverted, mesh_tissue
+from dolfdens.meshing.load import load_tissue_mesh
+from dolfdens.meshing.orientation import orientation_function, wall_orientation
+from dolfdens.tissue.geometry import TissueGeometry, Tracheid
+from dolfdens.tissue.grow import grow_tissue
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+COMMITTED = ["ew_small", "tw_small", "lw_small", "ew", "tw", "lw"]
+
+
+def circle(radius, center=(0.0, 0.0), spacing=0.05):
+    n = int(np.ceil(2 * np.pi * radius / spacing))
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    return np.column_stack([center[0] + radius * np.cos(t), center[1] + radius * np.sin(t)])
+
+
+def rectangle(width, height, center=(0.0, 0.0), spacing=0.5):
+    """Corners and points every ~spacing µm along the edges, counter-clockwise."""
+    cx, cy = center
+    corners = np.array([[-width / 2, -height / 2], [width / 2, -height / 2], [width / 2, height / 2],
+                        [-width / 2, height / 2]]) + [cx, cy]
+    points = []
+    for a, b in zip(corners, np.roll(corners, -1, axis=0)):
+        n = max(int(np.ceil(np.linalg.norm(b - a) / spacing)), 1)
+        points.append(a + (b - a) * np.linspace(0, 1, n, endpoint=False)[:, None])
+    return np.vstack(points)
+
+
+def integrate(mesh, form_integrand, measure) -> float:
+    local = dolfinx.fem.assemble_scalar(dolfinx.fem.form(form_integrand * measure))
+    return mesh.comm.allreduce(local, op=MPI.SUM)
+
+
+def tagged_areas(mesh, cell_tags, facet_tags, ids):
+    """Areas from the mesh: each wall ∫dx, the CML ∫dx, each lumen −½∮x·n ds (n points into it)."""
+    dx = ufl.Measure("dx", domain=mesh, subdomain_data=cell_tags)
+    ds = ufl.Measure("ds", domain=mesh, subdomain_data=facet_tags)
+    one = dolfinx.fem.Constant(mesh, _compat.ScalarType(1.0))
+    x, n = ufl.SpatialCoordinate(mesh), ufl.FacetNormal(mesh)
+    walls = {i: integrate(mesh, one, dx(int(tagging.tracheid_tag(i)))) for i in ids}
+    lumens = {i: integrate(mesh, -0.5 * ufl.dot(x, n), ds(int(tagging.tracheid_tag(i)))) for i in ids}
+    return walls, integrate(mesh, one, dx(tagging.CML_TAG)), lumens
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    geometry = grow_tissue("EW", (2, 2), 4)
+    stem = tmp_path_factory.mktemp("mesh") / "ew"
+    report = mesh_tissue(geometry, 3.0, out=stem, comm=MPI.COMM_SELF)
+    return geometry, report, stem
+
+
+# --------------------------------------------------------------------------------------------
+# the mesh
+
+
+def test_areas_match_the_geometry(small):
+    geometry, report, _ = small
+    walls, cml, lumens = tagged_areas(report.mesh, report.cell_tags, report.facet_tags, geometry.ids)
+    for t in geometry.tracheids:
+        assert walls[t.id] == pytest.approx(t.wall_area, rel=0.01)
+        assert lumens[t.id] == pytest.approx(t.lumen_area, rel=0.01)
+    material = sum(walls.values()) + cml
+    assert material == pytest.approx(geometry.section_area - geometry.lumen_areas.sum(), rel=0.01)
+    assert sum(lumens.values()) == pytest.approx(geometry.lumen_areas.sum(), rel=0.01)
+    # CML of the geometry: outline minus outer perimeters
+    assert cml == pytest.approx(geometry.section_area - sum(t.outer_area for t in geometry.tracheids), rel=0.01)
+    # the report's own figures agree with this independent assembly
+    assert report.material_area_mesh == pytest.approx(material, rel=1e-10)
+    assert report.porosity == pytest.approx(sum(lumens.values()) / (material + sum(lumens.values())), rel=1e-10)
+    assert report.area_error < 0.01 and report.lumen_area_error < 0.01
+
+
+def test_every_tracheid_is_tagged_and_elements_are_6_node_triangles(small):
+    geometry, report, _ = small
+    assert _compat.geometry_dofmap(report.mesh).shape[1] == 6
+    cell_values = set(np.unique(report.cell_tags.values).tolist())
+    facet_values = set(np.unique(report.facet_tags.values).tolist())
+    expected = {int(tagging.tracheid_tag(i)) for i in geometry.ids}
+    assert cell_values == expected | {tagging.CML_TAG}
+    assert facet_values == expected | {tagging.OUTER_BOUNDARY_TAG}
+    assert len(report.cell_tags.indices) == report.mesh.topology.index_map(2).size_local
+    assert report.inverted_elements == 0 and count_inverted(
+        report.mesh.geometry.x[:, :2][_compat.geometry_dofmap(report.mesh)]) == 0
+
+
+def test_each_lumen_is_one_closed_loop(small):
+    geometry, report, _ = small
+    mesh = report.mesh
+    mesh.topology.create_connectivity(1, 0)
+    facet_vertices = mesh.topology.connectivity(1, 0)
+    for tid in geometry.ids:
+        facets = _compat.tag_indices(report.facet_tags, int(tagging.tracheid_tag(tid)))
+        edges = np.array([facet_vertices.links(f) for f in facets])
+        vertices, degree = np.unique(edges, return_counts=True)
+        assert np.all(degree == 2), f"lumen {tid}: vertex degrees {np.unique(degree)}"
+        # walk the cycle: it must visit every facet once and come back
+        neighbours = {v: [] for v in vertices.tolist()}
+        for a, b in edges.tolist():
+            neighbours[a].append(b)
+            neighbours[b].append(a)
+        start = previous = int(edges[0, 0])
+        current, steps = int(edges[0, 1]), 1
+        while current != start:
+            following = [v for v in neighbours[current] if v != previous][0]
+            previous, current, steps = current, following, steps + 1
+        assert steps == len(facets)
+
+
+def test_elements_across_walls_follow_the_size():
+    """A square tracheid with 3 µm walls (outer 40 µm, lumen 34 µm): at the default size (half
+    the wall) the rays see at least two elements across (SPEC §3); at twice the wall, one."""
+    cell = Tracheid(1, rectangle(40, 40), rectangle(34, 34), wall_thickness=3.35)
+    geometry = TissueGeometry([cell], rectangle(40.7, 40.7))
+    fine = mesh_tissue(geometry, comm=MPI.COMM_SELF)
+    assert fine.size_um == pytest.approx(1.5, rel=1e-3)
+    assert fine.min_elements_across >= 2.0
+    coarse = mesh_tissue(geometry, 6.0, 6.0, comm=MPI.COMM_SELF)
+    assert coarse.min_elements_across < 1.3
+    assert coarse.elements < fine.elements
+
+
+def test_count_inverted_on_hand_made_triangles():
+    # DOLFINx order: corners, then mid-side nodes of edges (1,2), (0,2), (0,1)
+    straight = np.array([[[0, 0], [1, 0], [0, 1], [0.5, 0.5], [0, 0.5], [0.5, 0]]], dtype=float)
+    assert count_inverted(straight) == 0
+    assert count_inverted(straight[:, [0, 2, 1, 3, 5, 4]]) == 0  # clockwise but straight: fine
+    bent = straight.copy()
+    bent[0, 5] = [0.5, 0.6]  # mid-node of edge (0,1) pushed past the centre: folds the element
+    assert count_inverted(bent) == 1
+
+
+def test_gmsh_is_quiet(capfd):
+    geometry = TissueGeometry([Tracheid(1, circle(10, spacing=0.5), circle(7, spacing=0.5), 3.35)],
+                              circle(10.35, spacing=0.5))
+    mesh_tissue(geometry, 2.0, comm=MPI.COMM_SELF)
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
+
+
+# --------------------------------------------------------------------------------------------
+# geometry errors
+
+
+def test_geometry_errors_name_the_tracheid():
+    bow_tie = np.array([[-3, -3], [3, 3], [3, -3], [-3, 3]], dtype=float)
+    crossed = TissueGeometry([Tracheid(1, rectangle(20, 20), rectangle(14, 14), 3.35),
+                              Tracheid(2, rectangle(20, 20, (30, 0)), bow_tie + [30, 0], 3.35)],
+                             rectangle(60, 21, (15, 0)))
+    with pytest.raises(InputError, match="tracheid 2: lumen perimeter intersects itself"):
+        mesh_tissue(crossed, 2.0, comm=MPI.COMM_SELF)
+    overlapping = TissueGeometry([Tracheid(1, rectangle(20, 20), rectangle(14, 14), 3.35),
+                                  Tracheid(2, rectangle(20, 20, (15, 0)), rectangle(14, 14, (15, 0)), 3.35)],
+                                 rectangle(50, 21, (7.5, 0)))
+    with pytest.raises(InputError, match="tracheids 1 and 2 overlap"):
+        mesh_tissue(overlapping, 2.0, comm=MPI.COMM_SELF)
+    thin = TissueGeometry([Tracheid(1, circle(10, spacing=0.2), circle(9.7, spacing=0.2), 0.65)],
+                          circle(10.35, spacing=0.2))
+    with pytest.raises(InputError, match=r"tracheid 1: wall is 0\.3\d* µm thin .* below the 1 µm"):
+        mesh_tissue(thin, 2.0, comm=MPI.COMM_SELF)
+    with pytest.raises(InputError, match="element size"):
+        mesh_tissue(thin, -1.0, comm=MPI.COMM_SELF)
+
+
+# --------------------------------------------------------------------------------------------
+# orientation
+
+
+def wrapped(angle):
+    """An axis angle difference brought into (−π/2, π/2]."""
+    return (np.asarray(angle) + np.pi / 2) % np.pi - np.pi / 2
+
+
+def test_orientation_of_a_circular_cell_is_tangential():
+    """Tangent of a circle at polar angle φ: φ + π/2 (mod π). Tolerance 0.02 rad: the lumen is a
+    polygon with 0.05 µm sides on a 7 µm radius and is resampled every 0.1 µm, which puts the
+    nearest tangent within about 0.01 rad."""
+    cell = Tracheid(1, circle(10), circle(7), wall_thickness=3.35)
+    geometry = TissueGeometry([cell], circle(10.35))
+    report = mesh_tissue(geometry, 1.0, comm=MPI.COMM_SELF)
+    from dolfdens.meshing.load import cell_values
+
+    ids = tagging.tracheid_id(cell_values(report.mesh, report.cell_tags))
+    theta = orientation_function(report.mesh, ids, geometry)
+    dofs = _compat.dofmap_array(theta.function_space)[:, 0]
+    x = report.mesh.geometry.x[_compat.geometry_dofmap(report.mesh)[:, :3], :2].mean(axis=1)
+    phi = np.arctan2(x[:, 1], x[:, 0])
+    error = wrapped(theta.x.array[dofs] - (phi + np.pi / 2))
+    assert np.abs(error[ids == 1]).max() < 0.02
+    assert np.abs(error[ids == 0]).max() < 0.02  # CML follows the outer perimeter
+    assert np.all(theta.x.array > -np.pi / 2) and np.all(theta.x.array <= np.pi / 2)
+
+
+def test_orientation_of_a_rectangular_cell():
+    """0 next to the horizontal walls, π/2 next to the vertical ones (away from the corners)."""
+    cell = Tracheid(1, rectangle(40, 30), rectangle(34, 24), wall_thickness=3.35)
+    geometry = TissueGeometry([cell], rectangle(40.7, 30.7))
+    report = mesh_tissue(geometry, 1.5, comm=MPI.COMM_SELF)
+    x = report.mesh.geometry.x[_compat.geometry_dofmap(report.mesh)[:, :3], :2].mean(axis=1)
+    from dolfdens.meshing.load import cell_values
+
+    ids = tagging.tracheid_id(cell_values(report.mesh, report.cell_tags))
+    theta = wall_orientation(geometry, x, ids)
+    horizontal = (np.abs(x[:, 0]) < 12) & (np.abs(x[:, 1]) > 12)
+    vertical = (np.abs(x[:, 1]) < 7) & (np.abs(x[:, 0]) > 17)
+    assert horizontal.sum() > 20 and vertical.sum() > 20
+    assert np.abs(theta[horizontal]).max() < 1e-9
+    assert np.abs(theta[vertical] - np.pi / 2).max() < 1e-9
+
+
+def test_orientation_refuses_unknown_tracheids():
+    geometry = TissueGeometry([Tracheid(1, circle(10, spacing=0.5), circle(7, spacing=0.5), 3.35)],
+                              circle(10.35, spacing=0.5))
+    with pytest.raises(InputError, match="not in the geometry"):
+        wall_orientation(geometry, np.zeros((2, 2)), [1, 5])
+
+
+# --------------------------------------------------------------------------------------------
+# files and loading
+
+
+def test_files_are_written_and_load_back(small):
+    geometry, report, stem = small
+    for suffix in (".msh", ".xdmf", ".h5", ".geometry.json"):
+        assert (stem.parent / (stem.name + suffix)).is_file()
+    assert report.files["xdmf"].endswith(".xdmf")
+    walls_written, cml_written, _ = tagged_areas(report.mesh, report.cell_tags, report.facet_tags, geometry.ids)
+    for path in (stem, stem.with_suffix(".xdmf"), stem.with_suffix(".msh"), stem.parent / "ew.geometry.json"):
+        tissue = load_tissue_mesh(path, MPI.COMM_SELF)
+        assert tissue.mesh.topology.index_map(2).size_global == report.elements
+        assert tissue.tracheid_ids.tolist() == sorted(geometry.ids.tolist())
+        thickness = [geometry.tracheid(i).wall_thickness for i in tissue.tracheid_ids]
+        assert tissue.wall_thickness == pytest.approx(thickness)
+        assert _compat.geometry_dofmap(tissue.mesh).shape[1] == 6
+        walls, cml, lumens = tagged_areas(tissue.mesh, tissue.cell_tags, tissue.facet_tags, tissue.tracheid_ids)
+        assert walls == pytest.approx(walls_written, rel=1e-10) and cml == pytest.approx(cml_written, rel=1e-10)
+        # per-cell tracheid ids agree with the cell tags
+        values = np.zeros(len(tissue.cell_tracheid_ids), dtype=int)
+        values[tissue.cell_tags.indices] = tissue.cell_tags.values
+        assert np.array_equal(tissue.cell_tracheid_ids, tagging.tracheid_id(values))
+        box = geometry.bounding_box
+        assert tissue.width == pytest.approx(box[1, 0] - box[0, 0], abs=0.05)
+        assert tissue.height == pytest.approx(box[1, 1] - box[0, 1], abs=0.05)
+        assert tissue.section_area == pytest.approx(geometry.section_area)
+        assert len(tissue.orientation.x.array) >= len(tissue.cell_tracheid_ids)
+
+
+def test_missing_and_mismatched_files_are_refused(small, tmp_path):
+    geometry, report, stem = small
+    with pytest.raises(FileNotFoundError, match="no tissue mesh"):
+        load_tissue_mesh(tmp_path / "nothing", MPI.COMM_SELF)
+    with pytest.raises(FileNotFoundError):
+        load_tissue_mesh(tmp_path / "nothing.xdmf", MPI.COMM_SELF)
+    lonely = tmp_path / "lonely"
+    shutil.copy(stem.with_suffix(".msh"), lonely.with_suffix(".msh"))
+    with pytest.raises(FileNotFoundError, match="geometry"):
+        load_tissue_mesh(lonely, MPI.COMM_SELF)
+    stranger = tmp_path / "stranger"
+    shutil.copy(stem.with_suffix(".msh"), stranger.with_suffix(".msh"))
+    grow_tissue("EW", (3, 2), 5).save(tmp_path / "stranger.geometry.json")
+    with pytest.raises(InputError, match="do not match"):
+        load_tissue_mesh(stranger, MPI.COMM_SELF)
+    shifted = TissueGeometry.load(stem.parent / "ew.geometry.json")
+    for t in shifted.tracheids:
+        t.outer, t.lumen = t.outer + 50.0, t.lumen + 50.0
+    shifted.outlines = [o + 50.0 for o in shifted.outlines]
+    shifted.save(tmp_path / "stranger.geometry.json")
+    with pytest.raises(InputError, match="spans"):
+        load_tissue_mesh(stranger, MPI.COMM_SELF)
+
+
+# --------------------------------------------------------------------------------------------
+# the committed meshes
+
+
+@pytest.mark.parametrize("name", COMMITTED)
+def test_committed_meshes_load(name):
+    stem = REPO / "meshes" / name
+    for suffix in (".msh", ".xdmf", ".h5", ".geometry.json"):
+        path = stem.parent / (stem.name + suffix)
+        assert path.is_file(), f"{path} is missing: run make meshes"
+        assert path.stat().st_size < 5e6
+    tissue = load_tissue_mesh(stem, MPI.COMM_SELF)
+    elements = tissue.mesh.topology.index_map(2).size_global
+    assert elements < (10_000 if name.endswith("_small") else 50_000)
+    assert len(tissue.tracheid_ids) == (16 if name.endswith("_small") else 100)
+    assert _compat.geometry_dofmap(tissue.mesh).shape[1] == 6
+    provenance = tissue.geometry.provenance
+    assert provenance["source"] == "grown" and provenance["tissue"] == name.split("_")[0].upper()
+
+
+def test_regenerating_a_small_mesh_gives_the_committed_one(tmp_path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("regenerate", REPO / "meshes" / "regenerate.py")
+    regenerate = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(regenerate)
+    tissue, cells, seed, size, cml_size = regenerate.GROWN["ew_small"]
+    geometry = grow_tissue(tissue, cells, seed)
+    committed = TissueGeometry.load(REPO / "meshes" / "ew_small.geometry.json")
+    assert len(geometry.tracheids) == len(committed.tracheids)
+    for a, b in zip(geometry.tracheids, committed.tracheids):
+        assert a.outer == pytest.approx(b.outer, abs=1e-5) and a.lumen == pytest.approx(b.lumen, abs=1e-5)
+    report = mesh_tissue(geometry, size, cml_size, comm=MPI.COMM_SELF)
+    stored = load_tissue_mesh(REPO / "meshes" / "ew_small", MPI.COMM_SELF)
+    # gmsh 4.8 and 4.13 need not place every node alike; the counts agree within 5 %
+    assert report.elements == pytest.approx(stored.mesh.topology.index_map(2).size_global, rel=0.05)
+
+
+# --------------------------------------------------------------------------------------------
+# MPI
+
+
+@pytest.mark.mpi(min_size=2)
+def test_committed_small_mesh_partitions_under_mpi():
+    comm = MPI.COMM_WORLD
+    tissue = load_tissue_mesh(REPO / "meshes" / "ew_small", comm)
+    owned = tissue.mesh.topology.index_map(2).size_local
+    assert min(comm.allgather(owned)) > 0
+    walls, cml, lumens = tagged_areas(tissue.mesh, tissue.cell_tags, tissue.facet_tags, tissue.tracheid_ids)
+    serial = load_tissue_mesh(REPO / "meshes" / "ew_small", MPI.COMM_SELF)
+    walls_1, cml_1, lumens_1 = tagged_areas(serial.mesh, serial.cell_tags, serial.facet_tags, serial.tracheid_ids)
+    assert cml == pytest.approx(cml_1, rel=1e-10)
+    for i in tissue.tracheid_ids:
+        assert walls[i] == pytest.approx(walls_1[i], rel=1e-10)
+        assert lumens[i] == pytest.approx(lumens_1[i], rel=1e-10)
+    # the orientation is defined on every local cell, ghosts included
+    assert len(tissue.cell_tracheid_ids) == len(_compat.geometry_dofmap(tissue.mesh))
+    assert np.all(np.isfinite(tissue.orientation.x.array))

@@ -1,0 +1,157 @@
+"""Calibration of the grower on the real spruce morphometry (dolfdens.tissue.morphometry).
+
+The reference is the CSV itself: the class split and the fitted means are recomputed here with
+plain numpy (brute-force neighbour search, no KD-tree, no dolfdens code) and must agree with
+what the module computes; the grower's frozen defaults must be what the module computes.
+"""
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+
+from dolfdens.errors import InputError
+from dolfdens.tissue import grow, morphometry
+
+
+@pytest.fixture(scope="module")
+def csv_path(shared_data):
+    return shared_data / "spruce_tracheid_morphometry.csv"
+
+
+@pytest.fixture(scope="module")
+def calibration(csv_path):
+    return morphometry.calibrate(csv_path)
+
+
+def plain_numpy_classes(path):
+    """Mork classes and local file widths of every cell, from scratch with dense distance matrices."""
+    with open(path, newline="") as f:
+        rows = [r for r in csv.DictReader(f) if r["CWTALL"] not in ("", "NA") and float(r["CA"]) > 0]
+    year = np.array([int(r["YEAR"]) for r in rows])
+    area = np.array([float(r["CA"]) for r in rows])
+    wall = np.array([float(r["CWTALL"]) for r in rows])
+    x = np.array([float(r["XCAL"]) for r in rows])
+    y = np.array([float(r["YCAL"]) for r in rows])
+    local = np.empty(len(rows))
+    for ring in np.unique(year):
+        idx = np.nonzero(year == ring)[0]
+        dx = np.abs(x[idx][None, :] - x[idx][:, None])
+        dy = np.abs(y[idx][None, :] - y[idx][:, None])
+        # nearest tangential neighbour: within 35 % radially of the tangential distance, 10–80 µm
+        # (the 13 nearest candidates within 80 µm, as the module's search considers)
+        dist = np.hypot(dx, dy)
+        candidate_rank = np.argsort(np.argsort(dist, axis=1, kind="stable"), axis=1, kind="stable")
+        good = (dy < 0.35 * dx) & (dx > 10) & (dist <= 80) & (candidate_rank < 13)
+        nearest = np.where(good, dx, np.inf).min(axis=1)
+        nearest[~np.isfinite(nearest)] = np.nan
+        # local width: median over the cell and its 8 nearest cells
+        order = np.argsort(dist, axis=1, kind="stable")[:, :9]
+        local[idx] = np.nanmedian(nearest[order], axis=1)
+    lumen_t = np.maximum(local - 2 * wall, 1.0)
+    mork = 4 * wall / (area / lumen_t)
+    classes = np.where(mork >= 1, 2, np.where(mork >= 0.5, 1, 0))
+    return classes, area, wall, local
+
+
+def test_class_split_and_means_are_what_the_csv_gives(csv_path, calibration):
+    classes, area, wall, local = plain_numpy_classes(csv_path)
+    counts = np.bincount(classes, minlength=3)
+    got = np.array([calibration.tissues[t].count for t in morphometry.TISSUES])
+    # ties between equally distant neighbours (integer coordinates) may be broken differently by
+    # the KD-tree; allow a handful of the 11,684 cells to fall the other way
+    assert np.abs(got - counts).max() <= 5, (got, counts)
+    assert got.sum() == len(classes) == 11684  # one of the 11,685 rows has no wall thickness
+    for k, name in enumerate(morphometry.TISSUES):
+        stats = calibration.tissues[name]
+        rows = classes == k
+        assert stats.lumen_area_mean == pytest.approx(area[rows].mean(), rel=2e-3)
+        assert stats.wall_thickness_mean == pytest.approx(wall[rows].mean(), rel=2e-3)
+        assert stats.file_width_mean == pytest.approx(local[rows].mean(), rel=2e-3)
+        radial = area[rows] / np.maximum(local[rows] - 2 * wall[rows], 1.0)
+        assert stats.radial_lumen_width_mean == pytest.approx(radial.mean(), rel=5e-3)
+    # Mork's criterion orders the types: EW has the largest lumens and thinnest walls
+    means = [calibration.tissues[t].lumen_area_mean for t in morphometry.TISSUES]
+    walls = [calibration.tissues[t].wall_thickness_mean for t in morphometry.TISSUES]
+    assert means[0] > means[1] > means[2] and walls[0] < walls[1] < walls[2]
+
+
+def test_mork_classes_by_hand():
+    # cells in a 40 µm wide file: L_T = 40 − 2t, L_R = CA / L_T, M = 4t / L_R = 4t·L_T / CA
+    # = 0.41 (EW), 0.68 (TW), 12 (LW)
+    area = np.array([1000.0, 600.0, 50.0])
+    wall = np.array([3.0, 3.0, 5.0])
+    index = morphometry.mork_index(area, wall, 40.0)
+    assert index == pytest.approx(4 * wall * (40 - 2 * wall) / area)
+    assert morphometry.classify_mork(index).tolist() == [0, 1, 2]
+    assert morphometry.classify_mork([0.4999, 0.5, 0.9999, 1.0]).tolist() == [0, 1, 1, 2]
+
+
+def test_file_width_agrees_with_the_radial_spacing(calibration):
+    """Independent check of the width estimate: the radial cell size it implies, L_R + 2·t_wall,
+    must match the measured distance to the radial neighbour (within 3 µm in EW and LW, 6 µm in
+    TW, whose cells vary most along a file)."""
+    for name, tolerance in (("EW", 3.0), ("TW", 6.0), ("LW", 3.0)):
+        s = calibration.tissues[name]
+        assert abs(s.radial_lumen_width_mean + 2 * s.wall_thickness_mean - s.radial_pitch) < tolerance
+
+
+def test_grower_defaults_are_the_calibration(calibration):
+    for name in morphometry.TISSUES:
+        stats = calibration.tissues[name]
+        frozen = grow.CALIBRATED[name]
+        for key, value in frozen.items():
+            decimals = 3 if key in ("wall_thickness_mean", "wall_thickness_sd", "log_correlation") else 2
+            assert value == pytest.approx(round(getattr(stats, key), decimals), abs=1.01 * 10.0 ** -decimals), key
+        assert grow.default_parameters(name).radial_lumen_width_mean == frozen["radial_lumen_width_mean"]
+    for row, stats in zip(grow.RING_TREND, calibration.ring):
+        expected = [getattr(stats, key) for key in grow.RING_COLUMNS]
+        assert row == pytest.approx(expected, abs=0.0101)
+    assert grow.RING_FILE_WIDTH == pytest.approx((calibration.pooled.file_width_mean, calibration.pooled.file_width_sd),
+                                                 abs=0.0101)
+
+
+def test_ring_trend_runs_from_earlywood_to_latewood(calibration):
+    radial = np.array([s.radial_lumen_width_mean for s in calibration.ring])
+    wall = np.array([s.wall_thickness_mean for s in calibration.ring])
+    assert np.all(np.diff(radial[3:]) < 0) and radial[:3].mean() > radial[-3:].mean() * 2
+    assert np.all(np.diff(wall[2:]) > 0) and wall[-1] > 1.5 * wall[0]
+    fractions = calibration.ring_fractions
+    assert fractions.sum(axis=1) == pytest.approx(np.ones(len(fractions)))
+    assert fractions[0, 0] > 0.5 and fractions[-1, 2] > 0.9
+    assert sum(s.count for s in calibration.ring) == calibration.pooled.count
+
+
+def test_ring_position_is_relative_to_each_ring(csv_path):
+    m = morphometry.read_morphometry(csv_path)
+    p = morphometry.ring_position(m)
+    assert p.min() == 0.0 and p.max() == 1.0
+    for year in np.unique(m.year):
+        rows = m.year == year
+        # within a ring, position grows with y (rank correlation close to 1)
+        rank_y = np.argsort(np.argsort(m.y[rows]))
+        rank_p = np.argsort(np.argsort(p[rows]))
+        assert np.corrcoef(rank_y, rank_p)[0, 1] > 0.9
+
+
+def test_tables_for_the_docs(calibration):
+    text = morphometry.calibration_tables(calibration)
+    assert text.count("\n| EW |") == 1 and "| 0.9–1.0 |" in text
+    assert f"{calibration.tissues['LW'].radial_lumen_width_mean:.2f}" in text
+
+
+def test_bad_files_are_refused(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        morphometry.read_morphometry(tmp_path / "none.csv")
+    bad = tmp_path / "bad.csv"
+    bad.write_text("YEAR,CA\n2007,12\n2008,13\n")
+    with pytest.raises(InputError, match="CWTALL"):
+        morphometry.read_morphometry(bad)
+
+
+def test_the_docs_show_the_current_calibration(calibration, repo_root):
+    """docs/tissue.md carries the tables computed from the CSV, verbatim."""
+    page = (repo_root / "docs" / "tissue.md").read_text()
+    for table in morphometry.calibration_tables(calibration).strip().split("\n\n"):
+        assert table in page

@@ -1,0 +1,136 @@
+"""In-silico growth (dolfdens.tissue.grow): reproducibility, radial files, calibrated statistics."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from dolfdens import __version__
+from dolfdens.errors import InputError
+from dolfdens.tissue import polygons
+from dolfdens.tissue.geometry import TissueGeometry
+from dolfdens.tissue.grow import CALIBRATED, GrowthParameters, default_parameters, grow_tissue
+
+
+def chord_width(polygon: np.ndarray, y: float) -> float:
+    """Length of the horizontal chord of a convex-ish closed polygon at height y (µm)."""
+    p, q = polygon, np.roll(polygon, -1, axis=0)
+    crossing = (p[:, 1] - y) * (q[:, 1] - y) < 0
+    t = (y - p[crossing, 1]) / (q[crossing, 1] - p[crossing, 1])
+    x = p[crossing, 0] + t * (q[crossing, 0] - p[crossing, 0])
+    return float(x.max() - x.min())
+
+
+def test_same_seed_same_tissue_other_seed_other_tissue():
+    a = grow_tissue("EW", (3, 4), 7)
+    b = grow_tissue("EW", (3, 4), 7)
+    c = grow_tissue("EW", (3, 4), 8)
+    assert len(a.tracheids) == 12
+    for s, t in zip(a.tracheids, b.tracheids):
+        assert np.array_equal(s.outer, t.outer) and np.array_equal(s.lumen, t.lumen)
+    assert np.array_equal(a.outlines[0], b.outlines[0])
+    assert not np.allclose(a.lumen_areas, c.lumen_areas)
+
+
+def test_cells_of_a_radial_file_share_their_width():
+    """The outer perimeter of every cell of file j is W_j − 2·t_CML wide at its mid-height (the
+    undulating shear moves points along x only, so horizontal chords keep their length)."""
+    g = grow_tissue("TW", (5, 6), 3)
+    files = np.array([t.attributes["file"] for t in g.tracheids])
+    widths = np.array([chord_width(t.outer, t.centroid[1]) for t in g.tracheids])
+    for j in range(5):
+        in_file = widths[files == j]
+        assert np.ptp(in_file) < 1e-2, in_file
+        assert in_file[0] == pytest.approx(g.tracheids[np.argmax(files == j)].attributes["file_width_um"]
+                                           - 2 * g.cml_thickness, abs=1e-2)
+    file_widths = [widths[files == j][0] for j in range(5)]
+    assert np.std(file_widths) > 0.5  # files differ
+
+
+def test_geometry_is_valid_and_cml_has_the_designed_thickness():
+    for tissue in ("EW", "TW", "LW"):
+        g = grow_tissue(tissue, (3, 3), 11)
+        g.check(min_wall_um=0.5)
+        # every wall is at least t_wall − t_CML thick (the corners are rounded to keep it so)
+        for t in g.tracheids:
+            gap = polygons.distance_to_polygon(t.outer, t.lumen).min()
+            assert gap == pytest.approx(t.wall_thickness - g.cml_thickness, rel=0.01, abs=0.01)
+        # the outline lies t_CML outside the outermost outer perimeters (never closer), and two
+        # neighbouring tracheids are 2·t_CML apart
+        outline = g.outlines[0]
+        gaps = np.array([polygons.distance_to_polygon(outline, t.outer).min() for t in g.tracheids])
+        assert gaps.min() == pytest.approx(g.cml_thickness, abs=0.01)
+        a, b = g.tracheid(1), g.tracheid(2)  # neighbours in the bottom row
+        assert polygons.distance_to_polygon(b.outer, a.outer).min() == pytest.approx(2 * g.cml_thickness, abs=0.01)
+    ring = grow_tissue("EW", (3, 6), 2, ring=True)
+    ring.check(min_wall_um=0.5)
+
+
+def test_large_samples_match_the_calibrated_means():
+    """Means of 1000 grown cells (200 files of 5) against the data means of each tissue type.
+
+    Wall thickness is sampled directly: within 3 %. The lumen area is L_T·L_R with the file width
+    and L_R drawn independently, while in the data they correlate a little (|r| < 0.25), which
+    biases the mean area by up to 4 % (LW: −3.6 %); with the sampling spread of 200 file widths
+    the tolerance is 6 % for EW and TW, 10 % for LW.
+    """
+    data_area = {"EW": 1000.3, "TW": 569.4, "LW": 141.0}  # CA means of the classes (test_morphometry)
+    tolerance = {"EW": 0.06, "TW": 0.06, "LW": 0.10}
+    means = {}
+    for tissue in ("EW", "TW", "LW"):
+        g = grow_tissue(tissue, (200, 5), 2024)
+        means[tissue] = (g.lumen_areas.mean(), g.wall_thicknesses.mean())
+        assert g.lumen_areas.mean() == pytest.approx(data_area[tissue], rel=tolerance[tissue])
+        assert g.wall_thicknesses.mean() == pytest.approx(CALIBRATED[tissue]["wall_thickness_mean"], rel=0.03)
+        # the grown lumen reaches its drawn area exactly (rounded corners included)
+        target = np.array([t.attributes["lumen_area_target_um2"] for t in g.tracheids])
+        assert g.lumen_areas == pytest.approx(target, rel=2e-3)
+    assert means["EW"][0] > means["TW"][0] > means["LW"][0]
+    assert means["EW"][1] < means["TW"][1] < means["LW"][1]
+
+
+def test_ring_grows_from_earlywood_to_latewood():
+    g = grow_tissue("EW", (150, 9), 5, ring=True)  # 1350 cells: the thirds differ by > 4 standard errors
+    rows = np.array([t.attributes["row"] for t in g.tracheids])
+    area = np.array([g.lumen_areas[rows == k].mean() for k in range(9)])
+    wall = np.array([g.wall_thicknesses[rows == k].mean() for k in range(9)])
+    thirds_area = area.reshape(3, 3).mean(axis=1)
+    thirds_wall = wall.reshape(3, 3).mean(axis=1)
+    assert thirds_area[0] > thirds_area[1] > thirds_area[2]
+    assert thirds_wall[0] < thirds_wall[1] < thirds_wall[2]
+    assert area[-1] < 0.3 * area[0]  # the last rows are latewood
+    assert g.provenance["tissue"] == "ring" and g.provenance["ring"] is True
+
+
+def test_provenance_and_round_trip(tmp_path):
+    params = dataclasses.replace(default_parameters("LW"), stagger=0.0, undulation_amplitude=0.0)
+    g = grow_tissue("LW", (2, 3), 9, params=params)
+    p = g.provenance
+    assert p["tissue"] == "LW" and p["cells"] == [2, 3] and p["seed"] == 9 and p["dolfdens_version"] == __version__
+    assert p["parameters"]["stagger"] == 0.0
+    loaded = TissueGeometry.load(g.save(tmp_path / "geometry.json"))
+    assert loaded.provenance["parameters"]["radial_lumen_width_mean"] == CALIBRATED["LW"]["radial_lumen_width_mean"]
+    assert loaded.lumen_areas == pytest.approx(g.lumen_areas, rel=1e-6)  # stored to 1e-6 µm
+    # without stagger the files start level: the bottom row's lowest points agree to the tilt
+    bottoms = [g.tracheid(i).outer[:, 1].min() for i in (1, 2)]
+    assert abs(bottoms[0] - bottoms[1]) < 2.0
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(tissue="XW"), "tissue"), (dict(cells=(0, 3)), "cells"), (dict(cells=(2.5, 3)), "cells"),
+    (dict(cells="4x4"), "cells"), (dict(seed=-1), "seed"), (dict(seed=1.5), "seed"),
+])
+def test_bad_input_is_refused(kwargs, match):
+    arguments = dict(tissue="EW", cells=(2, 2), seed=1) | kwargs
+    with pytest.raises(InputError, match=match):
+        grow_tissue(**arguments)
+
+
+def test_bad_parameters_are_refused():
+    with pytest.raises(InputError, match="log_correlation"):
+        GrowthParameters(**{**CALIBRATED["EW"], "log_correlation": 1.0})
+    with pytest.raises(InputError, match="wall thickness"):
+        GrowthParameters(**{**CALIBRATED["EW"], "wall_thickness_mean": 0.3})
+    with pytest.raises(InputError, match="no room"):
+        GrowthParameters(**{**CALIBRATED["EW"], "file_width_sd": 20.0})
