@@ -27,8 +27,10 @@ test-serial: setup
 test-mpi: setup
 	$(MPIRUN) -n 2 $(PY) -m pytest -q -m mpi --with-mpi -p no:cacheprovider $(PYTEST_ARGS)
 
+DEMO_RANKS ?= 2
+
 demo: setup
-	$(VENV)/bin/dolfdens demo
+	$(MPIRUN) -n $(DEMO_RANKS) $(VENV)/bin/dolfdens demo
 
 meshes: setup
 	$(PY) meshes/regenerate.py

@@ -22,8 +22,8 @@ GROWN = {
     "ew_small": ("EW", (4, 4), 1, 3.0, 2.25),
     "tw_small": ("TW", (4, 4), 2, 3.0, 2.25),
     "lw_small": ("LW", (4, 4), 3, 3.0, 2.25),
-    "ew": ("EW", (10, 10), 11, 2.5, 2.2),
-    "tw": ("TW", (10, 10), 12, 2.5, 2.2),
+    "ew": ("EW", (9, 9), 11, 2.5, 2.2),
+    "tw": ("TW", (10, 9), 12, 2.5, 2.3),
     "lw": ("LW", (10, 10), 13, 2.5, 2.2),
 }
 #: pictures of the grown study tissues for the documentation (docs/images/)

@@ -117,7 +117,7 @@ def test_ring_squeezed_flat_closes_with_walls_carrying_load():
 
 
 def test_folding_hollow_square_never_interpenetrates():
-    """A square tube with slightly inward-curved side walls, crushed to 40 % of its height, folds
+    """A square tube with slightly inward-curved side walls, crushed to 35 % of its height, folds
     both side walls into the lumen until they meet, and folds its outer surface onto itself. At every
     output step neither the deformed lumen polygon nor the outer boundary polygon has a crossing
     deeper than 2 % of the wall (a wall passing through another would cross by about an element
@@ -133,7 +133,7 @@ def test_folding_hollow_square_never_interpenetrates():
     stiffness = materials.stiffness_function(mesh, isotropic_stiffness())
     outer_surface = contact_surface(V, facet_tags, [1], stiffness)
     lumen_surface = contact_surface(V, facet_tags, [1001], stiffness, thickness_by_tag={1001: wall})
-    ramp, travel = 0.25, 0.6 * size
+    ramp, travel = 0.25, 0.65 * size
     top = RigidPlate("top", outer_surface, size, "top",
                      lambda t: (0.0, -travel * amplitudes.smooth_step(t, 0.0, ramp)), tie_tangential=True)
     bottom = RigidPlate("bottom", outer_surface, 0.0, "bottom", lambda t: (0.0, 0.0), tie_tangential=True)

@@ -43,6 +43,23 @@ def _surface_node_masses(surface: ContactSurface, mass) -> np.ndarray:
     return surface.gather_node_values(nodal[surface.owned_local_nodes])[:, 0]
 
 
+#: A node's penalty is capped at this fraction of m_i ω²_material, so that contact raises ω²_max
+#: by at most 2 × this fraction (the slave's and the master's side): Δt falls by ≤ 1/sqrt(1.5).
+DEFAULT_PENALTY_CAP = 0.25
+
+
+def cap_penalty(penalty: np.ndarray, masses: np.ndarray, omega2_material: float, cap: float) -> tuple[np.ndarray, int]:
+    """Penalties (µN/µm) capped at ``cap · m_i · ω²_material``; returns them and how many were capped.
+
+    On small, stiff elements the element-based penalty would make contact the fastest mode of the
+    model and halve the stable increment; capping there keeps the increment while the penetration
+    stays small (the cap is of the order of the element's own stiffness).
+    """
+    limit = cap * masses * omega2_material
+    capped = penalty > limit
+    return np.where(capped, limit, penalty), int(capped.sum())
+
+
 class SelfContact:
     """Frictionless penalty self-contact of one surface (a lumen, or the outer boundary).
 
@@ -59,10 +76,12 @@ class SelfContact:
     max_penetration
         A node further than this fraction of the segment's local wall thickness behind a segment is
         on the other side of the wall, not in contact with it.
+    penalty_cap
+        Cap of a node's penalty as a fraction of m_i ω²_material (:func:`cap_penalty`).
     """
 
     def __init__(self, name: str, surface: ContactSurface, margin: float | None = None, exclusion: float = 1.0,
-                 max_penetration: float = 0.5):
+                 max_penetration: float = 0.5, penalty_cap: float = DEFAULT_PENALTY_CAP):
         self.name = name
         self.surface = surface
         lengths = surface.reference_lengths()
@@ -72,6 +91,9 @@ class SelfContact:
         self.exclusion = float(exclusion)
         self.max_penetration = float(max_penetration)
         self.penalty = surface.node_penalty()
+        self.penalty_cap = float(penalty_cap)
+        self.capped_nodes = 0
+        self._capped = False
         self.thickness = surface.node_thickness()
         self._slaves = surface.owned_surface_nodes
         self._owned_dofs = _owned_dofs(surface)
@@ -154,10 +176,14 @@ class SelfContact:
         """This rank's share of the penalty energy ½ Σ k g² (pJ)."""
         return self._energy
 
-    def omega2_bound(self, mass) -> float:
-        """Upper bound of the ω² a penalty spring adds: k (1/m_slave + max 1/m_master) ≤ 2 max k / min m."""
+    def omega2_bound(self, mass, omega2_material: float) -> float:
+        """The ω² a penalty spring adds: k (1/m_slave + Σ N_j²/m_j) ≈ 2 max_i k_i/m_i (masters taken as
+        heavy as slaves). On the first call the penalties are capped (:func:`cap_penalty`)."""
         masses = _surface_node_masses(self.surface, mass)
-        return float(2.0 * self.penalty.max() / masses.min())
+        if not self._capped:
+            self.penalty, self.capped_nodes = cap_penalty(self.penalty, masses, omega2_material, self.penalty_cap)
+            self._capped = True
+        return float(2.0 * np.max(self.penalty / masses))
 
     def report(self) -> dict:
         """Active contacts, deepest penetration (µm and fraction of the local wall), on all ranks."""
@@ -204,10 +230,13 @@ class RigidPlate:
         Couple the horizontal motion of the nodes in contact to the plate's (P1 holds them, P2
         oscillates them): a penalty spring, of the same stiffness as the normal one, to the point
         of the plate where the node first touched it. Otherwise frictionless.
+    penalty_cap
+        Cap of a node's penalty as a fraction of m_i ω²_material (the normal and the tangential
+        spring together stay within 2 × this fraction, as for self-contact).
     """
 
     def __init__(self, name: str, surface: ContactSurface, position: float, side: str, motion,
-                 tie_tangential: bool = False):
+                 tie_tangential: bool = False, penalty_cap: float = DEFAULT_PENALTY_CAP):
         if side not in ("top", "bottom"):
             raise InputError(f"plate side {side!r} must be 'top' or 'bottom'")
         self.name = name
@@ -217,6 +246,9 @@ class RigidPlate:
         self.motion = motion
         self.tie_tangential = tie_tangential
         self.penalty = surface.node_penalty()[surface.owned_surface_nodes]
+        self.penalty_cap = float(penalty_cap)
+        self.capped_nodes = 0
+        self._capped = False
         self.thickness = surface.node_thickness()[surface.owned_surface_nodes]
         self._nodes = surface.owned_local_nodes
         self._dofs = _owned_dofs(surface)
@@ -257,10 +289,14 @@ class RigidPlate:
     def stored_energy(self) -> float:
         return self._energy
 
-    def omega2_bound(self, mass) -> float:
+    def omega2_bound(self, mass, omega2_material: float) -> float:
+        """k_i/m_i of the stiffest node (a rigid plate has no mass of its own); penalties capped first."""
         masses = _surface_node_masses(self.surface, mass)[self.surface.owned_surface_nodes]
+        if not self._capped:
+            self.penalty, self.capped_nodes = cap_penalty(self.penalty, masses, omega2_material, 2 * self.penalty_cap)
+            self._capped = True
         local = float(np.max(self.penalty / masses)) if len(masses) else 0.0
-        return self.surface.comm.allreduce(local, op=MPI.MAX) * (2.0 if self.tie_tangential else 1.0)
+        return self.surface.comm.allreduce(local, op=MPI.MAX)
 
     def reaction(self) -> np.ndarray:
         """Force (µN per µm of depth) the section exerts on the plate, summed over ranks."""

@@ -126,10 +126,26 @@ class ContactSurface:
         return polygons
 
     def enclosed_areas(self, positions: np.ndarray) -> np.ndarray:
-        """Area enclosed by each loop (µm²), from the polygon through its nodes."""
-        from dolfdens.tissue.polygons import area
+        """Area enclosed by each loop (µm²) on its quadratic segments (exact for the quadratic curves).
 
-        return np.array([area(p) for p in self.loop_polygons(positions)])
+        Segments run with the solid on their left; around a void (a lumen) that is clockwise, so
+        the area is minus the signed boundary integral; around a solid (the outer boundary) plus.
+        Returned as a positive area either way.
+        """
+        signed = np.bincount(self.segment_loop, quadratic_segment_areas(positions, self.segments),
+                             minlength=len(self.loop_length))
+        return np.abs(signed)
+
+    @property
+    def segment_loop(self) -> np.ndarray:
+        """Loop id of each segment."""
+        return self.loop[self.segments[:, 2]]
+
+    def loop_tags(self) -> np.ndarray:
+        """The facet tag of each loop (its segments all share one tag when loops are single lumens)."""
+        tags = np.zeros(len(self.loop_length), dtype=np.int64)
+        tags[self.segment_loop] = self.segment_tags
+        return tags
 
     def reference_lengths(self) -> np.ndarray:
         """Length of each segment's chord in the reference configuration (µm)."""
@@ -155,6 +171,22 @@ class ContactSurface:
         for column in range(3):
             np.minimum.at(t, self.segments[:, column], self.segment_thickness)
         return t
+
+
+#: 3-point Gauss rule on [−1, 1] (exact to degree 5).
+GAUSS_3 = (np.array([-np.sqrt(3 / 5), 0.0, np.sqrt(3 / 5)]), np.array([5 / 9, 8 / 9, 5 / 9]))
+
+
+def quadratic_segment_areas(positions: np.ndarray, segments: np.ndarray) -> np.ndarray:
+    """½ ∫ (x dy − y dx) along each quadratic segment (A, B, M), exact (the integrand is cubic in ξ)."""
+    xi, weights = GAUSS_3
+    A, B, M = positions[segments[:, 0]], positions[segments[:, 1]], positions[segments[:, 2]]
+    total = np.zeros(len(segments))
+    for q, w in zip(xi, weights):
+        x = A * (0.5 * q * (q - 1)) + B * (0.5 * q * (q + 1)) + M * (1 - q * q)
+        dx = A * (q - 0.5) + B * (q + 0.5) - 2 * M * q
+        total += w * 0.5 * (x[:, 0] * dx[:, 1] - x[:, 1] * dx[:, 0])
+    return total
 
 
 def _owned_cell_count(mesh) -> int:

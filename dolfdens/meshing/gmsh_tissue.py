@@ -294,7 +294,39 @@ def _build_model(gmsh, geometry: TissueGeometry, size: float, cml_size: float) -
     for tid, curves in lumens.items():
         gmsh.model.addPhysicalGroup(1, curves, tagging.tracheid_tag(tid))
         gmsh.model.setPhysicalName(1, tagging.tracheid_tag(tid), f"lumen {tid}")
-    return {"walls": walls, "cml": cml_surfaces}
+    return {"walls": walls, "cml": cml_surfaces, "outer_curves": outline_curves + hole_curves}
+
+
+def _set_field_number(gmsh, field: int, names: tuple[str, ...], value) -> None:
+    """Set a field option under its gmsh 4.13 name or its older gmsh 4.8 alias."""
+    setter = gmsh.model.mesh.field.setNumbers if isinstance(value, list) else gmsh.model.mesh.field.setNumber
+    for name in names:
+        try:
+            setter(field, name, value)
+            return
+        except Exception:  # noqa: BLE001 - gmsh raises a plain Exception for an unknown option
+            continue
+    raise RuntimeError(f"gmsh field option {names[0]!r} is not known to this gmsh")
+
+
+def _refine_outer_skin(gmsh, curves: list[int], skin: float, size: float) -> None:
+    """Small elements along the outer boundary, where the CML is only t_CML thick.
+
+    Between the outline and the outermost tracheids the CML is a skin of t_CML (0.35 µm); elements
+    of the CML size there are slivers that a plate or a shaking tie turns inside out. A distance
+    field makes the size ``3 · skin`` on the boundary (triangles of aspect ≲ 3), growing to ``size`` one size away.
+    """
+    field = gmsh.model.mesh.field
+    distance = field.add("Distance")
+    _set_field_number(gmsh, distance, ("CurvesList", "EdgesList"), [float(c) for c in curves])
+    _set_field_number(gmsh, distance, ("Sampling", "NumPointsPerCurve"), 200)
+    threshold = field.add("Threshold")
+    _set_field_number(gmsh, threshold, ("InField", "IField"), distance)
+    _set_field_number(gmsh, threshold, ("SizeMin", "LcMin"), 3.0 * skin)
+    _set_field_number(gmsh, threshold, ("SizeMax", "LcMax"), size)
+    _set_field_number(gmsh, threshold, ("DistMin",), skin)
+    _set_field_number(gmsh, threshold, ("DistMax",), skin + size)
+    field.setAsBackgroundMesh(threshold)
 
 
 def _set_options(gmsh, size: float, cml_size: float, algorithm: int) -> None:
@@ -537,6 +569,8 @@ def mesh_tissue(geometry: TissueGeometry, size_um: float | None = None, cml_size
             try:
                 entities = _build_model(gmsh, geometry, size, cml_size)
                 _set_options(gmsh, size, cml_size, int(algorithm))
+                if 3.0 * geometry.cml_thickness < cml_size:
+                    _refine_outer_skin(gmsh, entities["outer_curves"], geometry.cml_thickness, cml_size)
                 gmsh.model.mesh.generate(2)
                 left = _untangle(gmsh)
                 if left:

@@ -16,7 +16,7 @@ zero* for J ≥ J₀ and grows without bound as J → 0::
     W_barrier(J) = ½ κ (ln(J / J₀))²   for J < J₀,   0 otherwise,
 
 with κ the element's plane-strain bulk modulus ``(C11 + C22 + 2 C12) / 4`` times a factor
-(default 1) and J₀ = 0.7 by default. The barrier is C¹ at J₀ (value and slope zero), so for every
+(default 3) and J₀ = 0.7 by default. The barrier is C¹ at J₀ (value and slope zero), so for every
 state with J ≥ J₀ — the whole small-strain range and most of a densification — the response is
 exactly SVK, whose linearisation is exactly the linear orthotropic law. Its stress is
 ``P_barrier = κ ln(J/J₀) F⁻ᵀ`` (J < J₀).
@@ -55,12 +55,15 @@ class MaterialModel:
         κ as a multiple of the element's plane-strain bulk modulus.
     quadrature_degree
         Quadrature degree of the internal-force form (2 = 3 points per triangle).
+    barrier_quadrature_degree
+        Quadrature degree of the inversion barrier's term (4 = 6 points, near vertices and edges).
     """
 
     kind: str = "svk"
     barrier_j0: float | None = 0.7
-    barrier_factor: float = 1.0
+    barrier_factor: float = 3.0
     quadrature_degree: int = DEFAULT_QUADRATURE_DEGREE
+    barrier_quadrature_degree: int = 4
 
     def __post_init__(self):
         from dolfdens.errors import InputError
@@ -118,15 +121,30 @@ def _barrier_active(J, model: MaterialModel):
     return ufl.lt(J, model.barrier_j0)
 
 
+def _has_barrier(model: MaterialModel) -> bool:
+    return model.kind == "svk" and model.barrier_j0 is not None and model.barrier_factor > 0
+
+
+def barrier_piola(u, stiffness, model: MaterialModel):
+    """The inversion barrier's stress κ ln(J/J₀) F⁻ᵀ below J₀, zero above (MPa)."""
+    F = deformation_gradient(u)
+    J = ufl.det(F)
+    kappa = model.barrier_factor * bulk_modulus(stiffness)
+    return ufl.conditional(_barrier_active(J, model), kappa * ufl.ln(J / model.barrier_j0), 0.0) * ufl.inv(F).T
+
+
+def barrier_energy_density(u, stiffness, model: MaterialModel):
+    """½ κ (ln(J/J₀))² below J₀, zero above (MPa = pJ/µm³)."""
+    J = ufl.det(deformation_gradient(u))
+    kappa = model.barrier_factor * bulk_modulus(stiffness)
+    return ufl.conditional(_barrier_active(J, model), 0.5 * kappa * ufl.ln(J / model.barrier_j0) ** 2, 0.0)
+
+
 def first_piola(u, stiffness, model: MaterialModel):
     """P = F S (+ the inversion barrier's κ ln(J/J₀) F⁻ᵀ below J₀), MPa."""
-    F = deformation_gradient(u)
-    P = F * second_piola(u, stiffness)
-    if model.barrier_j0 is not None and model.barrier_factor > 0:
-        J = ufl.det(F)
-        kappa = model.barrier_factor * bulk_modulus(stiffness)
-        P = P + ufl.conditional(_barrier_active(J, model),
-                                kappa * ufl.ln(J / model.barrier_j0), 0.0) * ufl.inv(F).T
+    P = deformation_gradient(u) * second_piola(u, stiffness)
+    if _has_barrier(model):
+        P = P + barrier_piola(u, stiffness, model)
     return P
 
 
@@ -142,11 +160,22 @@ def strain_energy_density(u, stiffness, model: MaterialModel):
         return 0.5 * ufl.dot(eps, ufl.dot(stiffness, eps))
     E = to_voigt(green_lagrange(u))
     W = 0.5 * ufl.dot(E, ufl.dot(stiffness, E))
-    if model.barrier_j0 is not None and model.barrier_factor > 0:
-        J = ufl.det(deformation_gradient(u))
-        kappa = model.barrier_factor * bulk_modulus(stiffness)
-        W = W + ufl.conditional(_barrier_active(J, model), 0.5 * kappa * ufl.ln(J / model.barrier_j0) ** 2, 0.0)
+    if _has_barrier(model):
+        W = W + barrier_energy_density(u, stiffness, model)
     return W
+
+
+def _barrier_measure(dx, model: MaterialModel):
+    return dx.reconstruct(metadata={"quadrature_degree": model.barrier_quadrature_degree})
+
+
+def strain_energy(u, stiffness, model: MaterialModel, dx):
+    """The strain energy form ∫ W dX (pJ per µm of depth); the barrier on its own finer rule."""
+    if not _has_barrier(model):
+        return strain_energy_density(u, stiffness, model) * dx
+    E = to_voigt(green_lagrange(u))
+    return (0.5 * ufl.dot(E, ufl.dot(stiffness, E)) * dx
+            + barrier_energy_density(u, stiffness, model) * _barrier_measure(dx, model))
 
 
 def stress(u, stiffness, model: MaterialModel):
@@ -155,8 +184,18 @@ def stress(u, stiffness, model: MaterialModel):
 
 
 def internal_force_form(u, w, stiffness, model: MaterialModel, dx):
-    """∫ P(u) : ∇w dX — the residual whose assembled vector is the internal force (µN)."""
-    return ufl.inner(stress(u, stiffness, model), ufl.grad(w)) * dx
+    """∫ P(u) : ∇w dX — the residual whose assembled vector is the internal force (µN).
+
+    The inversion barrier is integrated on its own, finer rule (``barrier_quadrature_degree``): in
+    a 6-node triangle det F varies within the element, and a mid-side node pushed inward can
+    drive det F to zero near an edge while the three points of the degree-2 rule still see
+    J ≈ 1; the six points of the degree-4 rule lie close to the vertices and mid-edges.
+    """
+    if not _has_barrier(model):
+        return ufl.inner(stress(u, stiffness, model), ufl.grad(w)) * dx
+    svk = deformation_gradient(u) * second_piola(u, stiffness)
+    return (ufl.inner(svk, ufl.grad(w)) * dx
+            + ufl.inner(barrier_piola(u, stiffness, model), ufl.grad(w)) * _barrier_measure(dx, model))
 
 
 def cauchy_stress(u, stiffness, model: MaterialModel):

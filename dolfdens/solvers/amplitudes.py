@@ -15,6 +15,9 @@ def smooth_step(t, t_start: float = 0.0, t_end: float = 1.0):
     """
     if not t_end > t_start:
         raise ValueError(f"smooth_step needs t_end > t_start, got {t_start} and {t_end}")
+    if isinstance(t, (int, float)):  # the per-step scalar call: plain arithmetic, no array overhead
+        xi = min(max((t - t_start) / (t_end - t_start), 0.0), 1.0)
+        return xi ** 3 * (10.0 - 15.0 * xi + 6.0 * xi ** 2)
     xi = np.clip((np.asarray(t, dtype=float) - t_start) / (t_end - t_start), 0.0, 1.0)
     value = xi ** 3 * (10.0 - 15.0 * xi + 6.0 * xi ** 2)
     return float(value) if np.ndim(value) == 0 else value

@@ -99,10 +99,10 @@ class PrescribedMotion:
 class ForceHook(Protocol):
     """Something that adds forces into the stepper's force vector: contact, cavities, loads.
 
-    ``compute`` returns local dof indices (owned and ghost) and force values (µN) — partial
-    contributions, which the stepper sums over ranks; ``stored_energy`` is the hook's local share of
-    an energy it stores (penalty energy), ``omega2_bound`` its contribution to ω²_max for the stable
-    increment. ``state_dict``/``load_state_dict`` make it restartable; ``report`` gives per-output
+    ``compute`` returns local dof indices (owned and ghost, each at most once) and force values
+    (µN) — partial contributions, which the stepper sums over ranks; ``stored_energy`` is the hook's local share of
+    an energy it stores (penalty energy), ``omega2_bound(mass, ω²_material)`` its contribution to
+    ω²_max for the stable increment (a penalty hook may cap its stiffness against ω²_material). ``state_dict``/``load_state_dict`` make it restartable; ``report`` gives per-output
     figures (collective).
     """
 
@@ -112,7 +112,7 @@ class ForceHook(Protocol):
 
     def stored_energy(self) -> float: ...
 
-    def omega2_bound(self, mass: LumpedMass) -> float: ...
+    def omega2_bound(self, mass: LumpedMass, omega2_material: float) -> float: ...
 
     def state_dict(self) -> dict: ...
 
@@ -177,9 +177,10 @@ class ExplicitSettings:
     energy_floor
         Energies below this (pJ) are too small to judge the balance.
     reestimate_interval
-        Every so many steps the increment is re-estimated on the deformed mesh (element by element,
-        scaled by the ratio of the initial global to the initial element estimate, so it stays as
-        sharp as the initial global one); compacted elements are stiffer and need a smaller
+        Every so many steps the increment is re-estimated on the deformed mesh
+        (:meth:`ExplicitSolver.refresh_time_increment`: element by element for distorted cells,
+        scaled by the initial ratio of the global to the element estimate; with a target
+        increment, variable mass scaling); compacted elements are stiffer and need a smaller
         increment. ``None`` keeps the increment fixed (also when ``time_increment`` is given).
     energy_check_after
         The balance is not judged in the first steps, where the start-up of prescribed motions
@@ -199,8 +200,8 @@ class ExplicitSettings:
     warn_jacobian: float = 0.05
     energy_balance_tolerance: float | None = 0.05
     energy_floor: float = 1e-12
-    energy_check_after: int = 100
-    reestimate_interval: int | None = 200
+    energy_check_after: int = 2000
+    reestimate_interval: int | None = 100
 
     def __post_init__(self):
         if self.time_increment is not None and not self.time_increment > 0:
@@ -306,7 +307,7 @@ class ExplicitSolver:
         dx = materials.measure(self.mesh, body.model)
         w = ufl.TestFunction(V)
         model = body.model
-        self._energy_form = dolfinx.fem.form(materials.strain_energy_density(self.u, body.stiffness, model) * dx)
+        self._energy_form = dolfinx.fem.form(materials.strain_energy(self.u, body.stiffness, model, dx))
         self._linear = model.kind == "linear"
         if self._linear:
             du = ufl.TrialFunction(V)
@@ -328,6 +329,7 @@ class ExplicitSolver:
             element_dt = 2.0 / np.sqrt(self._element_omega2(physical_density * areas, include_ghosts=True))
         density = scaled_density(physical_density, element_dt, self.settings.mass_scaling_factor,
                                  self.settings.target_time_increment)
+        self._density, self._physical_density, self._cell_areas = density, physical_density, areas
         self.mass: LumpedMass = lumped_mass(V, density, physical_density)
         self._m = _compat_array(self.mass.vector, self.n_local)
         self._m_inv = _compat_array(self.mass.inverse, self.n_local)
@@ -354,13 +356,15 @@ class ExplicitSolver:
                 raise InputError(f"prescribed motion {motion.name!r} has dofs outside the local range")
         self._jacobian_expression = None
         self._stretch_expression = None
+        self._omega2_reference = None
+        self._next_refresh = self.settings.reestimate_interval or 0
         self._warned_near_inversion = False
         self._last_good = None
         self.estimate = None
         dt = self.settings.time_increment
         if dt is None:
             self.estimate = self.estimate_time_increment()
-            dt = self.settings.safety * self.estimate["critical"]
+            dt = round_increment(self.settings.safety * self.estimate["critical"])
         self.dt = float(dt)
         self._dt_previous = self.dt  # Δt_{n-1/2}; differs from Δt_{n+1/2} after a re-estimate
         self._estimate_ratio = (self.estimate["critical"] / self.estimate["element"]) if self.estimate else None
@@ -411,19 +415,13 @@ class ExplicitSolver:
         n = len(self._cell_nodes) if include_ghosts else self.n_cells
         positions = self._cell_node_positions(deformed)[:n]
         stiffness = self._cell_stiffness()[:n]
-        if deformed and not include_ghosts:
-            stiffness = self._effective_stiffness(stiffness)
+        if deformed and not include_ghosts and not self._linear:
+            J_min, lam2 = self._distortion()
+            stiffness = self._effective_stiffness(stiffness, J_min, lam2)
         return stable.element_omega2(positions, stiffness, element_mass[:n], self.body.model.quadrature_degree)
 
-    def _effective_stiffness(self, stiffness: np.ndarray) -> np.ndarray:
-        """Per-cell stiffness that bounds the current tangent, for the element estimate on a deformed mesh.
-
-        SVK's tangent grows like λ²_max C in stretched material (λ the largest principal stretch);
-        below J₀ the inversion barrier adds a volumetric tangent κ_b (1 − ln(J/J₀)) (its bulk
-        modulus in the current configuration). Both use the extreme value over the cell's points.
-        """
-        if self._linear:
-            return stiffness
+    def _distortion(self) -> tuple[np.ndarray, np.ndarray]:
+        """Smallest det F and largest squared principal stretch λ² of every owned cell (over its points)."""
         if self._stretch_expression is None:
             F = materials.deformation_gradient(self.u)
             self._stretch_expression = dolfinx.fem.Expression(ufl.as_vector([ufl.det(F), ufl.tr(F.T * F)]),
@@ -434,15 +432,69 @@ class ExplicitSolver:
         trace = values[..., 1]
         # largest eigenvalue of FᵀF (2 × 2): tr/2 + sqrt(tr²/4 − J²)
         lam2 = (0.5 * trace + np.sqrt(np.maximum(0.25 * trace ** 2 - J ** 2, 0.0))).max(axis=1)
+        return J.min(axis=1), lam2
+
+    def _effective_stiffness(self, stiffness: np.ndarray, J_min: np.ndarray, lam2: np.ndarray) -> np.ndarray:
+        """Per-cell stiffness that bounds the current tangent, for the element estimate on a deformed mesh.
+
+        SVK's tangent grows like λ²_max C in stretched material (λ the largest principal stretch);
+        below J₀ the inversion barrier adds a volumetric tangent κ_b (1 − ln(J/J₀)) (its bulk
+        modulus in the current configuration). Both use the extreme value over the cell's points.
+        """
         effective = stiffness * np.maximum(lam2, 1.0)[:, None, None]
         model = self.body.model
         if model.barrier_j0 is not None and model.barrier_factor > 0:
-            J_min = J.min(axis=1)
             kappa = model.barrier_factor * (stiffness[:, 0, 0] + stiffness[:, 1, 1] + 2 * stiffness[:, 0, 1]) / 4
             extra = np.where(J_min < model.barrier_j0, kappa * (1.0 - np.log(J_min / model.barrier_j0)), 0.0)
             volumetric = np.array([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 0.0]])
             effective = effective + extra[:, None, None] * volumetric
         return effective
+
+    def refresh_time_increment(self) -> float:
+        """Cheap re-estimate of Δt on the deformed mesh, and variable mass scaling to the target increment.
+
+        Cells that are distorted (det F < 0.85 or λ² > 1.3) get their element estimate recomputed on
+        the current geometry with a tangent-bounding stiffness; the others scale their initial
+        estimate by λ². With a target increment, any cell whose increment fell below it gets its
+        density raised to restore it (ABAQUS's variable mass scaling; mass is only ever added, and
+        the added mass is reported). The result is scaled by the initial ratio of the global to the
+        element estimate. Returns the new Δt (s).
+        """
+        J_min, lam2 = self._distortion()
+        # crushed cells stiffen fast (the barrier): look again sooner while any is below J = 0.5
+        crushed = self.comm.allreduce(bool(len(J_min) and J_min.min() < 0.5), op=MPI.LOR)
+        interval = self.settings.reestimate_interval
+        self._next_refresh = self.step + (max(interval // 5, 1) if crushed else interval)
+        omega2 = self._omega2_reference * np.maximum(lam2, 1.0)
+        distorted = np.nonzero((J_min < 0.85) | (lam2 > 1.3))[0]
+        if len(distorted):
+            positions = self._cell_node_positions(deformed=True)[distorted]
+            stiffness = self._effective_stiffness(self._cell_stiffness()[distorted], J_min[distorted], lam2[distorted])
+            omega2[distorted] = stable.element_omega2(positions, stiffness, self._element_mass[distorted],
+                                                      self.body.model.quadrature_degree)
+        target = self.settings.target_time_increment
+        if target is not None:
+            dt_cell = 2.0 / np.sqrt(omega2)
+            low = dt_cell < target
+            if self.comm.allreduce(bool(low.any()), op=MPI.LOR):
+                scale = np.where(low, (target / dt_cell) ** 2, 1.0)
+                self._density[: self.n_cells] *= scale
+                self._element_mass = self._density * self._cell_areas  # recomputed, not scaled: restarts match
+                self._omega2_reference /= scale
+                omega2 /= scale
+                self._rebuild_mass()
+        omega2_max = stable.global_max(self.comm, omega2)
+        hooks = self._hooks_omega2(omega2_max)
+        ratio = self._estimate_ratio if self._estimate_ratio is not None else 1.0
+        element = stable.critical_time_increment(omega2_max, hooks) * self.estimate.get("damping_factor", 1.0)
+        self.estimate = dict(self.estimate, critical=element * ratio, element=element)
+        self.dt = round_increment(self.settings.safety * self.estimate["critical"])
+        return self.dt
+
+    def _rebuild_mass(self) -> None:
+        self.mass = lumped_mass(self.V, self._density, self._physical_density)
+        self._m = _compat_array(self.mass.vector, self.n_local)
+        self._m_inv = _compat_array(self.mass.inverse, self.n_local)
 
     def _evaluation_points(self) -> np.ndarray:
         """Quadrature points and the six nodes of the reference triangle."""
@@ -487,9 +539,11 @@ class ExplicitSolver:
         then uses the current node positions and the global one the current tangent stiffness.
         Returns a dict with ``element``, ``global`` (or None), ``hooks_omega2``, ``critical``.
         """
-        omega2_element = stable.global_max(self.comm, self._element_omega2(self._element_mass, deformed))
-        hooks_omega2 = self.comm.allreduce(max([h.omega2_bound(self.mass) for h in self.hooks], default=0.0),
-                                           op=MPI.MAX)
+        cell_omega2 = self._element_omega2(self._element_mass, deformed)
+        if not deformed:
+            self._omega2_reference = cell_omega2
+        omega2_element = stable.global_max(self.comm, cell_omega2)
+        hooks_omega2 = self._hooks_omega2(omega2_element)
         result = {"element": stable.critical_time_increment(omega2_element, hooks_omega2),
                   "global": None, "hooks_omega2": hooks_omega2, "power_iterations": None}
         omega2 = omega2_element
@@ -516,6 +570,11 @@ class ExplicitSolver:
                 result[key] *= factor
         return result
 
+    def _hooks_omega2(self, omega2_material: float) -> float:
+        """The largest ω² bound of the force hooks (collective)."""
+        local = max([h.omega2_bound(self.mass, omega2_material) for h in self.hooks], default=0.0)
+        return self.comm.allreduce(local, op=MPI.MAX)
+
     def update_time_increment(self, cheap: bool = False) -> float:
         """Re-estimate on the deformed configuration and take ``safety`` × the new critical increment.
 
@@ -523,13 +582,10 @@ class ExplicitSolver:
         global to the element estimate (no power iteration). Returns the new Δt (s).
         """
         if cheap and self._estimate_ratio is not None:
-            omega2 = stable.global_max(self.comm, self._element_omega2(self._element_mass, deformed=True))
-            hooks = self.comm.allreduce(max([h.omega2_bound(self.mass) for h in self.hooks], default=0.0), op=MPI.MAX)
-            element = stable.critical_time_increment(omega2, hooks) * self.estimate["damping_factor"]
-            self.estimate = dict(self.estimate, critical=element * self._estimate_ratio, element=element)
+            return self.refresh_time_increment()
         else:
             self.estimate = self.estimate_time_increment(deformed=True)
-        self.dt = self.settings.safety * self.estimate["critical"]
+        self.dt = round_increment(self.settings.safety * self.estimate["critical"])
         return self.dt
 
     # ---------------------------------------------------------------- one step
@@ -558,7 +614,7 @@ class ExplicitSolver:
             dofs, values = hook.compute(state)
             contributions.append((dofs, values))
             if len(dofs):
-                np.add.at(f, dofs, values)
+                f[dofs] += values  # dofs are unique within a hook
         self._force_vec.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         if self._linear:
             self._K.mult(self._u_vec, self._Ku)
@@ -752,7 +808,10 @@ class ExplicitSolver:
     def state(self) -> dict:
         """A copy of everything needed to continue bit-for-bit (this rank's part)."""
         return {"step": self.step, "time": self.time, "dt": self.dt, "dt_previous": self._dt_previous,
+                "next_refresh": self._next_refresh,
                 "u": self.u.x.array.copy(), "v": self.v.x.array.copy(),
+                "density": self._density.copy(),
+                "omega2_reference": (np.zeros(0) if self._omega2_reference is None else self._omega2_reference.copy()),
                 "accumulators": np.concatenate([[self._dissipated, np.nan if self._initial_energy is None
                                                  else self._initial_energy], self._motion_work, self._hook_work]),
                 "hooks": [h.state_dict() for h in self.hooks]}
@@ -762,8 +821,15 @@ class ExplicitSolver:
             raise InputError("checkpoint does not match this mesh partition (different size on this rank)")
         self.step, self.time, self.dt = int(state["step"]), float(state["time"]), float(state["dt"])
         self._dt_previous = float(state.get("dt_previous", self.dt))
+        self._next_refresh = int(state.get("next_refresh", self._next_refresh))
         self.u.x.array[:] = state["u"]
         self.v.x.array[:] = state["v"]
+        if "density" in state and not np.array_equal(state["density"], self._density):
+            self._density = np.asarray(state["density"], dtype=float).copy()
+            self._element_mass = self._density * self._cell_areas
+            self._rebuild_mass()
+        if "omega2_reference" in state and len(state["omega2_reference"]):
+            self._omega2_reference = np.asarray(state["omega2_reference"], dtype=float).copy()
         acc = np.asarray(state["accumulators"], dtype=float)
         self._dissipated = float(acc[0])
         self._initial_energy = None if np.isnan(acc[1]) else float(acc[1])
@@ -811,9 +877,9 @@ class ExplicitSolver:
             record = self._advance(record_energy=output)
             if self.step % interval == 0 or record is not None:
                 self.check_health()
-            reestimate = self.settings.reestimate_interval
-            if reestimate and self.settings.time_increment is None and self.step % reestimate == 0:
-                self.update_time_increment(cheap=True)
+            if (self.settings.reestimate_interval and self.settings.time_increment is None
+                    and self.step >= self._next_refresh):
+                self.refresh_time_increment()
             if record is not None:
                 records.append(record)
                 self.check_energy(record)
@@ -826,6 +892,19 @@ class ExplicitSolver:
     def energy(self) -> EnergyRecord:
         """Energies at the current state without stepping (velocity taken as v_{n-½})."""
         return self._energy_record(self.v.x.array)
+
+
+def round_increment(dt: float, digits: int = 3) -> float:
+    """Δt rounded *down* to ``digits`` significant digits (s).
+
+    The estimate carries round-off that depends on the mesh partition (parallel sums in the power
+    iteration); rounding it down makes the increment — and so the whole history — the same on any
+    number of ranks, at a cost of at most 0.1 % of the increment.
+    """
+    if not dt > 0:
+        return dt
+    exponent = np.floor(np.log10(dt)) - (digits - 1)
+    return float(np.floor(dt / 10.0 ** exponent) * 10.0 ** exponent)
 
 
 def _compat_array(vec: PETSc.Vec, n_local: int) -> np.ndarray:

@@ -77,7 +77,8 @@ def element_stiffness(node_coordinates: np.ndarray, stiffness: np.ndarray, quadr
     B[:, :, 2, 0::2] = grad[..., 1]
     B[:, :, 2, 1::2] = grad[..., 0]
     scale = weights[None, :] * np.abs(detJ)
-    return np.einsum("eq,eqim,eij,eqjn->emn", scale, B, stiffness, B)
+    CB = np.matmul(stiffness[:, None], B)  # (n, q, 3, 12)
+    return np.matmul(np.swapaxes(B, -1, -2) * scale[:, :, None, None], CB).sum(axis=1)
 
 
 def element_omega2(node_coordinates: np.ndarray, stiffness: np.ndarray, element_mass: np.ndarray,

@@ -1,0 +1,414 @@
+"""Run configuration (TOML), validated before anything heavy starts (SPEC §6, §7).
+
+A run file has five tables; every key is optional except the tissue. Values that are physical
+quantities can be plain numbers, in the unit the key names (``step_time = 1.0`` is seconds), or
+strings with a unit (``"2 s"``, ``"500 ms"``, ``"1500 kg/m3"``, ``"24%"``); a unit that does not
+fit the key is refused. Defaults reproduce the study's set-up (SPEC §6)::
+
+    [tissue]
+    mesh = "meshes/ew"            # a tissue mesh (stem) — or:
+    # geometry = "grown/geometry.json"; mesh_size = "1 um"   (meshed first)
+    # image = "section.png"; pixel_size = "0.441 um"; mesh_size = "1 um"   (segmented, then meshed)
+
+    [material]
+    moisture = "12%"              # ω, 0–30 %
+    red = 1.0                     # lignin reduction factor, (0, 1]
+    density = "1500 kg/m3"
+    model = "svk"                 # or "linear"
+    barrier_j0 = 0.7              # inversion barrier below this det F (docs: dolfdens.model.materials)
+    barrier_factor = 3.0          # its stiffness, in units of the element's plane-strain bulk modulus
+
+    [protocol]
+    name = "P1"                   # P1 plates, P2 plates + transverse vibration, P3 fluid cavities
+    strain = 0.5                  # P1/P2: final radial strain (plate travel / initial height)
+    amplitude = "0 um"            # P2 only
+    frequency = "0 Hz"            # P2 only
+    temperature_start = "0 C"     # P3 only
+    temperature_end = "15 C"      # P3 only (SPEC: 15 EW, 35 TW, 85 LW)
+
+    [numerics]
+    step_time = "1 s"
+    mass_scaling = 1e12           # fixed factor on the whole model
+    target_time_increment = ...   # optional: scale only elements below it
+    safety = 0.9
+    mass_damping = "0 1/s"
+    bulk_viscosity = 0.0
+    penalty_factor = 5.0
+    outputs = 1000                # output intervals over the step
+    energy_tolerance = 0.25       # abort when the energy balance is off by more than this fraction:
+                                  # it catches instabilities; penalty springs near the stability
+                                  # limit make the kinetic-energy measure noisy by several %
+
+    [output]
+    field_frames = 50             # deformed shapes in fields.xdmf
+    snapshot_strains = [0.1, 0.3, 0.5]
+"""
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import re
+import tomllib
+from typing import Any
+
+from dolfdens import units
+from dolfdens.errors import InputError
+
+# unit → factor to the internal unit, per kind of quantity
+_UNITS: dict[str, dict[str, float]] = {
+    "length": {"um": 1.0, "µm": 1.0, "micron": 1.0, "nm": 1e-3, "mm": 1e3},
+    "time": {"s": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "min": 60.0},
+    "frequency": {"hz": 1.0, "1/s": 1.0, "khz": 1e3},
+    "rate": {"1/s": 1.0, "hz": 1.0},
+    "stress": {"mpa": 1.0, "gpa": 1e3, "kpa": 1e-3, "pa": 1e-6},
+    "density": {"kg/m3": 1.0, "kg/m^3": 1.0, "kg/m³": 1.0, "g/cm3": 1e3, "g/cm^3": 1e3, "g/cm³": 1e3},
+    "temperature": {"c": 1.0, "°c": 1.0, "degc": 1.0},
+    "expansion": {"1/c": 1.0, "1/°c": 1.0, "/c": 1.0, "/°c": 1.0},
+}
+_QUANTITY = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([^\s].*)?$")
+
+PROTOCOLS = ("P1", "P2", "P3")
+
+
+def parse_quantity(value: Any, key: str, kind: str) -> float:
+    """A number in the key's unit, or a string ``"<number> <unit>"`` with a unit of ``kind``."""
+    if isinstance(value, bool):
+        raise InputError(f"{key} = {value!r}: expected a number or a quantity with a unit")
+    if isinstance(value, (int, float)):
+        return float(value)
+    if not isinstance(value, str):
+        raise InputError(f"{key} = {value!r}: expected a number or a quantity such as \"2 {next(iter(_UNITS[kind]))}\"")
+    match = _QUANTITY.match(value)
+    if match is None:
+        raise InputError(f"{key} = {value!r}: cannot read a number with a unit")
+    number, unit = float(match.group(1)), (match.group(2) or "").strip()
+    if not unit:
+        return number
+    factor = _UNITS[kind].get(unit.lower().replace(" ", ""))
+    if factor is None:
+        allowed = ", ".join(sorted(_UNITS[kind]))
+        raise InputError(f"{key} = {value!r}: unit {unit!r} is not a unit of {kind}; allowed: {allowed}")
+    return number * factor
+
+
+def _fraction(value: Any, key: str) -> float:
+    return units.parse_fraction(value, key)
+
+
+@dataclasses.dataclass(frozen=True)
+class TissueConfig:
+    """Where the tissue comes from: a mesh stem, a geometry file to mesh, or an image to segment."""
+
+    mesh: pathlib.Path | None = None
+    geometry: pathlib.Path | None = None
+    image: pathlib.Path | None = None
+    pixel_size_um: float | None = None
+    mesh_size_um: float | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class MaterialConfig:
+    """Material state: moisture ω (fraction), red, wall density (kg/m³), constitutive model."""
+
+    moisture: float = 0.12
+    red: float = 1.0
+    density_kg_m3: float = 1500.0
+    model: str = "svk"
+    barrier_j0: float = 0.7
+    barrier_factor: float = 3.0
+    cellwall: dict = dataclasses.field(default_factory=dict)
+
+
+@dataclasses.dataclass(frozen=True)
+class ProtocolConfig:
+    """The densification protocol and its loading (SPEC §6)."""
+
+    name: str = "P1"
+    strain: float = 0.5
+    amplitude_um: float = 0.0
+    frequency_hz: float = 0.0
+    temperature_start_c: float = 0.0
+    temperature_end_c: float = 15.0
+    fluid_bulk_modulus_mpa: float = 1e-3
+    fluid_thermal_expansion: float = -1000.0
+
+
+@dataclasses.dataclass(frozen=True)
+class NumericsConfig:
+    """Step time (s), mass scaling, increment control, damping, contact penalty, output intervals."""
+
+    step_time_s: float = 1.0
+    mass_scaling: float = 1e12
+    target_time_increment_s: float | None = None
+    time_increment_s: float | None = None
+    safety: float = 0.9
+    mass_damping_per_s: float = 0.0
+    bulk_viscosity: float = 0.0
+    penalty_factor: float = 5.0
+    outputs: int = 1000
+    health_interval: int = 100
+    energy_tolerance: float = 0.25
+    checkpoint_outputs: int = 100
+
+
+@dataclasses.dataclass(frozen=True)
+class OutputConfig:
+    """What is written besides history.csv and summary.json."""
+
+    field_frames: int = 50
+    snapshot_strains: tuple[float, ...] = (0.1, 0.3, 0.5)
+    plots: bool = True
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    tissue: TissueConfig
+    material: MaterialConfig = dataclasses.field(default_factory=MaterialConfig)
+    protocol: ProtocolConfig = dataclasses.field(default_factory=ProtocolConfig)
+    numerics: NumericsConfig = dataclasses.field(default_factory=NumericsConfig)
+    output: OutputConfig = dataclasses.field(default_factory=OutputConfig)
+    source: str = "config"
+
+    def to_dict(self) -> dict:
+        """Plain data for summary.json."""
+        def plain(value):
+            if isinstance(value, pathlib.Path):
+                return str(value)
+            if isinstance(value, tuple):
+                return list(value)
+            return value
+        return {name: {k: plain(v) for k, v in dataclasses.asdict(getattr(self, name)).items()}
+                for name in ("tissue", "material", "protocol", "numerics", "output")}
+
+
+def _toml_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, pathlib.Path):
+        value = str(value.resolve())
+    return '"' + str(value).replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def to_toml(config: RunConfig) -> str:
+    """The configuration as a TOML run file, with absolute paths and every value in the key's unit."""
+    fields = {table: {f.name: f for f in dataclasses.fields(_CLASSES[table])} for table in _CLASSES}
+    reverse = {table: {field: key for key, (field, _) in keys.items()} for table, keys in _schema(pathlib.Path(".")).items()}
+    lines = [f"# written by dolfdens {__import__('dolfdens').__version__} from {config.source}"]
+    for table in _CLASSES:
+        section = getattr(config, table)
+        lines.append(f"\n[{table}]")
+        for name in fields[table]:
+            value = getattr(section, name)
+            key = reverse[table].get(name)
+            if value is None or key is None or (isinstance(value, dict) and not value):
+                continue
+            if key in _PROTOCOL_ONLY and config.protocol.name not in _PROTOCOL_ONLY[key]:
+                continue
+            if isinstance(value, dict):
+                lines.append(f"[{table}.{key}]")
+                lines.extend(f"{k} = {_toml_value(v)}" for k, v in value.items())
+                continue
+            lines.append(f"{key} = {_toml_value(value)}")
+    return "\n".join(lines) + "\n"
+
+
+# key in the file → (field name, parser)
+def _path(base: pathlib.Path):
+    def parse(value, key):
+        if not isinstance(value, str) or not value:
+            raise InputError(f"{key} = {value!r}: expected a file path")
+        path = pathlib.Path(value)
+        return path if path.is_absolute() else (base / path)
+    return parse
+
+
+def _positive(kind: str):
+    def parse(value, key):
+        number = parse_quantity(value, key, kind)
+        if not number > 0:
+            raise InputError(f"{key} = {value!r}: must be positive")
+        return number
+    return parse
+
+
+def _nonnegative(kind: str):
+    def parse(value, key):
+        number = parse_quantity(value, key, kind)
+        if number < 0:
+            raise InputError(f"{key} = {value!r}: must not be negative")
+        return number
+    return parse
+
+
+def _plain(kind: str):
+    return lambda value, key: parse_quantity(value, key, kind)
+
+
+def _number(lo: float | None = None, hi: float | None = None, integer: bool = False):
+    def parse(value, key):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(f"{key} = {value!r}: expected a number")
+        if integer and int(value) != value:
+            raise InputError(f"{key} = {value!r}: expected a whole number")
+        if (lo is not None and value < lo) or (hi is not None and value > hi):
+            raise InputError(f"{key} = {value!r}: must lie in [{lo}, {hi}]")
+        return int(value) if integer else float(value)
+    return parse
+
+
+def _choice(options):
+    def parse(value, key):
+        if value not in options:
+            raise InputError(f"{key} = {value!r}: choose one of {', '.join(map(repr, options))}")
+        return value
+    return parse
+
+
+def _moisture(value, key):
+    omega = _fraction(value, key)
+    units.check_moisture(omega)
+    return omega
+
+
+def _red(value, key):
+    red = _fraction(value, key)
+    units.check_red(red)
+    return red
+
+
+def _strain(value, key):
+    strain = _fraction(value, key)
+    if not 0.0 < strain < 1.0:
+        raise InputError(f"{key} = {value!r}: a radial strain must lie in (0, 1); at 1 the plates would meet "
+                         "and beyond it they would pass through each other")
+    return strain
+
+
+def _strains(value, key):
+    if not isinstance(value, (list, tuple)):
+        raise InputError(f"{key} = {value!r}: expected a list of strains such as [0.1, 0.3, 0.5]")
+    return tuple(_strain(v, f"{key}[{i}]") for i, v in enumerate(value))
+
+
+def _boolean(value, key):
+    if not isinstance(value, bool):
+        raise InputError(f"{key} = {value!r}: expected true or false")
+    return value
+
+
+def _table(value, key):
+    if not isinstance(value, dict):
+        raise InputError(f"{key}: expected a table")
+    return value
+
+
+def _schema(base: pathlib.Path) -> dict[str, dict[str, tuple[str, Any]]]:
+    return {
+        "tissue": {"mesh": ("mesh", _path(base)), "geometry": ("geometry", _path(base)),
+                   "image": ("image", _path(base)), "pixel_size": ("pixel_size_um", _positive("length")),
+                   "mesh_size": ("mesh_size_um", _positive("length"))},
+        "material": {"moisture": ("moisture", _moisture), "red": ("red", _red),
+                     "density": ("density_kg_m3", _positive("density")),
+                     "model": ("model", _choice(("svk", "linear"))),
+                     "barrier_j0": ("barrier_j0", _number(0.01, 0.99)),
+                     "barrier_factor": ("barrier_factor", _number(0.0, 1e3)),
+                     "cellwall": ("cellwall", _table)},
+        "protocol": {"name": ("name", _choice(PROTOCOLS)), "strain": ("strain", _strain),
+                     "amplitude": ("amplitude_um", _nonnegative("length")),
+                     "frequency": ("frequency_hz", _nonnegative("frequency")),
+                     "temperature_start": ("temperature_start_c", _plain("temperature")),
+                     "temperature_end": ("temperature_end_c", _plain("temperature")),
+                     "fluid_bulk_modulus": ("fluid_bulk_modulus_mpa", _positive("stress")),
+                     "fluid_thermal_expansion": ("fluid_thermal_expansion", _plain("expansion"))},
+        "numerics": {"step_time": ("step_time_s", _positive("time")), "mass_scaling": ("mass_scaling", _number(1.0)),
+                     "target_time_increment": ("target_time_increment_s", _positive("time")),
+                     "time_increment": ("time_increment_s", _positive("time")),
+                     "safety": ("safety", _number(1e-3, 1.0)),
+                     "mass_damping": ("mass_damping_per_s", _nonnegative("rate")),
+                     "bulk_viscosity": ("bulk_viscosity", _number(0.0, 1.0)),
+                     "penalty_factor": ("penalty_factor", _number(1e-3)),
+                     "outputs": ("outputs", _number(1, 10 ** 6, integer=True)),
+                     "health_interval": ("health_interval", _number(1, 10 ** 6, integer=True)),
+                     "energy_tolerance": ("energy_tolerance", _number(0.0, 10.0)),
+                     "checkpoint_outputs": ("checkpoint_outputs", _number(1, 10 ** 6, integer=True))},
+        "output": {"field_frames": ("field_frames", _number(0, 10 ** 5, integer=True)),
+                   "snapshot_strains": ("snapshot_strains", _strains), "plots": ("plots", _boolean)},
+    }
+
+
+#: Keys that only make sense for some protocols.
+_PROTOCOL_ONLY = {"strain": ("P1", "P2"), "amplitude": ("P2",), "frequency": ("P2",),
+                  "temperature_start": ("P3",), "temperature_end": ("P3",),
+                  "fluid_bulk_modulus": ("P3",), "fluid_thermal_expansion": ("P3",)}
+
+_CLASSES = {"tissue": TissueConfig, "material": MaterialConfig, "protocol": ProtocolConfig,
+            "numerics": NumericsConfig, "output": OutputConfig}
+
+
+def config_from_dict(data: dict, base: pathlib.Path = pathlib.Path("."), source: str = "config") -> RunConfig:
+    """Validate a parsed run file; every refusal names the table, the key, the value and what is allowed."""
+    schema = _schema(pathlib.Path(base))
+    unknown = sorted(set(data) - set(schema))
+    if unknown:
+        raise InputError(f"{source}: unknown table [{unknown[0]}]; the tables are {', '.join(schema)}")
+    sections = {}
+    for table, keys in schema.items():
+        given = data.get(table, {})
+        if not isinstance(given, dict):
+            raise InputError(f"{source}: [{table}] must be a table")
+        unknown = sorted(set(given) - set(keys))
+        if unknown:
+            raise InputError(f"{source}: unknown key {unknown[0]!r} in [{table}]; allowed: {', '.join(sorted(keys))}")
+        values = {}
+        for key, value in given.items():
+            field, parse = keys[key]
+            values[field] = parse(value, f"[{table}] {key}")
+        sections[table] = values
+    name = sections["protocol"].get("name", "P1")
+    for key, allowed in _PROTOCOL_ONLY.items():
+        if key in data.get("protocol", {}) and name not in allowed:
+            raise InputError(f"{source}: [protocol] {key} applies to {' and '.join(allowed)} only, not {name}")
+    tissue = sections["tissue"]
+    sources = [k for k in ("mesh", "geometry", "image") if k in tissue]
+    if len(sources) != 1:
+        raise InputError(f"{source}: [tissue] needs exactly one of mesh, geometry or image (got "
+                         f"{', '.join(sources) if sources else 'none'})")
+    if "image" in tissue and "pixel_size_um" not in tissue:
+        raise InputError(f"{source}: [tissue] image needs its pixel_size (µm per pixel)")
+    if "pixel_size_um" in tissue and "image" not in tissue:
+        raise InputError(f"{source}: [tissue] pixel_size applies to an image only")
+    if "mesh_size_um" in tissue and "mesh" in tissue:
+        raise InputError(f"{source}: [tissue] mesh_size applies to a geometry or an image, not to a ready mesh")
+    for key in sources:
+        path = tissue[key]
+        exists = path.is_file() or (key == "mesh" and any(path.with_name(path.name + s).is_file()
+                                                           for s in (".xdmf", ".msh")))
+        if not exists:
+            raise InputError(f"{source}: [tissue] {key} = {str(path)!r} does not exist")
+    if "cellwall" in sections["material"]:
+        from dolfdens.micromechanics import CellWallParameters
+
+        CellWallParameters.from_dict(sections["material"]["cellwall"])  # validates the overrides
+    numerics = sections["numerics"]
+    if "time_increment_s" in numerics and "target_time_increment_s" in numerics:
+        raise InputError(f"{source}: [numerics] time_increment and target_time_increment exclude each other")
+    protocol = sections["protocol"]
+    if name == "P3" and protocol.get("temperature_end_c", 15.0) == protocol.get("temperature_start_c", 0.0):
+        raise InputError(f"{source}: [protocol] temperature_end equals temperature_start: the fluid would not contract")
+    return RunConfig(**{table: _CLASSES[table](**values) for table, values in sections.items()}, source=source)
+
+
+def load_config(path: str | pathlib.Path) -> RunConfig:
+    """Read and validate a TOML run file; relative paths in it are relative to the file."""
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"run configuration {str(path)!r} does not exist")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as error:
+        raise InputError(f"{path}: not valid TOML ({error})") from None
+    return config_from_dict(data, path.parent, str(path))

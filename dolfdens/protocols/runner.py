@@ -1,0 +1,374 @@
+"""Run a densification: step, record, write, checkpoint, resume (SPEC §7).
+
+A run folder holds::
+
+    config.toml        the configuration as given (a resumed run reads it back)
+    history.csv        one row per output step (SPEC §7 columns)
+    lumens.csv         the area of every lumen (µm²) at every output step (folding analytics)
+    fields.xdmf/.h5    deformed shapes with displacement, horizontal displacement, stress, tracheid
+    stress_strain.png, porosity.png, energies.png, snapshot_*.png
+    summary.json       inputs, versions, mesh figures, steps, increment, mass scaling, wall time,
+                       how the run ended (and how to resume it)
+    checkpoint/        the state at the last checkpoint (``dolfdens run --resume DIR``)
+
+Units: µm, s, MPa, µN, pJ (per µm of depth).
+"""
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import pathlib
+import time as _time
+
+import numpy as np
+from mpi4py import MPI
+
+import dolfinx
+from dolfdens import _compat
+from dolfdens.errors import SimulationAborted
+from dolfdens.log import Progress, get_logger
+from dolfdens.model import materials
+from dolfdens.outputs import pictures
+from dolfdens.outputs.xdmf import DeformedSeries
+from dolfdens.protocols import setup
+from dolfdens.protocols.config import RunConfig, load_config, to_toml
+
+logger = get_logger("run")
+
+#: KE/IE above this after the initial ramp means the run is not quasi-static (SPEC §4).
+QUASI_STATIC_LIMIT = 0.05
+#: Fraction of the step after which the kinetic-to-internal energy ratio is judged.
+RAMP_FRACTION = 0.1
+
+
+@dataclasses.dataclass
+class RunResult:
+    status: str
+    out: pathlib.Path
+    summary: dict
+    history: list[dict]
+
+
+def _stress_expression(dens: setup.Densification):
+    body = dens.body
+    sigma = materials.cauchy_stress(dens.solver.u, body.stiffness, body.model)
+    return dolfinx.fem.Expression(materials.von_mises_in_plane(sigma), np.array([[1 / 3, 1 / 3]]))
+
+
+class Recorder:
+    """Collects a history row at each output step and writes the run's files (rank 0)."""
+
+    def __init__(self, dens: setup.Densification, out: pathlib.Path, resume_time: float | None = None):
+        self.dens = dens
+        self.out = out
+        self.comm = dens.solver.comm
+        self.rows: list[dict] = []
+        self.lumen_rows: list[list[float]] = []
+        self.snapshots_done: list[float] = []
+        self.frames_written = 0
+        self._stress = _stress_expression(dens)
+        self.series = DeformedSeries(out / "fields.xdmf", dens.body.V,
+                                     {"tracheid": dens.tissue.cell_tracheid_ids}, resume_time)
+        self.max_ke_ie_after_ramp = 0.0
+
+    def row(self, record) -> dict:
+        dens = self.dens
+        t = record.time
+        width = dens.tissue.width
+        areas = dens.lumen_areas()
+        row = {"step": record.step, "time_s": t, "strain": dens.strain(t)}
+        if dens.plates:
+            top, bottom = dens.plates["top"].report(), dens.plates["bottom"].report()
+            row.update(force_top_uN=top["force_y_uN"], force_bottom_uN=-bottom["force_y_uN"],
+                       stress_top_MPa=top["force_y_uN"] / width, stress_bottom_MPa=-bottom["force_y_uN"] / width,
+                       stress_MPa=0.5 * (top["force_y_uN"] - bottom["force_y_uN"]) / width,
+                       plate_gap_um=dens.plate_gap(t),
+                       plate_x_um=dens.plates["top"].plate_position(t)[0],
+                       plate_penetration_um=max(top["max_penetration_um"], bottom["max_penetration_um"]))
+        else:
+            row.update(force_top_uN=0.0, force_bottom_uN=0.0, stress_top_MPa=0.0, stress_bottom_MPa=0.0,
+                       stress_MPa=0.0, plate_gap_um=dens.plate_gap(t), plate_x_um=0.0, plate_penetration_um=0.0)
+        lumen, outer = dens.lumen_contact.report(), dens.outer_contact.report()
+        row.update(porosity=dens.porosity(areas), work_pJ=record.external_work, kinetic_pJ=record.kinetic,
+                   internal_pJ=record.internal, contact_pJ=sum(record.hook_energy.values()),
+                   dissipated_pJ=record.dissipated,
+                   fluid_work_pJ=record.hook_work.get("fluid_cavities", 0.0),
+                   balance_error_pJ=record.balance_error,
+                   active_contacts=lumen["active"] + outer["active"] +
+                   sum(p.report()["active"] for p in dens.plates.values()),
+                   lumen_contacts=lumen["active"], outer_contacts=outer["active"],
+                   max_penetration_um=max(lumen["max_penetration_um"], outer["max_penetration_um"],
+                                          row["plate_penetration_um"]),
+                   max_penetration_fraction=max(lumen["max_penetration_fraction"], outer["max_penetration_fraction"]),
+                   time_increment_s=dens.solver.dt)
+        if dens.cavities is not None:
+            cav = dens.cavities.report()
+            row.update(temperature_C=cav["temperature_C"], cavity_pressure_mean_MPa=cav["pressure_mean_MPa"],
+                       cavity_pressure_scaffold_mean_MPa=cav["pressure_scaffold_mean_MPa"],
+                       cavity_volume_total_um3=cav["volume_total_um3"])
+            for k, tracheid in enumerate(dens.lumen_ids):
+                row[f"cavity_{tracheid}_volume_um3"] = float(cav["volumes_um3"][k])
+                row[f"cavity_{tracheid}_pressure_MPa"] = float(cav["pressures_MPa"][k])
+        if t > RAMP_FRACTION * dens.config.numerics.step_time_s and record.internal > 0:
+            self.max_ke_ie_after_ramp = max(self.max_ke_ie_after_ramp, record.kinetic / record.internal)
+        self.rows.append(row)
+        self.lumen_rows.append([t, row["strain"], *areas.tolist()])
+        return row
+
+    def cell_stress(self) -> np.ndarray:
+        n = self.dens.solver.n_cells
+        return _compat.eval_expression(self._stress, self.dens.tissue.mesh, np.arange(n, dtype=np.int32)).reshape(n)
+
+    def frame(self, time: float) -> None:
+        u = self.dens.solver.u.x.array
+        self.series.write(time, u, self.cell_stress())
+        self.frames_written += 1
+
+    def snapshot(self, strain: float, time: float) -> None:
+        positions, u = self.series.gather(self.dens.solver.u.x.array)
+        if self.comm.rank == 0:
+            name = self.out / f"snapshot_strain_{100 * strain:04.1f}.png"
+            pictures.snapshot(name, positions, self.series.topology, u[:, 0],
+                              f"{self.dens.config.protocol.name}, radial strain {strain:.0%} (t = {time:.3g} s)")
+        self.snapshots_done.append(strain)
+
+    def write_tables(self) -> None:
+        if self.comm.rank != 0 or not self.rows:
+            return
+        columns = list(self.rows[0])
+        for row in self.rows[1:]:
+            columns += [c for c in row if c not in columns]
+        with open(self.out / "history.csv", "w", newline="") as handle:
+            writer = csv.DictWriter(handle, fieldnames=columns, extrasaction="ignore")
+            writer.writeheader()
+            writer.writerows(self.rows)
+        with open(self.out / "lumens.csv", "w", newline="") as handle:
+            writer = csv.writer(handle)
+            writer.writerow(["time_s", "strain"] + [f"lumen_{i}_area_um2" for i in self.dens.lumen_ids])
+            writer.writerows(self.lumen_rows)
+
+    def plots(self) -> None:
+        if self.comm.rank != 0 or len(self.rows) < 2:
+            return
+        column = {key: np.array([r.get(key, np.nan) for r in self.rows]) for key in self.rows[-1]}
+        name = self.dens.config.protocol.name
+        if self.dens.plates:
+            pictures.stress_strain(self.out / "stress_strain.png", column["strain"], column["stress_MPa"],
+                                   f"{name}: engineering stress against radial strain")
+            pictures.porosity(self.out / "porosity.png", column["strain"], column["porosity"], title=f"{name}: porosity")
+        else:
+            pictures.porosity(self.out / "porosity.png", column["temperature_C"], column["porosity"],
+                              xlabel="temperature (°C)", title=f"{name}: porosity against temperature")
+            pictures.stress_strain(self.out / "stress_strain.png", column["strain"],
+                                   column["cavity_pressure_mean_MPa"], f"{name}: mean cavity pressure (MPa) against strain")
+        pictures.energies(self.out / "energies.png", column["time_s"],
+                          {"kinetic": column["kinetic_pJ"], "internal": column["internal_pJ"],
+                           "external work": column["work_pJ"], "contact (penalty)": column["contact_pJ"],
+                           "dissipated": column["dissipated_pJ"], "balance error": column["balance_error_pJ"]})
+
+    def state(self) -> dict:
+        return {"snapshots_done": self.snapshots_done, "frames_written": self.frames_written,
+                "max_ke_ie_after_ramp": self.max_ke_ie_after_ramp}
+
+
+class _InterruptFlag:
+    """SIGINT/SIGTERM set a flag instead of raising, so all ranks stop together at an output step."""
+
+    def __init__(self):
+        import signal
+
+        self.raised = False
+        self.name = None
+        self._previous = {}
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self._previous[sig] = signal.signal(sig, self._handle)
+            except ValueError:  # not the main thread
+                pass
+
+    def _handle(self, signum, frame):
+        import signal
+
+        self.raised = True
+        self.name = signal.Signals(signum).name
+
+    def restore(self) -> None:
+        import signal
+
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
+def _read_history(out: pathlib.Path, last_step: int) -> tuple[list[dict], list[list[float]]]:
+    rows, lumen_rows = [], []
+    with open(out / "history.csv") as handle:
+        for row in csv.DictReader(handle):
+            parsed = {k: (int(v) if k == "step" else float(v)) for k, v in row.items() if v != ""}
+            if parsed["step"] <= last_step:
+                rows.append(parsed)
+    with open(out / "lumens.csv") as handle:
+        reader = csv.reader(handle)
+        next(reader)
+        lumen_rows = [list(map(float, r)) for r in reader][: len(rows)]
+    return rows, lumen_rows
+
+
+def _versions() -> dict:
+    from dolfdens.cli.info import stack_versions
+
+    return stack_versions()
+
+
+class Run:
+    """One densification run in ``out`` (collective on ``comm``)."""
+
+    def __init__(self, config: RunConfig, out: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,
+                 resume_time: float | None = None):
+        self.config = config
+        self.out = pathlib.Path(out)
+        self.comm = comm
+        if comm.rank == 0:
+            self.out.mkdir(parents=True, exist_ok=True)
+            if resume_time is None:
+                (self.out / "config.toml").write_text(to_toml(config))
+        comm.barrier()
+        self.started = _time.perf_counter()
+        self.dens = setup.build(config, self.out, comm)
+        self.recorder = Recorder(self.dens, self.out, resume_time)
+        self.output_index = 0
+
+    # ---------------------------------------------------------------- checkpoints
+    def save_checkpoint(self) -> None:
+        self.dens.solver.save_checkpoint(self.out / "checkpoint")
+        self.recorder.write_tables()
+        if self.comm.rank == 0:
+            state = {"output_index": self.output_index, "step": self.dens.solver.step, **self.recorder.state()}
+            (self.out / "checkpoint" / "run.json").write_text(json.dumps(state))
+        self.comm.barrier()
+
+    def load_checkpoint(self) -> None:
+        directory = self.out / "checkpoint"
+        run_state = json.loads((directory / "run.json").read_text())
+        self.dens.solver.load_checkpoint(directory)
+        self.output_index = run_state["output_index"]
+        self.recorder.snapshots_done = list(run_state["snapshots_done"])
+        self.recorder.max_ke_ie_after_ramp = run_state["max_ke_ie_after_ramp"]
+        rows, lumen_rows = _read_history(self.out, run_state["step"])
+        self.recorder.rows, self.recorder.lumen_rows = rows, lumen_rows
+        self.recorder.frames_written = run_state["frames_written"]
+        logger.info(f"resumed from step {self.dens.solver.step}, t = {self.dens.solver.time:.6g} s "
+                    f"(output {self.output_index} of {self.config.numerics.outputs})")
+
+    # ---------------------------------------------------------------- the loop
+    def execute(self, stop_after_outputs: int | None = None) -> RunResult:
+        """Step to the end of the protocol; returns how it ended. ``stop_after_outputs`` stops early
+        (with a checkpoint), as an interruption would."""
+        numerics = self.config.numerics
+        dens, solver, recorder = self.dens, self.dens.solver, self.recorder
+        n_outputs = numerics.outputs
+        interval = numerics.step_time_s / n_outputs
+        field_every = max(1, n_outputs // max(self.config.output.field_frames, 1)) if self.config.output.field_frames else None
+        progress = Progress(n_outputs, label=f"{self.config.protocol.name}", interval_s=10.0, comm=self.comm)
+        status, reason = "finished", None
+        interrupted = _InterruptFlag()
+        try:
+            if self.output_index == 0 and not recorder.rows:
+                record = solver.energy()
+                recorder.row(record)
+                recorder.frame(0.0)
+            while self.output_index < n_outputs:
+                if stop_after_outputs is not None and self.output_index >= stop_after_outputs:
+                    self.save_checkpoint()
+                    status, reason = "interrupted", f"stopped after output {self.output_index} on request"
+                    break
+                target = (self.output_index + 1) * interval
+                steps = max(1, int(math.ceil((target - solver.time) / solver.dt - 1e-9)))
+                records = solver.run(n_steps=steps)
+                self.output_index += 1
+                row = recorder.row(records[-1])
+                if field_every and self.output_index % field_every == 0:
+                    recorder.frame(solver.time)
+                for strain in self.config.output.snapshot_strains:
+                    if strain not in recorder.snapshots_done and row["strain"] >= strain:
+                        recorder.snapshot(strain, solver.time)
+                if self.output_index % numerics.checkpoint_outputs == 0:
+                    self.save_checkpoint()
+                if self.comm.allreduce(interrupted.raised, op=MPI.LOR):
+                    # every rank stops at the same output step, so the checkpoint is consistent
+                    self.save_checkpoint()
+                    status, reason = "interrupted", f"interrupted ({interrupted.name}) at t = {solver.time:.6g} s"
+                    break
+                ratio = row["kinetic_pJ"] / row["internal_pJ"] if row["internal_pJ"] > 0 else 0.0
+                extra = (f"ε = {row['strain']:.3f}  σ = {row['stress_MPa']:.3g} MPa  φ = {row['porosity']:.3f}  "
+                         f"KE/IE = {ratio:.2g}  Δt = {solver.dt:.3g} s")
+                if dens.cavities is not None:
+                    extra += f"  T = {row['temperature_C']:.1f} °C  p = {row['cavity_pressure_mean_MPa']:.3g} MPa"
+                progress.update(self.output_index, extra)
+        except SimulationAborted as error:
+            status, reason = "aborted", error.reason
+            logger.info(f"run aborted: {error.reason}")
+        finally:
+            interrupted.restore()
+        recorder.write_tables()
+        if self.config.output.plots:
+            recorder.plots()
+        if status == "finished" and self.config.output.field_frames and recorder.frames_written == 0:
+            recorder.frame(solver.time)
+        summary = self.summary(status, reason)
+        return RunResult(status, self.out, summary, recorder.rows)
+
+    def summary(self, status: str, reason: str | None) -> dict:
+        dens, solver = self.dens, self.dens.solver
+        comm = self.comm
+        n_cells = comm.allreduce(solver.n_cells, op=MPI.SUM)
+        n_nodes = comm.allreduce(dens.body.V.dofmap.index_map.size_local, op=MPI.SUM)
+        warnings = []
+        ke_ie = self.recorder.max_ke_ie_after_ramp
+        if ke_ie > QUASI_STATIC_LIMIT:
+            warnings.append(f"KE/IE reached {ke_ie:.1%} after the initial ramp (above {QUASI_STATIC_LIMIT:.0%}): "
+                            "the run is not quasi-static; lengthen the step time or add mass damping")
+        summary = {
+            "status": status, "reason": reason,
+            "inputs": self.config.to_dict(), "versions": _versions(),
+            "mesh": {"path": str(dens.tissue.path), "cells": n_cells, "nodes": n_nodes,
+                     "tracheids": int(len(dens.tissue.tracheid_ids)), "width_um": dens.tissue.width,
+                     "height_um": dens.tissue.height, "section_area_um2": dens.tissue.section_area,
+                     "initial_porosity": dens.porosity(dens.initial_lumen_areas)},
+            "steps": solver.step, "time_s": solver.time, "time_increment_s": solver.dt,
+            "time_increment_estimate": {k: v for k, v in (solver.estimate or {}).items() if not isinstance(v, dict)},
+            "mass": solver.mass.report(), "mass_scaling_factor": self.config.numerics.mass_scaling,
+            "outputs": self.output_index, "wall_time_s": _time.perf_counter() - self.started,
+            "ranks": comm.size, "max_kinetic_to_internal_after_ramp": ke_ie, "warnings": warnings,
+        }
+        if status != "finished":
+            summary["resume"] = (f"dolfdens run --resume {self.out}" if (self.out / "checkpoint" / "run.json").exists()
+                                 else "no checkpoint was written before the run stopped; start it again")
+            if status == "aborted" and (self.out / "checkpoint_failed").exists():
+                summary["last_good_state"] = str(self.out / "checkpoint_failed")
+        if comm.rank == 0:
+            (self.out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+            for warning in warnings:
+                logger.warning(f"warning: {warning}")
+        return summary
+
+
+def run(config: RunConfig, out: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,
+        stop_after_outputs: int | None = None) -> RunResult:
+    """Run a configuration into ``out``; see :class:`Run`."""
+    return Run(config, out, comm).execute(stop_after_outputs)
+
+
+def resume(out: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,
+           stop_after_outputs: int | None = None) -> RunResult:
+    """Continue the run in ``out`` from its checkpoint (same number of ranks)."""
+    out = pathlib.Path(out)
+    if not (out / "checkpoint" / "run.json").is_file():
+        raise FileNotFoundError(f"no checkpoint to resume in {str(out)!r} (checkpoint/run.json missing)")
+    config = load_config(out / "config.toml")
+    checkpoint_time = json.loads((out / "checkpoint" / "state.json").read_text())["time_s"]
+    job = Run(config, out, comm, resume_time=checkpoint_time)
+    job.load_checkpoint()
+    return job.execute(stop_after_outputs)
+

@@ -1,0 +1,173 @@
+"""Densification protocols P1–P3 and the run folder (SPEC §6, §7).
+
+The runs here are short (a small section, a fraction of the step or a coarse output grid) so the
+suite stays fast; the full P1 on meshes/ew_small is in test_protocol_p1_full.py."""
+from __future__ import annotations
+
+import csv
+import json
+import pathlib
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from dolfdens.protocols import runner
+from dolfdens.protocols.config import config_from_dict
+
+MESHES = pathlib.Path(__file__).resolve().parents[1] / "meshes"
+
+
+@pytest.fixture(scope="session")
+def tiny_ew(tmp_path_factory):
+    """A 2 × 2-cell EW section (seed 5) meshed at 2 µm: about 2000 elements."""
+    from dolfdens.meshing.gmsh_tissue import mesh_tissue
+    from dolfdens.tissue.grow import grow_tissue
+
+    comm = MPI.COMM_WORLD
+    directory = pathlib.Path(comm.bcast(str(tmp_path_factory.mktemp("tiny")) if comm.rank == 0 else None, root=0))
+    stem = directory / "ew_tiny"
+    geometry = grow_tissue("EW", (2, 2), seed=5)
+    mesh_tissue(geometry, size_um=2.0, out=stem, comm=comm)
+    return stem
+
+
+def run_config(mesh, **tables):
+    data = {"tissue": {"mesh": str(mesh)}, "numerics": {"step_time": "0.5 s", "outputs": 20,
+                                                        "target_time_increment": "6e-5 s"},
+            "output": {"field_frames": 4, "snapshot_strains": [0.05]}}
+    for table, values in tables.items():
+        data.setdefault(table, {}).update(values)
+    return config_from_dict(data)
+
+
+def read_csv(path):
+    with open(path) as handle:
+        return list(csv.DictReader(handle))
+
+
+def test_p1_run_folder_has_every_output(tiny_ew, tmp_path):
+    result = runner.run(run_config(tiny_ew, protocol={"strain": 0.06}), tmp_path / "p1", MPI.COMM_SELF)
+    out = result.out
+    assert result.status == "finished", result.summary["reason"]
+    rows = read_csv(out / "history.csv")
+    assert len(rows) == 21
+    for column in ("time_s", "strain", "stress_MPa", "porosity", "work_pJ", "kinetic_pJ", "internal_pJ",
+                   "contact_pJ", "dissipated_pJ", "balance_error_pJ", "active_contacts", "max_penetration_um"):
+        assert column in rows[0]
+    strain = np.array([float(r["strain"]) for r in rows])
+    assert strain[-1] == pytest.approx(0.06, rel=1e-6)  # the plates ended at the target
+    assert float(rows[-1]["stress_MPa"]) > 0
+    porosity = np.array([float(r["porosity"]) for r in rows])
+    assert porosity[-1] < porosity[0]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "finished" and summary["steps"] > 0 and summary["versions"]["dolfinx"]
+    assert summary["mesh"]["tracheids"] == 4
+    for name in ("fields.xdmf", "fields.h5", "stress_strain.png", "porosity.png", "energies.png",
+                 "lumens.csv", "config.toml", "snapshot_strain_05.0.png"):
+        assert (out / name).is_file(), name
+    assert (out / "fields.xdmf").read_text().count("<Grid Name=\"frame") >= 4
+    lumens = read_csv(out / "lumens.csv")
+    assert len(lumens) == len(rows) and len(lumens[0]) == 2 + 4
+
+
+def test_p2_with_zero_amplitude_is_p1_and_its_plates_follow_the_sine(tiny_ew, tmp_path):
+    short = {"step_time": "0.15 s", "outputs": 15}
+    p1 = runner.run(run_config(tiny_ew, protocol={"strain": 0.01}, numerics=short), tmp_path / "p1", MPI.COMM_SELF)
+    p2_still = runner.run(run_config(tiny_ew, protocol={"name": "P2", "strain": 0.01, "amplitude": 0.0,
+                                                        "frequency": "5 Hz"}, numerics=short),
+                          tmp_path / "p2a", MPI.COMM_SELF)
+    assert len(p1.history) == len(p2_still.history) == 16
+    for a, b in zip(p1.history, p2_still.history):
+        assert a["stress_MPa"] == b["stress_MPa"] and a["porosity"] == b["porosity"]
+    amplitude, frequency = 0.3, 10.0
+    p2 = runner.run(run_config(tiny_ew, protocol={"name": "P2", "strain": 0.01, "amplitude": f"{amplitude} um",
+                                                  "frequency": f"{frequency} Hz"}, numerics=short),
+                    tmp_path / "p2b", MPI.COMM_SELF)
+    assert p2.status == "finished", p2.summary["reason"]
+    time = np.array([r["time_s"] for r in p2.history])
+    plate_x = np.array([r["plate_x_um"] for r in p2.history])
+    assert np.allclose(plate_x, amplitude * np.sin(2 * np.pi * frequency * time), atol=1e-12)
+    assert np.ptp(plate_x) > 1.5 * amplitude  # the sine really ran
+    assert any(abs(a["stress_MPa"] - b["stress_MPa"]) > 1e-6 for a, b in zip(p1.history, p2.history))
+
+
+def test_resumed_run_ends_with_the_same_history(tiny_ew, tmp_path):
+    config = run_config(tiny_ew, protocol={"strain": 0.08}, numerics={"checkpoint_outputs": 5})
+    straight = runner.run(config, tmp_path / "straight", MPI.COMM_SELF)
+    stopped = runner.run(config, tmp_path / "halves", MPI.COMM_SELF, stop_after_outputs=10)
+    assert stopped.status == "interrupted" and "resume" in stopped.summary
+    resumed = runner.resume(tmp_path / "halves", MPI.COMM_SELF)
+    assert resumed.status == "finished"
+    assert len(resumed.history) == len(straight.history)
+    for a, b in zip(straight.history, resumed.history):
+        for key in ("time_s", "strain", "stress_MPa", "porosity", "kinetic_pJ", "internal_pJ"):
+            assert a[key] == b[key], key
+
+
+def single_cell_mesh(directory: pathlib.Path) -> pathlib.Path:
+    """One square tracheid (30 µm, 2 µm wall) in its CML, meshed at 1.5 µm."""
+    from dolfdens.meshing.gmsh_tissue import mesh_tissue
+    from dolfdens.tissue import splines
+    from dolfdens.tissue.geometry import TissueGeometry, Tracheid
+
+    def rounded_square(half, radius):
+        t = np.linspace(0, 2 * np.pi, 80, endpoint=False)
+        points = np.column_stack([np.cos(t), np.sin(t)])
+        square = np.sign(points) * np.minimum(np.abs(points) / np.abs(points).max(axis=1, keepdims=True), 1.0)
+        return splines.fit_closed_spline(square * half * (1 - 0.0) + 15.0, 0.5, smoothing=radius)
+
+    outer = rounded_square(14.65, 0.05)
+    lumen = rounded_square(13.0, 0.05)
+    outline = rounded_square(15.0, 0.05)
+    geometry = TissueGeometry([Tracheid(1, outer, lumen, 2.0)], [outline], provenance={"kind": "test"})
+    stem = directory / "cell"
+    mesh_tissue(geometry, size_um=1.5, out=stem, comm=MPI.COMM_SELF)
+    return stem
+
+
+def test_p3_free_cell_collapses_as_the_fluid_contracts(tmp_path):
+    """A single free tracheid with a fluid cavity: as T ramps to 15 °C the fluid pulls the walls in
+    (SPEC §6 law, checked exactly at every output), and the lumen closes."""
+    mesh = single_cell_mesh(tmp_path)
+    config = run_config(mesh, protocol={"name": "P3", "temperature_start": "0 C", "temperature_end": "15 C"},
+                        material={"moisture": "30%", "red": 0.2},
+                        numerics={"outputs": 20, "step_time": "1 s", "mass_damping": "30 1/s"},
+                        output={"snapshot_strains": []})
+    result = runner.run(config, tmp_path / "p3", MPI.COMM_SELF)
+    assert result.status == "finished", result.summary["reason"]
+    volume = np.array([r["cavity_volume_total_um3"] for r in result.history])
+    temperature = np.array([r["temperature_C"] for r in result.history])
+    assert temperature[-1] == pytest.approx(15.0)
+    # monotone while T ramps (once the lumen has closed, the penalty lets what is left of it breathe
+    # by a fraction of a percent of V0)
+    assert np.all(np.diff(volume) <= 0.005 * volume[0])
+    assert volume[-1] < 0.05 * volume[0]  # -45 MPa of fluid tension collapses the cell
+    pressure = np.array([r["cavity_pressure_mean_MPa"] for r in result.history])
+    # p = K (3α ΔT − ln(V/V0)) with K = 1 kPa, α = −1000 /°C: −45 MPa at 15 °C, nearly volume-independent
+    expected = 1e-3 * (3 * -1000 * temperature - np.log(volume / volume[0]))
+    assert np.allclose(pressure, expected, rtol=1e-10, atol=1e-12)
+    assert "cavity_pressure_scaffold_mean_MPa" in result.history[-1]
+
+
+@pytest.mark.mpi(min_size=2)
+def test_p1_on_two_ranks_matches_one(tiny_ew, tmp_path_factory):
+    """P1 on 2 ranks and on 1 (same increment: it is rounded to 3 digits): the stress history agrees to
+    1e-4 of its maximum and the porosity to 1e-8 while the section is still elastic (stress below 20 %
+    of its peak). Later the walls snap and lumens touch — threshold events that round-off from the
+    different summation order can shift by a step — and the two histories part by a few %."""
+    comm = MPI.COMM_WORLD
+    base = pathlib.Path(comm.bcast(str(tmp_path_factory.mktemp("mpi")) if comm.rank == 0 else None, root=0))
+    config = run_config(tiny_ew, protocol={"strain": 0.05}, numerics={"outputs": 10})
+    parallel = runner.run(config, base / "parallel", comm)
+    serial = runner.run(config, base / f"serial{comm.rank}", MPI.COMM_SELF)
+    assert parallel.status == serial.status == "finished"
+    stress_p = np.array([r["stress_MPa"] for r in parallel.history])
+    stress_s = np.array([r["stress_MPa"] for r in serial.history])
+    porosity_p = np.array([r["porosity"] for r in parallel.history])
+    porosity_s = np.array([r["porosity"] for r in serial.history])
+    elastic = stress_s < 0.2 * stress_s.max()
+    assert elastic.sum() >= 4
+    assert np.abs(stress_p - stress_s)[elastic].max() <= 1e-4 * np.abs(stress_s).max()
+    assert np.abs(porosity_p - porosity_s)[elastic].max() <= 1e-8
+    assert [r["step"] for r in parallel.history] == [r["step"] for r in serial.history]
