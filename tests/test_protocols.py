@@ -171,3 +171,18 @@ def test_p1_on_two_ranks_matches_one(tiny_ew, tmp_path_factory):
     assert np.abs(stress_p - stress_s)[elastic].max() <= 1e-4 * np.abs(stress_s).max()
     assert np.abs(porosity_p - porosity_s)[elastic].max() <= 1e-8
     assert [r["step"] for r in parallel.history] == [r["step"] for r in serial.history]
+
+
+def test_image_to_simulation_segments_meshes_and_runs(shared_data, tmp_path):
+    """A run straight from the real micrograph: segmented, meshed (into the run folder) and loaded."""
+    config = config_from_dict({
+        "tissue": {"image": str(shared_data / "conifer_earlywood_section.png"), "pixel_size": "0.441 um",
+                   "mesh_size": "3 um"},
+        "protocol": {"strain": 0.001},
+        "numerics": {"step_time": "0.003 s", "outputs": 2, "target_time_increment": "6e-5 s"},
+        "output": {"field_frames": 1, "snapshot_strains": [], "plots": False}})
+    result = runner.run(config, tmp_path / "image", MPI.COMM_SELF)
+    assert result.status == "finished", result.summary["reason"]
+    assert result.summary["mesh"]["tracheids"] == 13  # the segmentation's count on this section
+    assert (tmp_path / "image" / "mesh" / "tissue.geometry.json").is_file()
+    assert result.history[-1]["porosity"] == pytest.approx(0.725, abs=0.02)

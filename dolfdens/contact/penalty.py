@@ -12,7 +12,9 @@ over-constrain (the classic locking of node-to-segment with Lagrange multipliers
 elements does not arise); the contact force is continuous in the gap (zero at touch, linear in
 penetration), the penalty's stiffness enters the stable time increment, and the node's own and
 neighbouring segments (within ``exclusion`` segments along the loop) are never masters, so a
-sharply folded wall does not contact itself across its own hinge.
+sharply folded wall does not contact itself across its own hinge. Nor is a segment the master of a
+node that lies just behind it in the undeformed section: that node is on the other face of a thin
+strip of solid.
 
 Pair search: a KD-tree over the segment centres, queried from each slave node with the radius
 ``margin + largest segment radius``. It is refreshed whenever some surface node has moved more than
@@ -119,7 +121,15 @@ class SelfContact:
         nodes = np.repeat(self._slaves, counts)
         segs = np.fromiter((s for h in hits for s in h), dtype=np.int64, count=int(counts.sum()))
         keep = self.surface.loop_distance(nodes, segs) > 2 * self.exclusion
-        self._candidate_nodes, self._candidate_segments = nodes[keep], segs[keep]
+        nodes, segs = nodes[keep], segs[keep]
+        # a node that lies just behind a segment in the undeformed section is on the other face of a
+        # thin strip of solid (a CML skin between the outline and a hole, a thin wall), not in front
+        # of it: such a pair can never touch, and would otherwise push the strip apart from the start
+        X = self.surface.reference_positions
+        segment_nodes = self.surface.segments[segs]
+        ref = project(X[nodes], X[segment_nodes[:, 0]], X[segment_nodes[:, 1]], X[segment_nodes[:, 2]])
+        across = ref.inside & (ref.gap < 0.0) & (ref.gap > -2.0 * self.surface.segment_thickness[segs])
+        self._candidate_nodes, self._candidate_segments = nodes[~across], segs[~across]
         self._search_positions = positions.copy()
         self.searches += 1
 

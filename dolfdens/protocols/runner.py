@@ -39,8 +39,9 @@ logger = get_logger("run")
 
 #: KE/IE above this after the initial ramp means the run is not quasi-static (SPEC §4).
 QUASI_STATIC_LIMIT = 0.05
-#: Fraction of the step after which the kinetic-to-internal energy ratio is judged.
-RAMP_FRACTION = 0.1
+#: Fraction of the step after which the kinetic-to-internal energy ratio is judged (the start of a
+#: smooth step, where the internal energy is still tiny, is the "initial ramp").
+RAMP_FRACTION = 0.2
 
 
 @dataclasses.dataclass
@@ -72,6 +73,8 @@ class Recorder:
         self.series = DeformedSeries(out / "fields.xdmf", dens.body.V,
                                      {"tracheid": dens.tissue.cell_tracheid_ids}, resume_time)
         self.max_ke_ie_after_ramp = 0.0
+        self.ke_integral = self.ie_integral = 0.0
+        self._last_after_ramp = None
 
     def row(self, record) -> dict:
         dens = self.dens
@@ -113,6 +116,11 @@ class Recorder:
                 row[f"cavity_{tracheid}_pressure_MPa"] = float(cav["pressures_MPa"][k])
         if t > RAMP_FRACTION * dens.config.numerics.step_time_s and record.internal > 0:
             self.max_ke_ie_after_ramp = max(self.max_ke_ie_after_ramp, record.kinetic / record.internal)
+            if self._last_after_ramp is not None:  # trapezoidal ∫KE dt and ∫IE dt after the ramp
+                t0, ke0, ie0 = self._last_after_ramp
+                self.ke_integral += 0.5 * (ke0 + record.kinetic) * (t - t0)
+                self.ie_integral += 0.5 * (ie0 + record.internal) * (t - t0)
+            self._last_after_ramp = (t, record.kinetic, record.internal)
         self.rows.append(row)
         self.lumen_rows.append([t, row["strain"], *areas.tolist()])
         return row
@@ -168,9 +176,15 @@ class Recorder:
                            "external work": column["work_pJ"], "contact (penalty)": column["contact_pJ"],
                            "dissipated": column["dissipated_pJ"], "balance error": column["balance_error_pJ"]})
 
+    @property
+    def mean_ke_ie_after_ramp(self) -> float:
+        """∫KE dt / ∫IE dt after the ramp: how large the kinetic energy is against the internal one."""
+        return self.ke_integral / self.ie_integral if self.ie_integral > 0 else 0.0
+
     def state(self) -> dict:
         return {"snapshots_done": self.snapshots_done, "frames_written": self.frames_written,
-                "max_ke_ie_after_ramp": self.max_ke_ie_after_ramp}
+                "max_ke_ie_after_ramp": self.max_ke_ie_after_ramp, "ke_integral": self.ke_integral,
+                "ie_integral": self.ie_integral, "last_after_ramp": self._last_after_ramp}
 
 
 class _InterruptFlag:
@@ -255,6 +269,10 @@ class Run:
         self.output_index = run_state["output_index"]
         self.recorder.snapshots_done = list(run_state["snapshots_done"])
         self.recorder.max_ke_ie_after_ramp = run_state["max_ke_ie_after_ramp"]
+        self.recorder.ke_integral = run_state["ke_integral"]
+        self.recorder.ie_integral = run_state["ie_integral"]
+        self.recorder._last_after_ramp = (tuple(run_state["last_after_ramp"]) if run_state["last_after_ramp"]
+                                          else None)
         rows, lumen_rows = _read_history(self.out, run_state["step"])
         self.recorder.rows, self.recorder.lumen_rows = rows, lumen_rows
         self.recorder.frames_written = run_state["frames_written"]
@@ -325,10 +343,12 @@ class Run:
         n_cells = comm.allreduce(solver.n_cells, op=MPI.SUM)
         n_nodes = comm.allreduce(dens.body.V.dofmap.index_map.size_local, op=MPI.SUM)
         warnings = []
-        ke_ie = self.recorder.max_ke_ie_after_ramp
+        ke_ie = self.recorder.mean_ke_ie_after_ramp
+        peak = self.recorder.max_ke_ie_after_ramp
         if ke_ie > QUASI_STATIC_LIMIT:
-            warnings.append(f"KE/IE reached {ke_ie:.1%} after the initial ramp (above {QUASI_STATIC_LIMIT:.0%}): "
-                            "the run is not quasi-static; lengthen the step time or add mass damping")
+            warnings.append(f"the kinetic energy is {ke_ie:.1%} of the internal energy after the initial ramp "
+                            f"(time average; peak {peak:.0%}), above {QUASI_STATIC_LIMIT:.0%}: the run is not "
+                            "quasi-static; lengthen the step time or add mass damping")
         summary = {
             "status": status, "reason": reason,
             "inputs": self.config.to_dict(), "versions": _versions(),
@@ -340,7 +360,8 @@ class Run:
             "time_increment_estimate": {k: v for k, v in (solver.estimate or {}).items() if not isinstance(v, dict)},
             "mass": solver.mass.report(), "mass_scaling_factor": self.config.numerics.mass_scaling,
             "outputs": self.output_index, "wall_time_s": _time.perf_counter() - self.started,
-            "ranks": comm.size, "max_kinetic_to_internal_after_ramp": ke_ie, "warnings": warnings,
+            "ranks": comm.size, "kinetic_to_internal_after_ramp": {"time_average": ke_ie, "peak": peak},
+            "warnings": warnings,
         }
         if status != "finished":
             summary["resume"] = (f"dolfdens run --resume {self.out}" if (self.out / "checkpoint" / "run.json").exists()

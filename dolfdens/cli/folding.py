@@ -1,0 +1,51 @@
+"""``dolfdens folding RUN_DIR``: lumen collapse, compaction bands and localisation of a run (docs/studies.md)."""
+from __future__ import annotations
+
+import argparse
+import pathlib
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "folding", help="folding-pattern analytics of a run: collapse strains and order, compaction bands",
+        description="From a run folder's lumens.csv and its tissue geometry: each lumen's area ratio over the "
+                    "strain and the strain at which it collapses (ratio below --threshold), the order of the "
+                    "collapses, compaction bands (rows in which --fraction of the cells collapse within a strain "
+                    "--window) and the localisation index (coefficient of variation of the per-row strain). "
+                    "Writes folding_*.csv and collapse_map.png into the run folder (or --out).")
+    parser.add_argument("runs", nargs="+", type=pathlib.Path, help="run folder(s)")
+    parser.add_argument("--threshold", type=float, default=0.3, help="lumen area ratio of a collapse (default 0.3)")
+    parser.add_argument("--window", type=float, default=0.05, help="strain window of a band (default 0.05)")
+    parser.add_argument("--fraction", type=float, default=0.5, help="share of a row's cells in a band (default 0.5)")
+    parser.add_argument("--out", type=pathlib.Path, help="folder for the tables and the map (default: the run folder)")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from mpi4py import MPI
+
+    from dolfdens.log import get_logger
+    from dolfdens.studies import figures, folding
+    from dolfdens.tissue.geometry import TissueGeometry
+
+    logger = get_logger("folding")
+    if MPI.COMM_WORLD.rank != 0:
+        return 0
+    settings = folding.FoldingSettings(args.threshold, args.window, args.fraction)
+    for folder in args.runs:
+        analysis = folding.analyse_run(folder, settings)
+        out = args.out / folder.name if args.out and len(args.runs) > 1 else (args.out or folder)
+        folding.write_tables(analysis, out)
+        geometry = TissueGeometry.load(folding.run_geometry_path(folder))
+        path = figures.collapse_map(out / "collapse_map.png", analysis, geometry, folder.name)
+        done = folding.summary_figures(analysis)
+        logger.info(f"{folder}: {done['collapsed_cells']}/{len(analysis.ids)} lumens collapsed (ratio < "
+                    f"{settings.threshold:g}), first at ε = {done['first_collapse_strain']:.3f} (tracheid "
+                    f"{done['first_collapse_id']}); rows {analysis.n_rows} ({analysis.row_source}); "
+                    f"localisation index up to {done['localisation_max']:.3g}")
+        for k, band in enumerate(analysis.bands):
+            logger.info(f"  band {k + 1}: row {band.row} at y = {band.position_y_um:.1f} µm, {len(band.cells)}/"
+                        f"{band.row_cells} cells, formed at ε = {band.formation_strain:.3f}, orientation "
+                        f"{band.orientation_deg:.1f}° from T")
+        logger.info(f"  {out}/folding_tracheids.csv, folding_bands.csv, folding_rows.csv, folding_ratios.csv, {path.name}")
+    return 0

@@ -1,0 +1,63 @@
+"""``dolfdens sweep STUDY.toml [--ranks-per-run N]``: a grid of runs on MPI sub-communicators (docs/studies.md).
+
+    mpirun -n 8 dolfdens sweep demos/studies/p1_moisture_red.toml --ranks-per-run 2   # 4 runs at a time
+    srun -n 8 dolfdens sweep demos/studies/p1_moisture_red.toml --ranks-per-run 2     # the same on Slurm
+    dolfdens sweep demos/studies/p1_moisture_red.toml                                 # one after another
+"""
+from __future__ import annotations
+
+import argparse
+import pathlib
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "sweep", help="run a study: a base configuration over a grid of parameters, spread over MPI ranks",
+        description="Run every point of a study file (a base run configuration and a grid of its keys; see "
+                    "docs/studies.md and demos/studies/). The MPI ranks are split into groups of --ranks-per-run; "
+                    "each group runs its share of the points one after another. Started again, the sweep skips "
+                    "finished runs, keeps aborted ones (unless --retry-aborted) and resumes interrupted ones. "
+                    "At the end rank 0 writes study.csv and the study's figures into the study folder.")
+    parser.add_argument("study", type=pathlib.Path, help="study file (TOML)")
+    parser.add_argument("--ranks-per-run", type=int, default=1, metavar="N",
+                        help="MPI ranks of each run (the number of ranks must be a multiple of it; default 1)")
+    parser.add_argument("--out", type=pathlib.Path, help="study folder (default: [study] out, else results/<name>)")
+    parser.add_argument("--retry-aborted", action="store_true", help="run the aborted points again")
+    parser.add_argument("--table-only", action="store_true",
+                        help="run nothing: rewrite study.csv and the figures from the run folders")
+    parser.add_argument("--no-figures", action="store_true", help="write study.csv only")
+    parser.add_argument("--dry-run", action="store_true", help="validate the study and list its points")
+    parser.add_argument("--stop-after-runs", type=int, default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--stop-after-outputs", type=int, default=None, help=argparse.SUPPRESS)
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from mpi4py import MPI
+
+    from dolfdens.log import get_logger
+    from dolfdens.studies import sweep
+
+    logger = get_logger("sweep")
+    comm = MPI.COMM_WORLD
+    study = sweep.load_study(args.study, args.out)
+    if args.dry_run:
+        pending, skipped, statuses = sweep.plan(study, args.retry_aborted)
+        logger.info(f"study {study.name}: {len(study.points)} runs into {study.out}/ "
+                    f"({len(pending)} to run, {len(skipped)} kept)")
+        for point in study.points:
+            values = ", ".join(f"{k} = {v}" for k, v in point.parameters.items())
+            logger.info(f"  {point.name:<40} {statuses[point.name]:<12} {values}")
+        return 0
+    if args.table_only:
+        rows, table = sweep.write_results(study, comm, not args.no_figures)
+        if comm.rank == 0:
+            logger.info(f"{table} ({len(rows)} runs)")
+        return 0
+    result = sweep.run_sweep(study, comm, args.ranks_per_run, args.retry_aborted, not args.no_figures,
+                             args.stop_after_runs, args.stop_after_outputs)
+    counts = comm.bcast({s: sum(r["status"] == s for r in result.rows) for s in sweep.STATUSES}
+                        if comm.rank == 0 else None, root=0)
+    logger.info(f"study {study.name}: " + ", ".join(f"{n} {s}" for s, n in counts.items() if n) +
+                f"; table {study.out / 'study.csv'}")
+    return 0 if counts["interrupted"] == 0 and counts["pending"] == 0 else 130

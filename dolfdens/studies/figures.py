@@ -1,0 +1,463 @@
+"""The study's figures (matplotlib, headless; rank 0 only). Units: strain as a fraction (shown in %),
+stress MPa, work density MJ/m³ (= pJ/µm³: the external work per µm of depth over the section area),
+temperature °C, lengths µm.
+
+* :func:`p1_work` — work of densification against ω, one line per red, one panel per strain (P1).
+* :func:`p2_increase` — W_P2/W_P1 − 1 at 30 % strain on the (freq, amp) grid; aborted points filled
+  by :func:`dolfdens.studies.metrics.interpolate_missing` and hatched.
+* :func:`p3_porosity` — porosity against temperature and against the mean cavity pressure per tissue.
+* :func:`stress_strain_overlay` — stress–strain curves of all runs, one panel per tissue.
+* :func:`collapse_map` — the undeformed section, lumens coloured by their collapse strain, numbered
+  by collapse order, compaction bands drawn.
+* :func:`snapshot_grid` — deformed sections at chosen strains side by side, runs as rows.
+* :func:`ring_profile` — strain and density across a growth ring (:mod:`dolfdens.studies.ring`).
+"""
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from dolfdens.errors import InputError  # noqa: E402
+from dolfdens.log import get_logger  # noqa: E402
+
+logger = get_logger("figures")
+
+TISSUE_COLOURS = {"EW": "tab:green", "TW": "tab:orange", "LW": "tab:brown"}
+
+
+def _finite(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _save(fig, path) -> pathlib.Path:
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
+# ---------------------------------------------------------------------------- run folders
+def run_tissue(folder: str | pathlib.Path) -> str:
+    """Tissue type of a run: the grown geometry's provenance (EW, TW, LW), else the mesh's name."""
+    from dolfdens.studies.folding import run_geometry_path
+
+    try:
+        path = run_geometry_path(folder)
+    except (FileNotFoundError, InputError):
+        return "?"
+    try:
+        provenance = json.loads(path.read_text()).get("provenance", {})
+    except (OSError, ValueError):
+        provenance = {}
+    tissue = provenance.get("tissue")
+    if isinstance(tissue, str) and tissue:
+        return tissue.upper()
+    return path.name[: -len(".geometry.json")]
+
+
+def run_history(folder: str | pathlib.Path) -> dict[str, np.ndarray]:
+    from dolfdens.studies.metrics import read_history
+
+    path = pathlib.Path(folder) / "history.csv"
+    return read_history(path) if path.is_file() else {}
+
+
+# ---------------------------------------------------------------------------- P1
+def p1_work(path, rows: list[dict], strains, moisture_key: str = "material.moisture",
+            red_key: str | None = "material.red", title: str = "P1: work of densification") -> pathlib.Path:
+    """Work density (MJ/m³) to each strain against ω (%), one line per red; aborted runs drawn as ×
+    at the ω axis of the panels they did not reach."""
+    strains = list(strains)
+    rows = [r for r in rows if _finite(r.get(moisture_key))]
+    if not rows:
+        raise InputError(f"no run with a value of {moisture_key} to draw")
+    fig, axes = plt.subplots(1, len(strains), figsize=(4.2 * len(strains), 3.8), squeeze=False)
+    reds = sorted({r.get(red_key) for r in rows if red_key and _finite(r.get(red_key))}) if red_key else [None]
+    cmap = plt.get_cmap("viridis")
+    for ax, strain in zip(axes[0], strains):
+        column = f"work_density_MJ_m3@{strain:g}"
+        for k, red in enumerate(reds or [None]):
+            chosen = [r for r in rows if red is None or r.get(red_key) == red]
+            chosen.sort(key=lambda r: r[moisture_key])
+            omega = np.array([100 * r[moisture_key] for r in chosen])
+            work = np.array([r.get(column, np.nan) for r in chosen], dtype=float)
+            colour = cmap(k / max(len(reds) - 1, 1))
+            label = f"red = {red:g}" if red is not None else None
+            ok = np.isfinite(work)
+            ax.plot(omega[ok], work[ok], "o-", color=colour, label=label, ms=4)
+            if (~ok).any():
+                ax.plot(omega[~ok], np.zeros((~ok).sum()), "x", color=colour, ms=7, clip_on=False)
+        ax.set_xlabel("moisture content ω (%)")
+        ax.set_ylabel("work of densification (MJ/m³)")
+        ax.set_title(f"to ε_R = {strain:.0%}")
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3)
+    if reds and reds[0] is not None:
+        axes[0][-1].legend(fontsize=8, title="× = run did not reach ε", title_fontsize=7)
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+# ---------------------------------------------------------------------------- P2
+def p2_increase_grid(rows: list[dict], baseline_work: float | None, strain: float = 0.3,
+                     frequency_key: str = "protocol.frequency", amplitude_key: str = "protocol.amplitude"):
+    """(frequencies, amplitudes, increase (n_amp, n_freq), interpolated mask, baseline) of a P2 study.
+
+    The increase is W_P2(ε)/W_P1(ε) − 1 with W the external work to ``strain``. W_P1 is ``baseline_work``
+    if given, else the mean work of the study's points without vibration (amplitude or frequency 0),
+    which are P1. Grid cells without a finished run that reached ``strain`` are filled by
+    :func:`~dolfdens.studies.metrics.interpolate_missing` and flagged.
+    """
+    from dolfdens.studies.metrics import interpolate_missing
+
+    column = f"work_pJ@{strain:g}"
+    freqs = sorted({r[frequency_key] for r in rows if _finite(r.get(frequency_key))})
+    amps = sorted({r[amplitude_key] for r in rows if _finite(r.get(amplitude_key))})
+    if not freqs or not amps:
+        raise InputError(f"a P2 map needs the study parameters {frequency_key} and {amplitude_key}")
+    if baseline_work is None:
+        still = [r.get(column) for r in rows if (r.get(frequency_key) == 0 or r.get(amplitude_key) == 0)
+                 and r.get("status") == "finished" and _finite(r.get(column))]
+        if not still:
+            raise InputError(f"no P1 reference: the study has no finished point with amplitude or frequency 0 "
+                             f"that reached ε = {strain:g}; add one, or give [study] baseline = a P1 run folder")
+        baseline_work = float(np.mean(still))
+    values = np.full((len(amps), len(freqs)), np.nan)
+    for r in rows:
+        if not (_finite(r.get(frequency_key)) and _finite(r.get(amplitude_key))):
+            continue
+        if r.get("status") == "finished" and _finite(r.get(column)):
+            values[amps.index(r[amplitude_key]), freqs.index(r[frequency_key])] = r[column] / baseline_work - 1.0
+    known = np.isfinite(values)
+    F, A = np.meshgrid(freqs, amps)
+    filled = interpolate_missing(F, A, values, known).reshape(values.shape)
+    return np.array(freqs), np.array(amps), filled, ~known, baseline_work
+
+
+def p2_increase(path, rows: list[dict], baseline_work: float | None = None, strain: float = 0.3) -> pathlib.Path:
+    """Heat map of the work increase of P2 over P1 (%) at ``strain``; interpolated cells hatched."""
+    freqs, amps, increase, interpolated, baseline = p2_increase_grid(rows, baseline_work, strain)
+    fig, ax = plt.subplots(figsize=(6.2, 4.8))
+    bound = float(np.nanmax(np.abs(increase))) * 100 or 1.0
+    fx = np.arange(len(freqs) + 1) - 0.5
+    ay = np.arange(len(amps) + 1) - 0.5
+    image = ax.pcolormesh(fx, ay, 100 * increase, cmap="RdBu_r", vmin=-bound, vmax=bound, shading="flat")
+    for i in range(len(amps)):
+        for j in range(len(freqs)):
+            text = f"{100 * increase[i, j]:+.1f}"
+            if interpolated[i, j]:
+                ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, hatch="///", edgecolor="0.3", lw=0))
+                text += "\n(interp.)"
+            ax.text(j, i, text, ha="center", va="center", fontsize=7)
+    ax.set_xticks(range(len(freqs)), [f"{f:g}" for f in freqs])
+    ax.set_yticks(range(len(amps)), [f"{a:g}" for a in amps])
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("amplitude (µm)")
+    ax.set_title(f"P2: work increase over P1 to ε_R = {strain:.0%}\n(W_P1 = {baseline:.4g} pJ/µm; hatched: aborted, "
+                 "interpolated)", fontsize=9)
+    fig.colorbar(image, ax=ax, label="W_P2 / W_P1 − 1 (%)")
+    return _save(fig, path)
+
+
+# ---------------------------------------------------------------------------- P3 and overlays
+def _label(row: dict, keys, skip=("tissue.mesh", "tissue.geometry", "tissue.image")) -> str:
+    parts = []
+    for key in keys:
+        if key in skip or key not in row:
+            continue
+        value = row[key]
+        short = key.split(".")[1]
+        if short == "moisture" and _finite(value):
+            parts.append(f"ω {100 * value:g}%")
+        elif _finite(value):
+            parts.append(f"{short} {value:g}")
+        else:
+            parts.append(f"{short} {value}")
+    return ", ".join(parts) or row.get("name", "")
+
+
+def p3_porosity(path, rows: list[dict], keys=()) -> pathlib.Path:
+    """Porosity against temperature (°C) and against the mean cavity pressure (MPa), per tissue."""
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    drawn = 0
+    for row in rows:
+        history = run_history(row["folder"])
+        if "temperature_C" not in history:
+            continue
+        tissue = run_tissue(row["folder"])
+        colour = TISSUE_COLOURS.get(tissue)
+        label = f"{tissue} ({_label(row, keys)})" if _label(row, keys) != row.get("name") else tissue
+        if row.get("status") != "finished":
+            label += f" [{row.get('status')}]"
+        axes[0].plot(history["temperature_C"], history["porosity"], color=colour, label=label)
+        axes[1].plot(history["cavity_pressure_mean_MPa"], history["porosity"], color=colour, label=label)
+        drawn += 1
+    if not drawn:
+        plt.close(fig)
+        raise InputError("no P3 run with a temperature history to draw")
+    axes[0].set_xlabel("temperature (°C)")
+    axes[1].set_xlabel("mean cavity pressure (MPa)")
+    for ax in axes:
+        ax.set_ylabel("porosity")
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("P3 self-densification: porosity")
+    return _save(fig, path)
+
+
+def stress_strain_overlay(path, rows: list[dict], keys=(), title: str = "stress–strain curves") -> pathlib.Path:
+    """All runs' σ_R(ε_R), one panel per tissue; aborted runs dashed, ending where they stopped."""
+    groups: dict[str, list] = {}
+    for row in rows:
+        history = run_history(row["folder"])
+        if len(history.get("strain", [])) < 2 or not np.any(history.get("stress_MPa", np.zeros(1)) != 0):
+            continue
+        groups.setdefault(run_tissue(row["folder"]), []).append((row, history))
+    if not groups:
+        raise InputError("no run with a stress history to draw")
+    tissues = sorted(groups, key=lambda t: (list(TISSUE_COLOURS).index(t) if t in TISSUE_COLOURS else 9, t))
+    fig, axes = plt.subplots(1, len(tissues), figsize=(5 * len(tissues), 4), squeeze=False)
+    for ax, tissue in zip(axes[0], tissues):
+        cmap = plt.get_cmap("viridis")
+        runs = groups[tissue]
+        for k, (row, history) in enumerate(runs):
+            style = "-" if row.get("status") == "finished" else "--"
+            ax.plot(history["strain"], history["stress_MPa"], style, lw=1.2,
+                    color=cmap(k / max(len(runs) - 1, 1)), label=_label(row, keys) + ("" if style == "-" else " (aborted)"))
+        ax.set_xlabel("radial strain ε_R")
+        ax.set_ylabel("engineering stress σ_R (MPa)")
+        ax.set_title(tissue)
+        ax.grid(alpha=0.3)
+        if len(runs) <= 12:
+            ax.legend(fontsize=7)
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+# ---------------------------------------------------------------------------- folding
+def collapse_map(path, analysis, geometry, title: str = "collapse map") -> pathlib.Path:
+    """The undeformed section: walls grey, each lumen coloured by its collapse strain (white: never),
+    the collapse order written in it, compaction bands as lines through their cells' centroids."""
+    from matplotlib.collections import PolyCollection
+
+    ids = list(analysis.ids)
+    aspect = np.ptp(geometry.bounding_box[:, 1]) / max(1.3 * np.ptp(geometry.bounding_box[:, 0]), 1e-9)
+    fig, ax = plt.subplots(figsize=(7.5, 1.2 + 6.0 * min(max(aspect, 0.4), 2.0)))
+    for outline in geometry.outlines:
+        ax.fill(outline[:, 0], outline[:, 1], color="0.85", lw=0)
+    tracheids = [geometry.tracheid(int(i)) for i in ids]
+    ax.add_collection(PolyCollection([t.outer for t in tracheids], facecolors="0.6", edgecolors="0.4", linewidths=0.4))
+    collapse = analysis.collapse_strain
+    finite = np.isfinite(collapse)
+    top = float(np.nanmax(analysis.strain)) if len(analysis.strain) else 1.0
+    norm = plt.Normalize(0.0, max(top, 1e-9))
+    cmap = plt.get_cmap("plasma")
+    colours = [cmap(norm(c)) if np.isfinite(c) else (1, 1, 1, 1) for c in collapse]
+    ax.add_collection(PolyCollection([t.lumen for t in tracheids], facecolors=colours, edgecolors="k", linewidths=0.3))
+    for k, centroid in enumerate(analysis.centroids):
+        if analysis.order[k]:
+            ax.text(*centroid, str(analysis.order[k]), ha="center", va="center", fontsize=8,
+                    color="w" if norm(collapse[k]) < 0.6 else "k")
+    for n, band in enumerate(analysis.bands):
+        xy = analysis.centroids[[ids.index(c) for c in band.cells]]
+        if len(xy) >= 2 and np.ptp(xy[:, 0]) > 0:
+            slope, intercept = np.polyfit(xy[:, 0], xy[:, 1], 1)
+            x = np.array([xy[:, 0].min(), xy[:, 0].max()])
+            ax.plot(x, intercept + slope * x, "-", color="cyan", lw=2.5, alpha=0.8)
+        ax.annotate(f"band {n + 1}: ε = {band.formation_strain:.1%}", (xy[:, 0].max(), xy[:, 1].mean()),
+                    xytext=(4, 0), textcoords="offset points", fontsize=7, color="darkcyan", va="center")
+    ax.set_aspect("equal")
+    (x0, y0), (x1, y1) = geometry.bounding_box
+    pad = 0.03 * max(x1 - x0, y1 - y0)
+    # room on the right for the band labels
+    ax.set_xlim(x0 - pad, x1 + (0.3 * (x1 - x0) if analysis.bands else pad))
+    ax.set_ylim(y0 - pad, y1 + pad)
+    ax.set_xlabel("T (µm)")
+    ax.set_ylabel("R (µm)")
+    ax.set_title(f"{title}\n{int(finite.sum())}/{len(ids)} lumens collapsed (area below "
+                 f"{analysis.settings.threshold:.0%}), {len(analysis.bands)} band(s)\n"
+                 "numbers: order of collapse; white: never collapsed", fontsize=9)
+    mappable = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
+    fig.colorbar(mappable, ax=ax, label="collapse strain ε_R", shrink=0.8)
+    return _save(fig, path)
+
+
+# ---------------------------------------------------------------------------- snapshots
+def select_frames(folder: str | pathlib.Path, strains) -> list[tuple[str, float]]:
+    """(frame name, its radial strain) in a run's fields.h5 nearest to each of ``strains``.
+
+    Frame times come from the frames' ``time`` attribute; their strains from the run's history
+    (time → strain, linear). Without a history the last frame is taken, with strain NaN.
+    """
+    import h5py
+
+    folder = pathlib.Path(folder)
+    path = folder / "fields.h5"
+    if not path.is_file():
+        raise FileNotFoundError(f"{folder} has no fields.h5 (the run wrote no deformed frames)")
+    with h5py.File(path, "r") as h5:
+        names = sorted(k for k in h5 if k.startswith("frame"))
+        times = np.array([float(h5[n].attrs["time"]) for n in names])
+    if not names:
+        raise InputError(f"{path} holds no frames")
+    history = run_history(folder)
+    if len(history.get("time_s", [])) < 2:
+        return [(names[-1], float("nan")) for _ in strains]
+    frame_strain = np.interp(times, history["time_s"], history["strain"])
+    chosen = [int(np.argmin(np.abs(frame_strain - target))) for target in strains]
+    return [(names[k], float(frame_strain[k])) for k in chosen]
+
+
+def snapshot_grid(path, folders, strains, labels=None, title: str | None = None) -> pathlib.Path:
+    """Deformed sections coloured by horizontal displacement (µm): one row per run folder, one column
+    per strain (the stored frame nearest to it; its actual strain is written), one colour scale."""
+    import h5py
+    import matplotlib.tri as mtri
+
+    from dolfdens.outputs.pictures import linear_triangles
+
+    folders = [pathlib.Path(f) for f in folders]
+    strains = list(strains)
+    if not folders or not strains:
+        raise InputError("snapshots need at least one run folder and one strain")
+    panels = []
+    for folder in folders:
+        frames = select_frames(folder, strains)
+        with h5py.File(folder / "fields.h5", "r") as h5:
+            topology = linear_triangles(h5["topology"][()])
+            row = [(h5[name]["geometry"][()][:, :2], h5[name]["horizontal_displacement"][()], actual)
+                   for name, actual in frames]
+        panels.append((topology, row))
+    bound = max(float(np.max(np.abs(p[1]))) for _, row in panels for p in row) or 1.0
+    # one frame for all panels, so that the sections shrink visibly as they densify
+    every = np.vstack([p[0] for _, row in panels for p in row])
+    low, high = every.min(axis=0), every.max(axis=0)
+    pad = 0.02 * float(np.max(high - low))
+    extent = (high[1] - low[1]) / max(high[0] - low[0], 1e-9)
+    fig, axes = plt.subplots(len(folders), len(strains), squeeze=False,
+                             figsize=(3.4 * len(strains) + 1.0, 3.4 * len(folders) * min(max(extent, 0.5), 2.0)))
+    image = None
+    for r, (topology, row) in enumerate(panels):
+        for c, (xy, ux, actual) in enumerate(row):
+            ax = axes[r][c]
+            tri = mtri.Triangulation(xy[:, 0], xy[:, 1], topology)
+            image = ax.tripcolor(tri, ux, shading="gouraud", cmap="coolwarm", vmin=-bound, vmax=bound)
+            ax.set_aspect("equal")
+            ax.set_xlim(low[0] - pad, high[0] + pad)
+            ax.set_ylim(low[1] - pad, high[1] + pad)
+            ax.set_xticks([])
+            ax.set_yticks([])
+            name = (labels[r] if labels else folders[r].name)
+            ax.set_title(f"{name}\nε_R = {actual:.1%}" if np.isfinite(actual) else name, fontsize=8)
+    fig.colorbar(image, ax=axes, label="horizontal displacement (µm)", shrink=0.7)
+    if title:
+        fig.suptitle(title)
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
+# ---------------------------------------------------------------------------- ring
+def ring_profile(path, profiles, title: str = "growth-ring densification") -> pathlib.Path:
+    """Strain and density across the ring (undeformed radial position) for one or more pressures.
+
+    ``profiles`` is a list of :class:`dolfdens.studies.ring.RingProfile`; with several pressures a
+    third panel shows the overall densification against the pressure.
+    """
+    profiles = list(profiles)
+    several = len(profiles) > 1
+    fig, axes = plt.subplots(1, 3 if several else 2, figsize=(14 if several else 10, 4))
+    cmap = plt.get_cmap("viridis")
+    for k, profile in enumerate(profiles):
+        colour = cmap(k / max(len(profiles) - 1, 1))
+        x = np.column_stack([profile.start_um, profile.end_um]).ravel()
+        label = f"P = {profile.pressure_mpa:g} MPa: overall ε = {profile.overall_strain:.1%}"
+        axes[0].plot(x, np.repeat(profile.strain, 2), color=colour, label=label)
+        axes[1].plot(x, np.repeat(profile.density_kg_m3, 2), color=colour)
+        if k == 0:
+            axes[1].plot(x, np.repeat(profile.initial_density_kg_m3, 2), color="0.5", ls=":", label="before")
+    for ax in axes[:2]:
+        ax.set_xlabel("radial position in the ring, undeformed (µm)")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("radial strain ε_R")
+    axes[1].set_ylabel("density (kg/m³)")
+    axes[0].legend(fontsize=7)
+    axes[1].legend(fontsize=7)
+    # shade the zones by tissue
+    first = profiles[0]
+    for start, end, tissue in zip(first.start_um, first.end_um, first.tissue):
+        if tissue in TISSUE_COLOURS:
+            for ax in axes[:2]:
+                ax.axvspan(start, end, color=TISSUE_COLOURS[tissue], alpha=0.08, lw=0)
+    if several:
+        pressure = np.array([p.pressure_mpa for p in profiles])
+        axes[2].plot(pressure, [100 * p.overall_strain for p in profiles], "o-")
+        axes[2].set_xlabel("pressure (MPa)")
+        axes[2].set_ylabel("overall densification (%)")
+        axes[2].grid(alpha=0.3)
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+# ---------------------------------------------------------------------------- a study's figures
+def study_figures(study, rows: list[dict]) -> list[pathlib.Path]:
+    """The figures that fit the study (written into its folder): P1 work against ω when ω varies, the
+    P2 map when frequency and amplitude vary, P3 porosity, stress–strain overlays for plate protocols,
+    a collapse map of every run that has lumens.csv. A figure that cannot be drawn is reported and
+    skipped; the table is written either way."""
+    from dolfdens.studies import folding
+    from dolfdens.tissue.geometry import TissueGeometry
+
+    out = study.out
+    made: list[pathlib.Path] = []
+    keys = list(study.keys)
+    protocol = study.protocol
+    jobs = []
+    if protocol in ("P1", "P2", "mixed") and "material.moisture" in keys:
+        jobs.append(("work_vs_moisture", lambda: p1_work(out / "work_vs_moisture.png", rows, study.strains,
+                                                          red_key="material.red" if "material.red" in keys else None,
+                                                          title=f"{study.name}: work of densification")))
+    if protocol == "P2" and "protocol.frequency" in keys and "protocol.amplitude" in keys:
+        def p2():
+            baseline = None
+            if study.baseline is not None:
+                from dolfdens.studies.sweep import run_folder_row
+
+                baseline = run_folder_row(study.baseline, (0.3,)).get("work_pJ@0.3")
+                if not _finite(baseline):
+                    raise InputError(f"[study] baseline {study.baseline} did not reach 30 % strain")
+            return p2_increase(out / "p2_work_increase.png", rows, baseline, 0.3)
+        jobs.append(("p2_work_increase", p2))
+    if protocol == "P3":
+        jobs.append(("porosity", lambda: p3_porosity(out / "p3_porosity.png", rows, keys)))
+    if protocol in ("P1", "P2", "mixed"):
+        jobs.append(("stress_strain", lambda: stress_strain_overlay(out / "stress_strain.png", rows, keys,
+                                                                    f"{study.name}: stress–strain")))
+    settings = folding.FoldingSettings.from_dict(study.folding)
+    for row in rows:
+        folder = pathlib.Path(row["folder"])
+        if (folder / "lumens.csv").is_file():
+            def draw(folder=folder):
+                analysis = folding.analyse_run(folder, settings)
+                folding.write_tables(analysis, folder)
+                geometry = TissueGeometry.load(folding.run_geometry_path(folder))
+                return collapse_map(folder / "collapse_map.png", analysis, geometry, f"{study.name}: {folder.name}")
+            jobs.append((f"collapse map of {folder.name}", draw))
+    for name, job in jobs:
+        try:
+            made.append(job())
+        except (InputError, FileNotFoundError, ValueError, KeyError) as error:
+            logger.warning(f"figure {name} not drawn: {error}")
+    return made

@@ -1,0 +1,260 @@
+"""What a study reads off one run's history: work, stress and porosity at a strain, the plateau.
+
+All functions take plain arrays of the run's history (``history.csv``, SPEC §7): radial strain ε_R
+(fraction), engineering stress σ_R (MPa), external work (pJ per µm of depth), porosity (fraction).
+
+Plateau (the definition written down in docs/studies.md)
+--------------------------------------------------------
+A crushed cellular solid shows an elastic rise, a collapse plateau and densification stiffening
+(Gibson & Ashby, *Cellular Solids*, 2nd ed., §5.3). From the stress–strain curve, after removing
+dynamic ripple with a running median:
+
+1. **Collapse onset** ε_y: the first local stress maximum that the stress then falls below by more
+   than ``drop`` (default 2 %) of it — the first cells buckling. Without such a peak: the first strain,
+   after the stiffest part of the curve, where the tangent modulus falls below ``knee`` (default
+   10 %) of its maximum (a knee, as when walls yield gradually).
+2. **Densification onset** ε_d: the strain where the energy-absorption efficiency
+   η(ε) = ∫₀^ε σ dε / σ(ε) is largest beyond ε_y (Avalle, Belingardi & Montanini, Int. J. Impact
+   Eng. 25, 2001; Li, Mines & Birch, Int. J. Solids Struct. 43, 2006). While the stress stays flat η
+   grows; once the stress rises faster than the absorbed energy η falls. If the run ends before
+   that, ε_d is the last strain and ``densified`` is False.
+3. **Plateau stress** σ_pl = ∫_{ε_y}^{ε_d} σ dε / (ε_d − ε_y), the mean stress over the plateau.
+4. There **is** a plateau when it spans at least ``min_width`` of strain (default 0.05) and the
+   stress on it stays within ±``band`` (default 25 %) of its median; otherwise no plateau is
+   reported (NaN).
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from dolfdens.errors import InputError
+
+
+def value_at_strain(strain: np.ndarray, values: np.ndarray, target: float) -> float:
+    """Linear interpolation of ``values`` at radial strain ``target`` (fraction).
+
+    The strain history must be non-decreasing where it is used (P1, P2: the plates close). NaN when
+    the run did not reach ``target`` (it ended or aborted earlier) or ``target`` is below its start.
+    """
+    strain = np.asarray(strain, dtype=float)
+    values = np.asarray(values, dtype=float)
+    if strain.shape != values.shape:
+        raise InputError(f"strain and values differ in length ({len(strain)} and {len(values)})")
+    if len(strain) == 0 or not (strain[0] <= target <= strain.max()):
+        return float("nan")
+    # the first pass of the target: beyond it a P3 strain may wander back
+    k = int(np.argmax(strain >= target))
+    if k == 0 or strain[k] == target:
+        return float(values[k])
+    s0, s1 = strain[k - 1], strain[k]
+    w = (target - s0) / (s1 - s0)
+    return float((1 - w) * values[k - 1] + w * values[k])
+
+
+def work_to_strain(strain: np.ndarray, work: np.ndarray, target: float) -> float:
+    """External work (pJ per µm of depth) done up to radial strain ``target``; NaN if not reached."""
+    return value_at_strain(strain, work, target)
+
+
+def work_from_stress(strain: np.ndarray, stress: np.ndarray, width_um: float, height_um: float,
+                     target: float) -> float:
+    """Work of the plate force up to ``target`` from the stress curve: w·h·∫σ dε (pJ per µm of depth).
+
+    σ_R = F / w and ε_R = gap change / h, so F d(gap) = w h σ dε (width w, height h in µm, σ in MPa).
+    A check on the solver's external work, which also counts the tangential tie of the plates.
+    """
+    strain = np.asarray(strain, dtype=float)
+    stress = np.asarray(stress, dtype=float)
+    if len(strain) == 0 or not target <= strain.max():
+        return float("nan")
+    k = int(np.argmax(strain >= target))
+    s = np.append(strain[:k], target)
+    y = np.append(stress[:k], value_at_strain(strain, stress, target))
+    return float(width_um * height_um * np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(s)))
+
+
+def running_median(values: np.ndarray, window: int) -> np.ndarray:
+    """Median over a centred window of ``window`` samples (odd; shrinks at the ends)."""
+    values = np.asarray(values, dtype=float)
+    half = max(int(window) // 2, 0)
+    if half == 0 or len(values) < 3:
+        return values.copy()
+    padded = np.pad(values, half, mode="edge")
+    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1)
+    return np.median(windows, axis=1)
+
+
+@dataclasses.dataclass(frozen=True)
+class Plateau:
+    """Result of :func:`plateau` (strains are fractions, stresses MPa).
+
+    ``found`` says whether the curve has a plateau by the definition in the module docstring;
+    ``stress`` is NaN when it has none. ``onset``, ``end`` and ``onset_kind`` ("peak" or "knee")
+    are reported either way, when an onset exists; ``densified`` says whether the curve reached
+    densification (the efficiency had its maximum before the last point).
+    """
+
+    found: bool
+    stress: float
+    onset: float
+    end: float
+    onset_kind: str
+    densified: bool
+    spread: float  # largest |σ − median| / median on the plateau
+
+
+NO_PLATEAU = Plateau(False, float("nan"), float("nan"), float("nan"), "", False, float("nan"))
+
+
+def collapse_onset(strain: np.ndarray, stress: np.ndarray, drop: float = 0.02, knee: float = 0.1) -> tuple[int, str]:
+    """Index of the collapse onset and how it was found ("peak", "knee"); (-1, "") when none."""
+    n = len(stress)
+    if n < 3:
+        return -1, ""
+    peak = 0
+    for k in range(1, n):
+        if stress[k] > stress[peak]:
+            peak = k
+        elif stress[peak] > 0 and stress[k] < (1.0 - drop) * stress[peak]:
+            return peak, "peak"
+    tangent = np.gradient(stress, strain)
+    stiffest = int(np.argmax(tangent))
+    soft = np.nonzero(tangent[stiffest:] < knee * tangent[stiffest])[0]
+    if tangent[stiffest] <= 0 or len(soft) == 0:
+        return -1, ""
+    return stiffest + int(soft[0]), "knee"
+
+
+def plateau(strain: np.ndarray, stress: np.ndarray, drop: float = 0.02, knee: float = 0.1, band: float = 0.25,
+            min_width: float = 0.05, smoothing: int = 5) -> Plateau:
+    """Collapse plateau of a stress–strain curve (module docstring gives the definition).
+
+    Parameters
+    ----------
+    strain, stress
+        Radial strain (fraction, increasing) and engineering stress (MPa).
+    drop
+        Relative stress drop after a maximum that marks it as the collapse peak.
+    knee
+        Tangent-modulus fraction below which a curve without a peak has yielded.
+    band
+        Largest relative deviation from the median stress on a plateau.
+    min_width
+        Smallest strain span of a plateau.
+    smoothing
+        Samples of the running median that removes the dynamic ripple first.
+    """
+    strain = np.asarray(strain, dtype=float)
+    stress = np.asarray(stress, dtype=float)
+    if strain.shape != stress.shape:
+        raise InputError(f"strain and stress differ in length ({len(strain)} and {len(stress)})")
+    keep = np.isfinite(strain) & np.isfinite(stress)
+    strain, stress = strain[keep], stress[keep]
+    if len(strain) < 5:
+        return NO_PLATEAU
+    order = np.argsort(strain, kind="stable")
+    strain, stress = strain[order], running_median(stress[order], smoothing)
+    start, kind = collapse_onset(strain, stress, drop, knee)
+    if start < 0:
+        return NO_PLATEAU
+    absorbed = np.concatenate([[0.0], np.cumsum(0.5 * (stress[1:] + stress[:-1]) * np.diff(strain))])
+    after = np.arange(start, len(strain))
+    positive = stress[after] > 0
+    if not positive.any():
+        return NO_PLATEAU
+    efficiency = np.where(positive, absorbed[after] / np.where(positive, stress[after], 1.0), -np.inf)
+    end = int(after[np.argmax(efficiency)])
+    densified = end < len(strain) - 1
+    width = strain[end] - strain[start]
+    if end <= start:
+        return Plateau(False, float("nan"), float(strain[start]), float(strain[end]), kind, densified, float("nan"))
+    segment = stress[start:end + 1]
+    median = float(np.median(segment))
+    spread = float(np.max(np.abs(segment - median)) / median) if median > 0 else float("inf")
+    mean = float((absorbed[end] - absorbed[start]) / width)
+    found = bool(width >= min_width and spread <= band)
+    return Plateau(found, mean if found else float("nan"), float(strain[start]), float(strain[end]), kind,
+                   densified, spread)
+
+
+def run_metrics(history: dict[str, np.ndarray], strains, section_area_um2: float | None = None) -> dict[str, float]:
+    """The study-table figures of one run from its history columns.
+
+    ``history`` maps column names of ``history.csv`` to arrays. Per strain s of ``strains``:
+    ``work_pJ@s`` (pJ per µm of depth), ``work_density_MJ_m3@s`` (the work per section volume;
+    pJ/µm³ = MJ/m³), ``stress_MPa@s`` and ``porosity@s`` — NaN where the run did not reach s. Then
+    the plateau (:func:`plateau`), the final strain, stress and porosity, and for P3 the final
+    temperature and mean cavity pressure.
+    """
+    strain = np.asarray(history.get("strain", []), dtype=float)
+    out: dict[str, float] = {}
+    has_plates = "stress_MPa" in history and np.any(np.asarray(history["stress_MPa"], dtype=float) != 0)
+    for s in strains:
+        key = f"{s:g}"
+        work = work_to_strain(strain, history["work_pJ"], s) if "work_pJ" in history else float("nan")
+        out[f"work_pJ@{key}"] = work
+        out[f"work_density_MJ_m3@{key}"] = work / section_area_um2 if section_area_um2 else float("nan")
+        out[f"stress_MPa@{key}"] = (value_at_strain(strain, history["stress_MPa"], s) if has_plates
+                                    else float("nan"))
+        out[f"porosity@{key}"] = value_at_strain(strain, history["porosity"], s) if "porosity" in history else float("nan")
+    found = plateau(strain, history["stress_MPa"]) if has_plates else NO_PLATEAU
+    out.update(plateau_stress_MPa=found.stress, plateau_onset_strain=found.onset, plateau_end_strain=found.end,
+               densified=float(found.densified) if found.onset == found.onset else float("nan"))
+    last = {k: float(np.asarray(v, dtype=float)[-1]) if len(v) else float("nan") for k, v in history.items()}
+    out.update(final_strain=last.get("strain", float("nan")), final_stress_MPa=last.get("stress_MPa", float("nan")),
+               final_porosity=last.get("porosity", float("nan")), final_work_pJ=last.get("work_pJ", float("nan")))
+    if "temperature_C" in history:
+        out.update(final_temperature_C=last["temperature_C"],
+                   final_cavity_pressure_MPa=last.get("cavity_pressure_mean_MPa", float("nan")),
+                   final_cavity_pressure_scaffold_MPa=last.get("cavity_pressure_scaffold_mean_MPa", float("nan")))
+    return out
+
+
+def read_history(path) -> dict[str, np.ndarray]:
+    """Columns of a ``history.csv`` as float arrays (empty cells → NaN)."""
+    import csv
+
+    with open(path, newline="") as handle:
+        reader = csv.reader(handle)
+        try:
+            header = next(reader)
+        except StopIteration:
+            return {}
+        rows = [[float(v) if v != "" else np.nan for v in row] for row in reader if row]
+    data = np.array(rows, dtype=float).reshape(-1, len(header))
+    return {name: data[:, k] for k, name in enumerate(header)}
+
+
+def interpolate_missing(x: np.ndarray, y: np.ndarray, values: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """Fill ``values`` where ``known`` is False from the known points of the (x, y) plane.
+
+    Linear interpolation on the Delaunay triangulation of the known points
+    (``scipy.interpolate.griddata``), nearest known value outside their convex hull. Both axes are
+    scaled to [0, 1] first, so that a grid of Hz against µm is not triangulated by its units. Used
+    for the aborted points of the P2 (frequency, amplitude) map (SPEC §7); the caller marks them.
+    """
+    from scipy.interpolate import griddata
+
+    x, y, values = (np.asarray(a, dtype=float).ravel() for a in (x, y, values))
+    known = np.asarray(known, dtype=bool).ravel() & np.isfinite(values)
+    if not known.any():
+        raise InputError("no known point to interpolate from (every point of the grid is missing)")
+    filled = values.copy()
+    missing = ~known
+    if not missing.any():
+        return filled
+
+    def scaled(a):
+        span = np.ptp(a)
+        return (a - a.min()) / span if span > 0 else np.zeros_like(a)
+
+    points = np.column_stack([scaled(x), scaled(y)])
+    nearest = griddata(points[known], values[known], points[missing], method="nearest")
+    try:
+        linear = griddata(points[known], values[known], points[missing], method="linear")
+    except Exception:  # fewer than three known points, or all on a line: Qhull cannot triangulate
+        linear = np.full(missing.sum(), np.nan)
+    filled[missing] = np.where(np.isfinite(linear), linear, nearest)
+    return filled

@@ -1,0 +1,76 @@
+"""Study figures and the snapshots command (dolfdens.studies.figures) on hand-made run folders: the
+pictures are written headless, and the frame chosen for a strain is the stored frame nearest to it."""
+from __future__ import annotations
+
+import csv
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from dolfdens.cli import main
+from dolfdens.studies import figures
+from dolfdens.tissue.geometry import TissueGeometry, Tracheid
+
+
+def square(x0, y0, size):
+    return np.array([[x0, y0], [x0 + size, y0], [x0 + size, y0 + size], [x0, y0 + size]], dtype=float)
+
+
+def fake_run(folder, tissue="EW", n_frames=6, step_time=1.0, strain_end=0.5, status="finished"):
+    """A run folder with history.csv (strain = strain_end · t / step_time), fields.h5 holding a single
+    6-node triangle squashed frame by frame, and a geometry with a provenance tissue."""
+    folder.mkdir(parents=True)
+    time = np.linspace(0, step_time, 51)
+    strain = strain_end * time / step_time
+    with open(folder / "history.csv", "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["step", "time_s", "strain", "stress_MPa", "porosity", "work_pJ"])
+        for k in range(len(time)):
+            writer.writerow([k, time[k], strain[k], 3 * strain[k], 0.6 - strain[k], 100 * strain[k] ** 2])
+    stem = folder / "mesh"
+    geometry = TissueGeometry([Tracheid(1, square(1, 1, 8), square(3, 3, 4), 2.0, {"row": 0, "file": 0})],
+                              [square(0, 0, 10)], provenance={"tissue": tissue})
+    geometry.save(folder / "mesh.geometry.json")
+    (folder / "summary.json").write_text(json.dumps({"status": status, "mesh": {"path": str(stem),
+                                                                               "initial_porosity": 0.16}}))
+    reference = np.array([[0, 0], [10, 0], [0, 10], [5, 0], [5, 5], [0, 5]], dtype=float)
+    with h5py.File(folder / "fields.h5", "w") as h5:
+        h5.create_dataset("topology", data=np.array([[0, 1, 2, 3, 4, 5]]))
+        for k, t in enumerate(np.linspace(0, step_time, n_frames)):
+            group = h5.create_group(f"frame{k:05d}")
+            group.attrs["time"] = t
+            squash = reference * [1.0, 1.0 - strain_end * t / step_time]
+            group.create_dataset("geometry", data=np.column_stack([squash, np.zeros(6)]))
+            group.create_dataset("horizontal_displacement", data=0.1 * k * reference[:, 0])
+    return folder
+
+
+def test_nearest_frames_to_the_asked_strains(tmp_path):
+    run = fake_run(tmp_path / "a")  # frames at strains 0, 0.1, 0.2, 0.3, 0.4, 0.5
+    frames = figures.select_frames(run, [0.12, 0.31, 0.9])
+    assert [name for name, _ in frames] == ["frame00001", "frame00003", "frame00005"]
+    assert [s for _, s in frames] == pytest.approx([0.1, 0.3, 0.5])
+
+
+def test_snapshots_command_draws_runs_side_by_side(tmp_path):
+    a, b = fake_run(tmp_path / "a"), fake_run(tmp_path / "b", tissue="LW")
+    out = tmp_path / "side.png"
+    assert main(["snapshots", str(a), str(b), "--strains", "10%", "0.3", "--out", str(out)]) == 0
+    assert out.stat().st_size > 5_000
+    assert main(["snapshots", str(a), "--labels", "x", "y", "--out", str(out)]) == 2  # one label per run
+
+
+def test_study_figures_from_rows(tmp_path):
+    rows = []
+    for omega in (0.0, 0.12, 0.24):
+        for red in (0.2, 1.0):
+            name = f"w{omega}_r{red}"
+            folder = fake_run(tmp_path / name, status="finished" if omega < 0.24 or red < 1 else "aborted")
+            rows.append({"name": name, "folder": str(folder), "material.moisture": omega, "material.red": red,
+                         "status": "finished", "work_density_MJ_m3@0.3": 1 + omega + red,
+                         "work_density_MJ_m3@0.5": np.nan if omega == 0.24 else 2 + omega})
+    assert figures.p1_work(tmp_path / "w.png", rows, (0.3, 0.5)).stat().st_size > 10_000
+    assert figures.stress_strain_overlay(tmp_path / "s.png", rows, ["material.moisture", "material.red"]).is_file()
+    assert figures.run_tissue(rows[0]["folder"]) == "EW"

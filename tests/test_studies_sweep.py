@@ -1,0 +1,262 @@
+"""Parameter sweeps (dolfdens.studies.sweep, dolfdens sweep): study files, grid expansion and checks,
+run folders, resume without redoing finished runs, aborted runs recorded without stopping the sweep,
+and MPI sub-communicators giving the same per-run results as the runs done one by one.
+
+The runs are tiny (a 2 × 2-cell EW section to 1–2 % strain in 0.05–0.1 s), a few seconds each."""
+from __future__ import annotations
+
+import csv
+import os
+import pathlib
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from dolfdens.errors import InputError
+from dolfdens.protocols import runner
+from dolfdens.studies import sweep
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def tiny_mesh(tmp_path_factory):
+    """A 2 × 2-cell EW section (seed 5) meshed at 2 µm, shared by all ranks."""
+    from dolfdens.meshing.gmsh_tissue import mesh_tissue
+    from dolfdens.tissue.grow import grow_tissue
+
+    comm = MPI.COMM_WORLD
+    directory = pathlib.Path(comm.bcast(str(tmp_path_factory.mktemp("tiny")) if comm.rank == 0 else None, root=0))
+    stem = directory / "ew_tiny"
+    mesh_tissue(grow_tissue("EW", (2, 2), seed=5), size_um=2.0, out=stem, comm=comm)
+    return stem
+
+
+def base_tables(mesh, strain=0.02, step_time="0.1 s"):
+    return {"tissue": {"mesh": str(mesh)}, "protocol": {"strain": strain},
+            "numerics": {"step_time": step_time, "outputs": 10, "target_time_increment": "6e-5 s"},
+            "output": {"field_frames": 2, "snapshot_strains": [], "plots": False}}
+
+
+def history(folder):
+    with open(pathlib.Path(folder) / "history.csv") as handle:
+        return [{k: float(v) for k, v in row.items() if v != ""} for row in csv.DictReader(handle)]
+
+
+# ---------------------------------------------------------------------------- study files (no runs)
+def test_grid_product_zip_points_and_folder_names(tiny_mesh, tmp_path):
+    data = {"study": {"name": "demo study", "strains": [0.01]}, "base": base_tables(tiny_mesh),
+            "grid": {"material.moisture": ["0%", "24%"], "material.red": [0.2, 1]},
+            "zip": {"protocol.strain": [0.01, 0.02], "numerics.step_time": ["0.05 s", "0.1 s"]},
+            "points": [{"material.moisture": 0.3}]}
+    study = sweep.study_from_dict(data, tmp_path, "test")
+    assert len(study.points) == 2 * 2 * 2 + 1
+    first = study.points[0]
+    assert first.name == "moisture-0pct_red-0.2_strain-0.01_step_time-0.05s"
+    assert first.config.material.moisture == 0.0 and first.config.numerics.step_time_s == 0.05
+    assert study.points[3].parameters == {"material.moisture": "0%", "material.red": 1, "protocol.strain": 0.02,
+                                          "numerics.step_time": "0.1 s"}
+    assert study.points[-1].name == "moisture-0.3" and study.points[-1].config.material.red == 1.0  # the base's
+    assert len({p.name for p in study.points}) == len(study.points)
+    assert study.out == pathlib.Path("results") / "demo_study" and study.strains == (0.01,)
+    assert study.points[4].value("material.moisture") == pytest.approx(0.24)
+
+
+def test_base_from_a_run_file_with_overrides_and_paths_relative_to_their_files(tiny_mesh, tmp_path):
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    (runs / "base.toml").write_text(f'[tissue]\nmesh = "{os.path.relpath(tiny_mesh, runs)}"\n'
+                                    '[material]\nmoisture = "12%"\n[numerics]\noutputs = 7\n')
+    studies = tmp_path / "studies"
+    studies.mkdir()
+    (studies / "s.toml").write_text('[study]\nout = "out"\n[base]\nconfig = "../runs/base.toml"\n'
+                                    '[base.numerics]\noutputs = 5\n'
+                                    f'[grid]\n"tissue.mesh" = ["{os.path.relpath(tiny_mesh, studies)}"]\n'
+                                    '"material.red" = [0.5]\n')
+    study = sweep.load_study(studies / "s.toml")
+    config = study.points[0].config
+    assert config.tissue.mesh.resolve() == pathlib.Path(tiny_mesh).resolve()
+    assert config.numerics.outputs == 5 and config.material.moisture == pytest.approx(0.12)
+    assert study.out == studies / "out" and study.points[0].name == "mesh-ew_tiny_red-0.5"
+    assert study.name == "s"
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"grid": {"material.moist": [0.1]}}, "has no key 'moist'"),
+    ({"grid": {"materials.moisture": [0.1]}}, "unknown table \\[materials\\]"),
+    ({"grid": {"moisture": [0.1]}}, "table.key"),
+    ({"grid": {"material.moisture": ["12%", "45%"]}}, "point 1 \\(moisture-45pct\\).*outside the model's range"),
+    ({"grid": {"material.red": 0.5}}, "non-empty list"),
+    ({"zip": {"material.red": [0.5, 1.0], "material.moisture": [0.1]}}, "one length"),
+    ({"study": {"strains": [0.3, 1.5]}}, "strains\\[1\\]"),
+    ({"study": {"folding": {"threshold": 2}}}, "threshold"),
+    ({"study": {"colour": "red"}}, "unknown key 'colour' in \\[study\\]"),
+    ({"extra": {}}, "unknown table \\[extra\\]"),
+])
+def test_study_files_are_refused_naming_the_key(tiny_mesh, tmp_path, change, message):
+    data = {"base": base_tables(tiny_mesh)}
+    data.update(change)
+    with pytest.raises(InputError, match=message):
+        sweep.study_from_dict(data, tmp_path, "study.toml")
+
+
+@pytest.mark.parametrize("name, runs, protocol", [
+    ("p1_moisture_red", 30, "P1"), ("p2_frequency_amplitude", 16, "P2"), ("p3_tissues", 3, "P3"),
+    ("p1_ew_small", 6, "P1"), ("p1_tissues_small", 3, "P1")])
+def test_the_study_files_of_the_spec_table_are_valid(name, runs, protocol):
+    """demos/studies: SPEC §6 table (ω and red of P1, ω 24 %/red 0.8 and the (freq, amp) grid of P2,
+    ω 30 %/red 0.2 and each tissue with its own end temperature in P3)."""
+    study = sweep.load_study(REPO / "demos" / "studies" / f"{name}.toml")
+    assert len(study.points) == runs and study.protocol == protocol
+    configs = [p.config for p in study.points]
+    if name == "p1_moisture_red":
+        assert sorted({c.material.moisture for c in configs}) == pytest.approx([0, 0.06, 0.12, 0.18, 0.24, 0.30])
+        assert sorted({c.material.red for c in configs}) == pytest.approx([0.2, 0.4, 0.6, 0.8, 1.0])
+    if name == "p2_frequency_amplitude":
+        assert {(c.material.moisture, c.material.red) for c in configs} == {(0.24, 0.8)}
+        assert sorted({c.protocol.frequency_hz for c in configs}) == [0, 3, 6, 9]
+        assert sorted({c.protocol.amplitude_um for c in configs}) == [0, 3, 6, 9]
+    if name == "p3_tissues":
+        assert {(c.material.moisture, c.material.red) for c in configs} == {(0.30, 0.2)}
+        assert [(c.tissue.mesh.name, c.protocol.temperature_end_c) for c in configs] == [
+            ("ew", 15.0), ("tw", 35.0), ("lw", 85.0)]
+
+
+def test_world_size_must_be_a_multiple_of_ranks_per_run(tiny_mesh, tmp_path):
+    study = sweep.study_from_dict({"base": base_tables(tiny_mesh)}, tmp_path, "s", out=tmp_path / "o")
+    with pytest.raises(InputError, match="multiple of --ranks-per-run"):
+        sweep.run_sweep(study, MPI.COMM_SELF, ranks_per_run=2)
+
+
+# ---------------------------------------------------------------------------- serial sweeps
+def failing_study(tiny_mesh, tmp_path):
+    """Two good points, one that blows up (a fixed increment 6× the stable one, which replaces the base's
+    target increment: NaN within 20 steps) and one whose run raises (a mesh file without its geometry)."""
+    broken = tmp_path / "broken"
+    broken.with_suffix(".msh").write_text("not a mesh\n")
+    data = {"study": {"strains": [0.01, 0.015]}, "base": base_tables(tiny_mesh),
+            "grid": {"material.red": [0.5, 1.0]},
+            "points": [{"numerics.time_increment": "3e-4 s"}, {"tissue.mesh": str(broken)}]}
+    return sweep.study_from_dict(data, tmp_path, "failing", out=tmp_path / "study")
+
+
+def test_sweep_resumes_skips_finished_and_records_aborted_runs(tiny_mesh, tmp_path):
+    study = failing_study(tiny_mesh, tmp_path)
+    names = [p.name for p in study.points]
+    assert names == ["red-0.5", "red-1", "time_increment-3e-4s", "mesh-broken"]
+    # interrupted: the first run stops after 4 outputs (with a checkpoint), the group stops there
+    first = sweep.run_sweep(study, MPI.COMM_SELF, stop_after_outputs=4, figures=False)
+    assert first.ran == ["red-0.5"] and first.statuses["red-0.5"] == "interrupted"
+    rows = {r["name"]: r for r in first.rows}
+    assert rows["red-0.5"]["status"] == "interrupted" and rows["red-1"]["status"] == "pending"
+    # the rest: the interrupted run resumes from its checkpoint, the others run; failures do not stop it
+    second = sweep.run_sweep(study, MPI.COMM_SELF, figures=False)
+    assert second.ran == names and second.skipped == []
+    rows = {r["name"]: r for r in second.rows}
+    assert rows["red-0.5"]["status"] == rows["red-1"]["status"] == "finished"
+    assert rows["time_increment-3e-4s"]["status"] == "aborted" and "NaN" in rows["time_increment-3e-4s"]["reason"]
+    assert rows["mesh-broken"]["status"] == "aborted"
+    assert "exception in the run: FileNotFoundError" in rows["mesh-broken"]["reason"]
+    # the resumed run has exactly the history of the same run done in one go
+    reference = runner.run(study.points[0].config, tmp_path / "reference", MPI.COMM_SELF)
+    resumed = history(study.folder(study.points[0]))
+    assert len(resumed) == len(reference.history) == 11
+    for a, b in zip(reference.history, resumed):
+        for key in ("time_s", "strain", "stress_MPa", "porosity", "work_pJ"):
+            assert a[key] == pytest.approx(b[key], rel=1e-12, abs=0), key
+    # study.csv: parameters, status, metrics
+    table = {r["name"]: r for r in sweep.read_table(study.out / "study.csv")}
+    assert set(table) == set(names)
+    assert table["red-1"]["material.red"] == 1.0 and table["red-1"]["status"] == "finished"
+    work = np.interp(0.015, [r["strain"] for r in reference.history], [r["work_pJ"] for r in reference.history])
+    assert table["red-0.5"]["work_pJ@0.015"] == pytest.approx(work, rel=1e-9)
+    assert table["red-0.5"]["final_porosity"] == pytest.approx(reference.history[-1]["porosity"], rel=1e-9)
+    assert not (study.folder(study.points[3]) / "history.csv").exists()
+    assert np.isnan(table["mesh-broken"]["work_pJ@0.01"])  # an empty cell: the run never started
+    # a third start runs nothing: finished are skipped, aborted kept …
+    mtime = (study.folder(study.points[1]) / "history.csv").stat().st_mtime_ns
+    third = sweep.run_sweep(study, MPI.COMM_SELF, figures=False)
+    assert third.ran == [] and len(third.skipped) == 4
+    assert (study.folder(study.points[1]) / "history.csv").stat().st_mtime_ns == mtime
+    # … unless asked to retry them
+    fourth = sweep.run_sweep(study, MPI.COMM_SELF, retry_aborted=True, figures=False)
+    assert fourth.ran == ["time_increment-3e-4s", "mesh-broken"]
+
+
+def test_a_run_folder_of_another_configuration_is_not_reused(tiny_mesh, tmp_path):
+    data = {"base": base_tables(tiny_mesh, strain=0.01, step_time="0.05 s"), "grid": {"material.red": [1.0]}}
+    study = sweep.study_from_dict(data, tmp_path, "s", out=tmp_path / "study")
+    sweep.run_sweep(study, MPI.COMM_SELF, figures=False)
+    data["base"]["numerics"]["outputs"] = 12
+    changed = sweep.study_from_dict(data, tmp_path, "s", out=tmp_path / "study")
+    with pytest.raises(InputError, match="outputs = 10, the study now asks for 12"):
+        sweep.run_sweep(changed, MPI.COMM_SELF, figures=False)
+
+
+# ---------------------------------------------------------------------------- MPI
+@pytest.mark.mpi(min_size=2)
+def test_two_groups_of_one_rank_give_the_serial_results(tiny_mesh, tmp_path_factory):
+    """Under mpirun -n 2 with --ranks-per-run 1 the four points run two at a time, one on each rank; each
+    run is the serial run of its configuration, so its history equals the one computed here on one rank
+    (exactly: the same computation on one rank). The failing point is aborted and the others finish."""
+    comm = MPI.COMM_WORLD
+    base = pathlib.Path(comm.bcast(str(tmp_path_factory.mktemp("mpi_sweep")) if comm.rank == 0 else None, root=0))
+    data = {"base": base_tables(tiny_mesh, strain=0.01, step_time="0.05 s"),
+            "grid": {"material.red": [0.4, 0.7, 1.0]},
+            "points": [{"numerics.time_increment": "3e-4 s"}]}
+    study = sweep.study_from_dict(data, base, "mpi", out=base / "study")
+    result = sweep.run_sweep(study, comm, ranks_per_run=1, figures=False)
+    statuses = comm.bcast(result.statuses if comm.rank == 0 else None, root=0)
+    assert [statuses[p.name] for p in study.points] == ["finished"] * 3 + ["aborted"]
+    for point in study.points[comm.rank:3:comm.size]:
+        serial = runner.run(point.config, base / f"serial-{point.name}", MPI.COMM_SELF)
+        swept = history(study.folder(point))
+        assert len(swept) == len(serial.history)
+        for a, b in zip(serial.history, swept):
+            for key in ("time_s", "strain", "stress_MPa", "porosity", "work_pJ", "internal_pJ"):
+                assert a[key] == b[key], (point.name, key)
+    comm.barrier()
+
+
+def mpirun(n, args, cwd):
+    env = dict(os.environ, OMPI_MCA_rmaps_base_oversubscribe="1", OMPI_MCA_btl_tcp_if_include="lo")
+    if os.geteuid() == 0:
+        env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    for key in list(env):  # a child mpirun must not think it is a rank of the pytest process's job
+        if key.startswith(("OMPI_COMM_WORLD", "PMIX_", "OMPI_MCA_ess", "OMPI_MCA_orte", "OMPI_MCA_pmix")):
+            env.pop(key)
+    command = [shutil.which("mpirun"), "-n", str(n), sys.executable, "-m", "dolfdens", "sweep", *args]
+    return subprocess.run(command, cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
+
+
+@pytest.mark.slow
+def test_mpirun_four_ranks_in_pairs_matches_the_runs_one_by_one(tiny_mesh, tmp_path):
+    """``mpirun -n 4 dolfdens sweep --ranks-per-run 2`` (two runs at a time, each on two ranks) against
+    ``mpirun -n 2 … --ranks-per-run 2`` (the same four runs one after another on two ranks): each run
+    is the same two-rank computation, so the per-run results agree to round-off (1e-10 relative: the
+    reductions of a split communicator may add in another order than those of the world) and the
+    step counts exactly."""
+    if MPI.COMM_WORLD.size > 1 or shutil.which("mpirun") is None:
+        pytest.skip("starts mpirun itself: serial pass only, with Open MPI's mpirun")
+    study = tmp_path / "study.toml"
+    study.write_text(f'[study]\nstrains = [0.0025, 0.005]\n[base.tissue]\nmesh = "{tiny_mesh}"\n'
+                     '[base.protocol]\nstrain = 0.005\n[base.numerics]\nstep_time = "0.025 s"\noutputs = 5\n'
+                     'target_time_increment = "6e-5 s"\n[base.output]\nfield_frames = 0\nsnapshot_strains = []\n'
+                     'plots = false\n[grid]\n"material.moisture" = ["0%", "24%"]\n"material.red" = [0.5, 1.0]\n')
+    pairs = mpirun(4, [str(study), "--ranks-per-run", "2", "--out", "pairs", "--no-figures"], tmp_path)
+    assert pairs.returncode == 0, pairs.stdout[-2000:] + pairs.stderr[-2000:]
+    assert "4 finished" in pairs.stdout
+    one = mpirun(2, [str(study), "--ranks-per-run", "2", "--out", "one", "--no-figures"], tmp_path)
+    assert one.returncode == 0, one.stdout[-2000:] + one.stderr[-2000:]
+    a = sweep.read_table(tmp_path / "pairs" / "study.csv")
+    b = sweep.read_table(tmp_path / "one" / "study.csv")
+    assert [r["name"] for r in a] == [r["name"] for r in b] and len(a) == 4
+    for ra, rb in zip(a, b):
+        assert ra["status"] == rb["status"] == "finished" and ra["ranks"] == rb["ranks"] == 2
+        assert ra["steps"] == rb["steps"]
+        for key in ("work_pJ@0.0025", "work_pJ@0.005", "stress_MPa@0.005", "final_porosity"):
+            assert ra[key] == pytest.approx(rb[key], rel=1e-10, abs=0), (ra["name"], key)
