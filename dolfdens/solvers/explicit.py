@@ -864,15 +864,21 @@ class ExplicitSolver:
         energy balance and call ``callback(solver, record)``; health checks run every
         ``settings.health_interval`` steps and at outputs.
         """
-        if n_steps is None:
-            if t_end is None:
-                raise InputError("run needs n_steps or t_end")
-            n_steps = max(int(np.ceil((t_end - self.time) / self.dt - 1e-9)), 0)
+        if n_steps is None and t_end is None:
+            raise InputError("run needs n_steps or t_end")
         records = []
         interval = self.settings.health_interval
-        last = self.step + n_steps
-        while self.step < last:
-            output = ((output_every is not None and self.step % output_every == 0) or self.step == last - 1
+        last = self.step + n_steps if n_steps is not None else None
+
+        def remaining() -> int:
+            """Steps left: counted for n_steps; for t_end re-counted with the current increment,
+            which a refresh may have changed."""
+            if last is not None:
+                return last - self.step
+            return max(int(np.ceil((t_end - self.time) / self.dt - 1e-9)), 0)
+
+        while remaining() > 0:
+            output = ((output_every is not None and self.step % output_every == 0) or remaining() == 1
                       or self._initial_energy is None)
             record = self._advance(record_energy=output)
             if self.step % interval == 0 or record is not None:

@@ -5,23 +5,26 @@ All functions take plain arrays of the run's history (``history.csv``, SPEC §7)
 
 Plateau (the definition written down in docs/studies.md)
 --------------------------------------------------------
-A crushed cellular solid shows an elastic rise, a collapse plateau and densification stiffening
-(Gibson & Ashby, *Cellular Solids*, 2nd ed., §5.3). From the stress–strain curve, after removing
-dynamic ripple with a running median:
+A crushed cellular solid shows an elastic rise, often a collapse peak, a collapse plateau and
+densification stiffening (Gibson & Ashby, *Cellular Solids*, 2nd ed., §5.3). From the stress–strain
+curve, after removing dynamic ripple with a running median:
 
-1. **Collapse onset** ε_y: the first local stress maximum that the stress then falls below by more
+1. **Collapse** ε_c, σ_c: the first local stress maximum that the stress then falls below by more
    than ``drop`` (default 2 %) of it — the first cells buckling. Without such a peak: the first strain,
    after the stiffest part of the curve, where the tangent modulus falls below ``knee`` (default
    10 %) of its maximum (a knee, as when walls yield gradually).
-2. **Densification onset** ε_d: the strain where the energy-absorption efficiency
+2. **Plateau start** ε_y: after a collapse peak, the bottom of the drop that follows it (the lowest
+   stress before the curve rises again by ``drop`` of the peak stress), so that the overshoot of the peak is not counted in the plateau;
+   after a knee, the knee itself.
+3. **Densification onset** ε_d: the strain where the energy-absorption efficiency
    η(ε) = ∫₀^ε σ dε / σ(ε) is largest beyond ε_y (Avalle, Belingardi & Montanini, Int. J. Impact
    Eng. 25, 2001; Li, Mines & Birch, Int. J. Solids Struct. 43, 2006). While the stress stays flat η
    grows; once the stress rises faster than the absorbed energy η falls. If the run ends before
    that, ε_d is the last strain and ``densified`` is False.
-3. **Plateau stress** σ_pl = ∫_{ε_y}^{ε_d} σ dε / (ε_d − ε_y), the mean stress over the plateau.
-4. There **is** a plateau when it spans at least ``min_width`` of strain (default 0.05) and the
-   stress on it stays within ±``band`` (default 25 %) of its median; otherwise no plateau is
-   reported (NaN).
+4. **Plateau stress** σ_pl = ∫_{ε_y}^{ε_d} σ dε / (ε_d − ε_y), the mean stress over the plateau.
+5. There **is** a plateau when it spans at least ``min_width`` of strain (default 0.05) and the
+   stress on it stays within ±``band`` (default 25 %) of its median; otherwise no plateau stress
+   is reported (NaN), while ε_c, σ_c, ε_y and ε_d still are.
 """
 from __future__ import annotations
 
@@ -88,28 +91,32 @@ def running_median(values: np.ndarray, window: int) -> np.ndarray:
 
 @dataclasses.dataclass(frozen=True)
 class Plateau:
-    """Result of :func:`plateau` (strains are fractions, stresses MPa).
+    """Result of :func:`plateau` (strains are fractions, stresses MPa; module docstring).
 
-    ``found`` says whether the curve has a plateau by the definition in the module docstring;
-    ``stress`` is NaN when it has none. ``onset``, ``end`` and ``onset_kind`` ("peak" or "knee")
-    are reported either way, when an onset exists; ``densified`` says whether the curve reached
-    densification (the efficiency had its maximum before the last point).
+    ``found`` says whether the curve has a plateau; ``stress`` is NaN when it has none.
+    ``collapse_strain``/``collapse_stress`` and ``collapse_kind`` ("peak" or "knee") locate the
+    collapse, ``start`` and ``end`` the plateau (ε_y, ε_d); they are reported whenever a collapse
+    exists. ``densified`` says whether the curve reached densification (the efficiency had its
+    maximum before the last point); ``spread`` is the largest |σ − median| / median on the plateau.
     """
 
     found: bool
     stress: float
-    onset: float
+    collapse_strain: float
+    collapse_stress: float
+    collapse_kind: str
+    start: float
     end: float
-    onset_kind: str
     densified: bool
-    spread: float  # largest |σ − median| / median on the plateau
+    spread: float
 
 
-NO_PLATEAU = Plateau(False, float("nan"), float("nan"), float("nan"), "", False, float("nan"))
+NO_PLATEAU = Plateau(False, float("nan"), float("nan"), float("nan"), "", float("nan"), float("nan"), False,
+                     float("nan"))
 
 
 def collapse_onset(strain: np.ndarray, stress: np.ndarray, drop: float = 0.02, knee: float = 0.1) -> tuple[int, str]:
-    """Index of the collapse onset and how it was found ("peak", "knee"); (-1, "") when none."""
+    """Index of the collapse and how it was found ("peak", "knee"); (-1, "") when none."""
     n = len(stress)
     if n < 3:
         return -1, ""
@@ -127,9 +134,21 @@ def collapse_onset(strain: np.ndarray, stress: np.ndarray, drop: float = 0.02, k
     return stiffest + int(soft[0]), "knee"
 
 
+def _trough_after(stress: np.ndarray, peak: int, drop: float) -> int:
+    """The bottom of the drop after ``peak``: the lowest stress before the curve has risen again by
+    ``drop`` of the peak stress above it (so that ripple on the way down does not end the drop)."""
+    low = peak
+    for k in range(peak + 1, len(stress)):
+        if stress[k] < stress[low]:
+            low = k
+        elif stress[k] > stress[low] + drop * stress[peak]:
+            break
+    return low
+
+
 def plateau(strain: np.ndarray, stress: np.ndarray, drop: float = 0.02, knee: float = 0.1, band: float = 0.25,
             min_width: float = 0.05, smoothing: int = 5) -> Plateau:
-    """Collapse plateau of a stress–strain curve (module docstring gives the definition).
+    """Collapse and plateau of a stress–strain curve (module docstring gives the definition).
 
     Parameters
     ----------
@@ -156,27 +175,31 @@ def plateau(strain: np.ndarray, stress: np.ndarray, drop: float = 0.02, knee: fl
         return NO_PLATEAU
     order = np.argsort(strain, kind="stable")
     strain, stress = strain[order], running_median(stress[order], smoothing)
-    start, kind = collapse_onset(strain, stress, drop, knee)
-    if start < 0:
+    collapse, kind = collapse_onset(strain, stress, drop, knee)
+    if collapse < 0:
         return NO_PLATEAU
+    start = _trough_after(stress, collapse, drop) if kind == "peak" else collapse
     absorbed = np.concatenate([[0.0], np.cumsum(0.5 * (stress[1:] + stress[:-1]) * np.diff(strain))])
     after = np.arange(start, len(strain))
     positive = stress[after] > 0
+    common = dict(collapse_strain=float(strain[collapse]), collapse_stress=float(stress[collapse]), collapse_kind=kind)
     if not positive.any():
-        return NO_PLATEAU
+        return Plateau(False, float("nan"), start=float(strain[start]), end=float("nan"), densified=False,
+                       spread=float("nan"), **common)
     efficiency = np.where(positive, absorbed[after] / np.where(positive, stress[after], 1.0), -np.inf)
     end = int(after[np.argmax(efficiency)])
     densified = end < len(strain) - 1
-    width = strain[end] - strain[start]
     if end <= start:
-        return Plateau(False, float("nan"), float(strain[start]), float(strain[end]), kind, densified, float("nan"))
+        return Plateau(False, float("nan"), start=float(strain[start]), end=float(strain[end]), densified=densified,
+                       spread=float("nan"), **common)
+    width = strain[end] - strain[start]
     segment = stress[start:end + 1]
     median = float(np.median(segment))
     spread = float(np.max(np.abs(segment - median)) / median) if median > 0 else float("inf")
     mean = float((absorbed[end] - absorbed[start]) / width)
     found = bool(width >= min_width and spread <= band)
-    return Plateau(found, mean if found else float("nan"), float(strain[start]), float(strain[end]), kind,
-                   densified, spread)
+    return Plateau(found, mean if found else float("nan"), start=float(strain[start]), end=float(strain[end]),
+                   densified=densified, spread=spread, **common)
 
 
 def run_metrics(history: dict[str, np.ndarray], strains, section_area_um2: float | None = None) -> dict[str, float]:
@@ -200,8 +223,9 @@ def run_metrics(history: dict[str, np.ndarray], strains, section_area_um2: float
                                     else float("nan"))
         out[f"porosity@{key}"] = value_at_strain(strain, history["porosity"], s) if "porosity" in history else float("nan")
     found = plateau(strain, history["stress_MPa"]) if has_plates else NO_PLATEAU
-    out.update(plateau_stress_MPa=found.stress, plateau_onset_strain=found.onset, plateau_end_strain=found.end,
-               densified=float(found.densified) if found.onset == found.onset else float("nan"))
+    out.update(collapse_strain=found.collapse_strain, collapse_stress_MPa=found.collapse_stress,
+               plateau_stress_MPa=found.stress, plateau_start_strain=found.start, plateau_end_strain=found.end,
+               densified=float(found.densified) if found.collapse_kind else float("nan"))
     last = {k: float(np.asarray(v, dtype=float)[-1]) if len(v) else float("nan") for k, v in history.items()}
     out.update(final_strain=last.get("strain", float("nan")), final_stress_MPa=last.get("stress_MPa", float("nan")),
                final_porosity=last.get("porosity", float("nan")), final_work_pJ=last.get("work_pJ", float("nan")))
