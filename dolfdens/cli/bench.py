@@ -54,6 +54,19 @@ def _default_mesh(comm) -> pathlib.Path:
     return stem
 
 
+def _report(result: dict, as_json: bool, comm) -> None:
+    """Rank 0 prints the result: one JSON object, or one aligned line per figure."""
+    from dolfdens.log import get_logger
+
+    if comm.rank != 0:
+        return
+    if as_json:
+        print(json.dumps(result))
+    else:
+        for key, value in result.items():
+            get_logger("bench").info(f"{key:28s} {value}")
+
+
 def _timed_steps(solver, steps: int) -> float:
     solver.run(n_steps=5)  # warm-up (JIT, caches)
     solver.comm.barrier()
@@ -124,11 +137,9 @@ def _akantu_rate(msh: pathlib.Path, steps: int, dt: float) -> tuple[float | None
 def run_step(args: argparse.Namespace) -> int:
     from mpi4py import MPI
 
-    from dolfdens.log import get_logger
     from dolfdens.meshing.load import load_tissue_mesh, mesh_files
 
     comm = MPI.COMM_WORLD
-    logger = get_logger("bench")
     stem = args.mesh or _default_mesh(comm)
     tissue = load_tissue_mesh(stem, comm)
     elements = comm.allreduce(tissue.mesh.topology.index_map(2).size_local, op=MPI.SUM)
@@ -149,12 +160,7 @@ def run_step(args: argparse.Namespace) -> int:
                   ratio_linear=(result["linear_elem_steps_per_s"] / akantu) if akantu else None,
                   ratio_svk=(result["svk_elem_steps_per_s"] / akantu) if akantu else None,
                   time_increment_s=dt)
-    if comm.rank == 0:
-        if args.json:
-            print(json.dumps(result))
-        else:
-            for key, value in result.items():
-                logger.info(f"{key:28s} {value}")
+    _report(result, args.json, comm)
     return 0
 
 
@@ -162,12 +168,10 @@ def run_contact(args: argparse.Namespace) -> int:
     import numpy as np
     from mpi4py import MPI
 
-    from dolfdens.log import get_logger
     from dolfdens.protocols import setup
     from dolfdens.protocols.config import config_from_dict
 
     comm = MPI.COMM_WORLD
-    logger = get_logger("bench")
     out = pathlib.Path("results/bench/contact")
     if args.run is not None:
         from dolfdens.protocols.config import load_config
@@ -204,10 +208,5 @@ def run_contact(args: argparse.Namespace) -> int:
               "candidate_pairs": report["candidate_pairs"] + outer["candidate_pairs"],
               "active_lumen_contacts": report["active"], "lumen_surface_nodes": dens.lumens.n_nodes,
               "searches": dens.lumen_contact.searches}
-    if comm.rank == 0:
-        if args.json:
-            print(json.dumps(result))
-        else:
-            for key, value in result.items():
-                logger.info(f"{key:28s} {value}")
+    _report(result, args.json, comm)
     return 0
