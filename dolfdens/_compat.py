@@ -135,6 +135,16 @@ def pack_constants(form) -> np.ndarray:
     return dolfinx.cpp.fem.pack_constants(form)
 
 
+def integration_cells(form, key) -> np.ndarray:
+    """The cells a cell integral of ``form`` runs over, in the order of its packed coefficients.
+
+    ``key`` is a key of :func:`pack_coefficients` (integral type, subdomain id).
+    """
+    cpp_form = form._cpp_object if _NEW else form
+    integral_type, subdomain = key
+    return np.asarray(cpp_form.domains(integral_type, subdomain), dtype=np.int64)
+
+
 def coefficient_columns(form, coefficient: dolfinx.fem.Function) -> slice:
     """Columns of ``coefficient`` in the arrays of :func:`pack_coefficients` of ``form``.
 

@@ -124,7 +124,7 @@ def test_inversion_barrier_is_zero_above_j0_and_grows_below():
     C = orthotropic_wall_stiffness()
     stiffness = materials.stiffness_function(mesh, C)
     V = _compat.vector_function_space(mesh)
-    with_barrier = materials.MaterialModel("svk", barrier_j0=0.5)
+    with_barrier = materials.MaterialModel("svk", barrier_j0=0.5, barrier_factor=1.0)
     without = materials.MaterialModel("svk", barrier_j0=None)
     kappa = (C[0, 0] + C[1, 1] + 2 * C[0, 1]) / 4
     for stretch in (0.9, 0.75, 0.6, 0.3, 0.1):

@@ -74,3 +74,21 @@ def test_study_figures_from_rows(tmp_path):
     assert figures.p1_work(tmp_path / "w.png", rows, (0.3, 0.5)).stat().st_size > 10_000
     assert figures.stress_strain_overlay(tmp_path / "s.png", rows, ["material.moisture", "material.red"]).is_file()
     assert figures.run_tissue(rows[0]["folder"]) == "EW"
+
+
+def test_p2_map_and_p3_porosity_figures(tmp_path):
+    rows = [{"protocol.frequency": f, "protocol.amplitude": a, "status": "aborted" if (f, a) == (5.0, 5.0) else "finished",
+             "work_pJ@0.3": np.nan if (f, a) == (5.0, 5.0) else 100.0 * (1 + 0.01 * f * a)}
+            for f in (0.0, 5.0, 9.0) for a in (0.0, 5.0, 9.0)]
+    assert figures.p2_increase(tmp_path / "p2.png", rows).stat().st_size > 10_000
+    p3 = []
+    for tissue, t_end in (("EW", 15.0), ("LW", 85.0)):
+        folder = tmp_path / tissue
+        fake_run(folder, tissue=tissue)
+        with open(folder / "history.csv", "w", newline="") as handle:
+            writer = csv.writer(handle)
+            writer.writerow(["time_s", "strain", "temperature_C", "cavity_pressure_mean_MPa", "porosity"])
+            for t in np.linspace(0, 1, 11):
+                writer.writerow([t, 0.1 * t, t_end * t, -3 * t_end * t * 1e-3, 0.6 - 0.3 * t])
+        p3.append({"name": tissue, "folder": str(folder), "status": "finished"})
+    assert figures.p3_porosity(tmp_path / "p3.png", p3).stat().st_size > 10_000

@@ -52,22 +52,29 @@ def test_plateau_of_an_ideal_cellular_curve_matches_the_closed_form():
     eps, sigma = cellular_curve()
     found = metrics.plateau(eps, sigma, smoothing=1)
     e_d = analytic_densification()
-    assert found.found and found.onset_kind == "knee" and found.densified
-    assert found.onset == pytest.approx(0.05, abs=1.5e-3)  # the knee, within one sample spacing (0.001)
+    assert found.found and found.collapse_kind == "knee" and found.densified
+    assert found.collapse_strain == found.start == pytest.approx(0.05, abs=1.5e-3)  # the knee, ± one sample
+    assert found.collapse_stress == pytest.approx(1.0)
     assert found.end == pytest.approx(e_d, abs=1e-3)  # within one sample spacing (0.001)
     # mean stress over [ε_y, ε_d] of the closed form
     expected = ((0.4 - 0.05) + (e_d - 0.4) + 40.0 * (e_d - 0.4) ** 3 / 3) / (e_d - 0.05)
     assert found.stress == pytest.approx(expected, rel=2e-3)
 
 
-def test_plateau_onset_at_a_collapse_peak():
+def test_a_collapse_peak_is_reported_and_left_out_of_the_plateau():
+    """Peak of 1.3 MPa at 0.05 falling to 1 MPa at 0.06: collapse at the peak, plateau from the bottom of
+    the drop (0.06), so the 30 % overshoot does not spoil the ±25 % band."""
     eps, sigma = cellular_curve(peak=1.3)
     found = metrics.plateau(eps, sigma, smoothing=1)
-    assert found.onset_kind == "peak" and found.onset == pytest.approx(0.05, abs=1e-12)
-    # the peak is 30 % above the median 1 MPa: inside the default ±25 % band it is not, but the plateau
-    # starts at the peak, so the spread includes it
-    assert found.spread == pytest.approx(0.3, abs=0.01) and not found.found
-    assert metrics.plateau(eps, sigma, smoothing=1, band=0.35).found
+    assert found.collapse_kind == "peak" and found.collapse_strain == pytest.approx(0.05, abs=1e-12)
+    assert found.collapse_stress == pytest.approx(1.3)
+    assert found.start == pytest.approx(0.06, abs=1e-12) and found.found
+    e_d = found.end
+    expected = ((0.4 - 0.06) + 40.0 * (e_d - 0.4) ** 3 / 3 + (e_d - 0.4)) / (e_d - 0.06)
+    assert found.stress == pytest.approx(expected, rel=2e-3)
+    # by ε_d the stress has risen to 1 + 40 (ε_d − 0.4)² ≈ 1.044: a ±3 % band refuses the plateau
+    assert found.spread == pytest.approx(40 * (e_d - 0.4) ** 2, rel=1e-9)
+    assert not metrics.plateau(eps, sigma, smoothing=1, band=0.03).found
 
 
 def test_no_plateau_on_a_stiffening_curve_or_a_short_run():

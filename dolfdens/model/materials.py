@@ -169,13 +169,17 @@ def _barrier_measure(dx, model: MaterialModel):
     return dx.reconstruct(metadata={"quadrature_degree": model.barrier_quadrature_degree})
 
 
-def strain_energy(u, stiffness, model: MaterialModel, dx):
-    """The strain energy form ∫ W dX (pJ per µm of depth); the barrier on its own finer rule."""
+def strain_energy(u, stiffness, model: MaterialModel, dx, barrier_dx=None):
+    """The strain energy form ∫ W dX (pJ per µm of depth); the barrier on its own finer rule.
+
+    ``barrier_dx`` restricts the barrier term to a measure of its own (see
+    :func:`internal_force_form`).
+    """
     if not _has_barrier(model):
         return strain_energy_density(u, stiffness, model) * dx
     E = to_voigt(green_lagrange(u))
     return (0.5 * ufl.dot(E, ufl.dot(stiffness, E)) * dx
-            + barrier_energy_density(u, stiffness, model) * _barrier_measure(dx, model))
+            + barrier_energy_density(u, stiffness, model) * (barrier_dx or _barrier_measure(dx, model)))
 
 
 def stress(u, stiffness, model: MaterialModel):
@@ -183,19 +187,31 @@ def stress(u, stiffness, model: MaterialModel):
     return linear_stress(u, stiffness) if model.kind == "linear" else first_piola(u, stiffness, model)
 
 
-def internal_force_form(u, w, stiffness, model: MaterialModel, dx):
+def barrier_measure(mesh, model: MaterialModel, cell_tags=None, tag: int = 1) -> ufl.Measure:
+    """The measure of the barrier term: the finer rule, over the cells tagged ``tag`` if tags are given.
+
+    The barrier is zero unless det F < J₀; restricting its (costlier, 6-point) integral to the cells
+    that are compressed at all keeps the assembly as cheap as plain SVK elsewhere.
+    """
+    measure = ufl.Measure("dx", domain=mesh, subdomain_data=cell_tags,
+                          metadata={"quadrature_degree": model.barrier_quadrature_degree})
+    return measure(tag) if cell_tags is not None else measure
+
+
+def internal_force_form(u, w, stiffness, model: MaterialModel, dx, barrier_dx=None):
     """∫ P(u) : ∇w dX — the residual whose assembled vector is the internal force (µN).
 
     The inversion barrier is integrated on its own, finer rule (``barrier_quadrature_degree``): in
     a 6-node triangle det F varies within the element, and a mid-side node pushed inward can
     drive det F to zero near an edge while the three points of the degree-2 rule still see
     J ≈ 1; the six points of the degree-4 rule lie close to the vertices and mid-edges.
+    ``barrier_dx`` (from :func:`barrier_measure`) restricts that term to some cells.
     """
     if not _has_barrier(model):
         return ufl.inner(stress(u, stiffness, model), ufl.grad(w)) * dx
     svk = deformation_gradient(u) * second_piola(u, stiffness)
     return (ufl.inner(svk, ufl.grad(w)) * dx
-            + ufl.inner(barrier_piola(u, stiffness, model), ufl.grad(w)) * _barrier_measure(dx, model))
+            + ufl.inner(barrier_piola(u, stiffness, model), ufl.grad(w)) * (barrier_dx or _barrier_measure(dx, model)))
 
 
 def cauchy_stress(u, stiffness, model: MaterialModel):

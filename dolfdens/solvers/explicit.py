@@ -307,9 +307,10 @@ class ExplicitSolver:
         dx = materials.measure(self.mesh, body.model)
         w = ufl.TestFunction(V)
         model = body.model
-        self._energy_form = dolfinx.fem.form(materials.strain_energy(self.u, body.stiffness, model, dx))
         self._linear = model.kind == "linear"
+        self._watched = np.zeros(self.n_cells, dtype=bool)  # cells the inversion barrier is integrated on
         if self._linear:
+            self._energy_form = dolfinx.fem.form(materials.strain_energy(self.u, body.stiffness, model, dx))
             du = ufl.TrialFunction(V)
             lin = materials.internal_force_form(du, w, body.stiffness, model, dx)
             self._K = dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(lin))
@@ -317,8 +318,7 @@ class ExplicitSolver:
             self._force_form = None
         else:
             self._K = None
-            self._force_form = dolfinx.fem.form(materials.internal_force_form(self.u, w, body.stiffness, model, dx))
-            self._prepack_force_form()
+            self._build_forms()
         self._Ku = self._force_vec.duplicate() if self._linear else None
 
         # mass, with mass scaling
@@ -372,33 +372,66 @@ class ExplicitSolver:
         self._save_good_state()
 
     # ---------------------------------------------------------------- set-up helpers
+    #: Cells whose smallest det F is below J₀ plus this margin carry the barrier's integral.
+    BARRIER_WATCH_MARGIN = 0.25
+
+    def _build_forms(self) -> None:
+        """The internal-force and energy forms, with the barrier integrated on the watched cells only.
+
+        The barrier is zero above J₀ and costs a 6-point rule; it is integrated only on cells whose
+        det F came within ``BARRIER_WATCH_MARGIN`` of J₀ at the last refresh of the increment
+        (every ≤ 100 steps, and sooner while cells are crushed). All other cells pay for SVK alone.
+        """
+        model, stiffness = self.body.model, self.body.stiffness
+        dx = materials.measure(self.mesh, model)
+        w = ufl.TestFunction(self.V)
+        tags = _compat.meshtags(self.mesh, self.mesh.topology.dim, np.arange(self.n_cells),
+                                self._watched.astype(np.int32))
+        barrier_dx = materials.barrier_measure(self.mesh, model, tags, 1)
+        self._force_form = dolfinx.fem.form(materials.internal_force_form(self.u, w, stiffness, model, dx, barrier_dx))
+        self._energy_form = dolfinx.fem.form(materials.strain_energy(self.u, stiffness, model, dx, barrier_dx))
+        self._prepack_force_form()
+
+    def _watch_barrier(self, J_min: np.ndarray) -> None:
+        """Update the cells that carry the barrier (never drops a cell that is still watched below J₀)."""
+        model = self.body.model
+        if self._linear or model.barrier_j0 is None or model.barrier_factor <= 0:
+            return
+        watched = J_min < model.barrier_j0 + self.BARRIER_WATCH_MARGIN
+        if self.comm.allreduce(not np.array_equal(watched, self._watched), op=MPI.LOR):
+            self._watched = watched
+            self._build_forms()
+
     def _prepack_force_form(self) -> None:
         """Pack the force form's coefficients once; each step then only refreshes u's columns.
 
         dolfinx packs every coefficient on every assembly; the stiffness field never changes, so
-        the solver gathers u into its columns with one numpy ``take``. The gather is checked
-        against dolfinx's own packing here, and the solver falls back to dolfinx packing if they
-        differ (as they would for an element that needs dof transformations).
+        the solver gathers u into its columns with one numpy ``take`` per integral. The gather is
+        checked against dolfinx's own packing here, and the solver falls back to dolfinx packing if
+        they differ (as they would for an element that needs dof transformations).
         """
         self._constants = _compat.pack_constants(self._force_form)
         self._coefficients = _compat.pack_coefficients(self._force_form)
-        self._u_columns = None
-        if len(self._coefficients) != 1:
-            return
-        (array,) = self._coefficients.values()
+        self._u_gathers = None
         columns = _compat.coefficient_columns(self._force_form, self.u)
-        n_rows = array.shape[0]
-        index = (self._cell_nodes[:n_rows, :, None] * self.bs + np.arange(self.bs)).reshape(n_rows, -1)
         saved = self.u.x.array.copy()
         pattern = np.arange(self.u.x.array.size, dtype=float)  # shows any mix-up of rows or columns
         self.u.x.array[:] = pattern
-        probe = list(_compat.pack_coefficients(self._force_form).values())[0]
+        probe = _compat.pack_coefficients(self._force_form)
         self.u.x.array[:] = saved
-        if index.shape[1] == columns.stop - columns.start and np.array_equal(probe[:, columns], pattern[index]):
-            self._u_columns = columns
-            self._u_gather = index
-            self._u_packed = np.empty(index.shape)
-            self._coefficient_array = array
+        gathers = []
+        for key, array in self._coefficients.items():
+            cells = _compat.integration_cells(self._force_form, key)
+            if len(cells) != array.shape[0]:
+                return
+            if len(cells) == 0:  # an integral over no cells on this rank (no watched cells yet)
+                continue
+            index = (self._cell_nodes[cells, :, None] * self.bs + np.arange(self.bs)).reshape(len(cells), -1)
+            if index.shape[1] != columns.stop - columns.start or not np.array_equal(probe[key][:, columns], pattern[index]):
+                return
+            # write straight into the packed array's columns (mode="clip" lets take fill a strided view)
+            gathers.append((index, array[:, columns]))
+        self._u_gathers = gathers
 
     def _cell_stiffness(self) -> np.ndarray:
         Q = self.body.stiffness.function_space
@@ -461,6 +494,7 @@ class ExplicitSolver:
         element estimate. Returns the new Δt (s).
         """
         J_min, lam2 = self._distortion()
+        self._watch_barrier(J_min)
         # crushed cells stiffen fast (the barrier): look again sooner while any is below J = 0.5
         crushed = self.comm.allreduce(bool(len(J_min) and J_min.min() < 0.5), op=MPI.LOR)
         interval = self.settings.reestimate_interval
@@ -601,9 +635,10 @@ class ExplicitSolver:
         f = self.force.x.array
         f[:] = 0.0
         if not self._linear:
-            if self._u_columns is not None:
-                np.take(self.u.x.array, self._u_gather, out=self._u_packed)
-                self._coefficient_array[:, self._u_columns] = self._u_packed
+            if self._u_gathers is not None:
+                u = self.u.x.array
+                for index, view in self._u_gathers:
+                    np.take(u, index, out=view, mode="clip")
                 dolfinx.fem.petsc.assemble_vector(self._force_vec, self._force_form, self._constants,
                                                   self._coefficients)
             else:
@@ -755,6 +790,7 @@ class ExplicitSolver:
         if finite:
             J = self._jacobian_at_points()
             J_min_cell = J.min(axis=1) if len(J) else np.zeros(0)
+            self._watch_barrier(J_min_cell)
             local_min = float(J_min_cell.min()) if len(J_min_cell) else np.inf
             worst = self.comm.allreduce((local_min, self.comm.rank), op=MPI.MINLOC)
             if worst[0] <= self.settings.min_jacobian:
@@ -809,6 +845,7 @@ class ExplicitSolver:
         """A copy of everything needed to continue bit-for-bit (this rank's part)."""
         return {"step": self.step, "time": self.time, "dt": self.dt, "dt_previous": self._dt_previous,
                 "next_refresh": self._next_refresh,
+                "watched": self._watched.astype(np.float64),
                 "u": self.u.x.array.copy(), "v": self.v.x.array.copy(),
                 "density": self._density.copy(),
                 "omega2_reference": (np.zeros(0) if self._omega2_reference is None else self._omega2_reference.copy()),
@@ -822,6 +859,11 @@ class ExplicitSolver:
         self.step, self.time, self.dt = int(state["step"]), float(state["time"]), float(state["dt"])
         self._dt_previous = float(state.get("dt_previous", self.dt))
         self._next_refresh = int(state.get("next_refresh", self._next_refresh))
+        if "watched" in state and not self._linear:
+            watched = np.asarray(state["watched"]) > 0.5
+            if not np.array_equal(watched, self._watched):
+                self._watched = watched
+                self._build_forms()
         self.u.x.array[:] = state["u"]
         self.v.x.array[:] = state["v"]
         if "density" in state and not np.array_equal(state["density"], self._density):

@@ -508,9 +508,10 @@ def run_sweep(study: Study, comm: MPI.Comm = MPI.COMM_WORLD, ranks_per_run: int 
     pending_idx, skipped_idx, statuses, error = comm.bcast(decided, root=0)
     if error is not None:
         raise error
-    logger.info(f"study {study.name}: {len(study.points)} runs, {len(skipped_idx)} already done "
-                f"({', '.join(study.points[i].name for i in skipped_idx[:4])}{', …' if len(skipped_idx) > 4 else ''}), "
-                f"{len(pending_idx)} to run on {n_groups} group(s) of {ranks_per_run} rank(s) → {study.out}/")
+    kept = ", ".join(study.points[i].name for i in skipped_idx[:4]) + (", …" if len(skipped_idx) > 4 else "")
+    logger.info(f"study {study.name}: {len(study.points)} runs, {len(skipped_idx)} kept from before"
+                + (f" ({kept})" if kept else "") + f", {len(pending_idx)} to run on {n_groups} group(s) of "
+                f"{ranks_per_run} rank(s) → {study.out}/")
     group = comm.Split(color, comm.rank)
     mine = pending_idx[color::n_groups]
     ran: list[str] = []
