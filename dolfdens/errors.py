@@ -23,3 +23,11 @@ class SimulationAborted(RuntimeError):
         self.step = step
         self.time = time
         self.location = location
+
+
+class RunawayMotion(ArithmeticError):
+    """A force hook met node positions that are not finite or have run far off the section.
+
+    Raised between health checks by code that cannot work on such positions (the contact search);
+    the explicit stepper turns it into the same abort as a NaN found by its health check.
+    """

@@ -30,6 +30,18 @@ class _RankFilter(logging.Filter):
         return self.all_ranks or self.rank == 0
 
 
+class _StdoutHandler(logging.StreamHandler):
+    """Writes to whatever ``sys.stdout`` is when a message is emitted, not when logging was set up
+    (a redirected or captured stdout, as in pytest or a notebook, would otherwise miss the lines)."""
+
+    def __init__(self):
+        super().__init__(sys.stdout)
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.stream = sys.stdout
+        super().emit(record)
+
+
 def configure(level: str | int | None = None, all_ranks: bool | None = None, stream=None) -> None:
     """Set up the ``dolfdens`` logger once: rank 0 only by default, one line per message."""
     global _CONFIGURED
@@ -39,7 +51,7 @@ def configure(level: str | int | None = None, all_ranks: bool | None = None, str
     level = level or os.environ.get("DOLFDENS_LOG", "INFO")
     for handler in list(logger.handlers):
         logger.removeHandler(handler)
-    handler = logging.StreamHandler(stream or sys.stdout)
+    handler = logging.StreamHandler(stream) if stream is not None else _StdoutHandler()
     fmt = "[rank %(rank)d] %(message)s" if all_ranks else "%(message)s"
     handler.setFormatter(logging.Formatter(fmt))
     handler.addFilter(_RankFilter(all_ranks))

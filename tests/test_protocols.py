@@ -139,9 +139,13 @@ def test_p3_free_cell_collapses_as_the_fluid_contracts(tmp_path):
     volume = np.array([r["cavity_volume_total_um3"] for r in result.history])
     temperature = np.array([r["temperature_C"] for r in result.history])
     assert temperature[-1] == pytest.approx(15.0)
-    # monotone while T ramps (once the lumen has closed, the penalty lets what is left of it breathe
-    # by a fraction of a percent of V0)
-    assert np.all(np.diff(volume) <= 0.005 * volume[0])
+    # monotone while the lumen is open and T ramps; once it has slammed shut (below 10 % of V0) the
+    # walls rebound on the contact penalty and what is left of the lumen breathes by under 1 % of V0
+    steps = np.diff(volume)
+    shown = np.array2string(volume, precision=4)
+    open_lumen = volume[:-1] > 0.1 * volume[0]
+    assert np.all(steps[open_lumen] <= 1e-3 * volume[0]), shown
+    assert np.all(steps[~open_lumen] <= 0.01 * volume[0]), shown
     assert volume[-1] < 0.05 * volume[0]  # -45 MPa of fluid tension collapses the cell
     pressure = np.array([r["cavity_pressure_mean_MPa"] for r in result.history])
     # p = K (3α ΔT − ln(V/V0)) with K = 1 kPa, α = −1000 /°C: −45 MPa at 15 °C, nearly volume-independent

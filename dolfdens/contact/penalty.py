@@ -32,7 +32,9 @@ from scipy.spatial import cKDTree
 
 from dolfdens.contact.projection import project, shape_functions
 from dolfdens.contact.surfaces import ContactSurface
-from dolfdens.errors import InputError
+from dolfdens.errors import InputError, RunawayMotion
+
+_RUNAWAY = 100.0  # node travel, in section sizes, beyond which the motion has clearly blown up
 
 
 def _owned_dofs(surface: ContactSurface) -> np.ndarray:
@@ -98,6 +100,8 @@ class SelfContact:
         self._capped = False
         self.thickness = surface.node_thickness()
         self._slaves = surface.owned_surface_nodes
+        X = surface.reference_positions
+        self._extent = float(np.ptp(X, axis=0).max()) if len(X) else 1.0
         self._owned_dofs = _owned_dofs(surface)
         self._positions = np.empty((surface.n_nodes, 2))
         self._search_positions = None
@@ -113,6 +117,12 @@ class SelfContact:
     def search(self, positions: np.ndarray) -> None:
         """Find the candidate (slave node, segment) pairs around the current positions."""
         segments = self.surface.segments
+        # an unstable increment makes positions grow without bound before they turn NaN; the tree
+        # cannot be built on them, and no contact means anything there
+        travel = np.abs(positions - self.surface.reference_positions)
+        if not np.all(np.isfinite(travel)) or travel.max(initial=0.0) > _RUNAWAY * self._extent:
+            raise RunawayMotion(f"contact search: surface nodes are NaN/Inf or have moved more than "
+                                f"{_RUNAWAY:g} times the section size ({self._extent:.3g} µm)")
         centres = positions[segments].mean(axis=1)
         radius = np.linalg.norm(positions[segments] - centres[:, None, :], axis=2).max()
         tree = cKDTree(centres)

@@ -309,7 +309,9 @@ class Run:
                 if field_every and self.output_index % field_every == 0:
                     recorder.frame(solver.time)
                 for strain in self.config.output.snapshot_strains:
-                    if strain not in recorder.snapshots_done and row["strain"] >= strain:
+                    # the last output lands within a fraction of an increment of the step time, where the strain may
+                    # fall short of its target by ~1e-9
+                    if strain not in recorder.snapshots_done and row["strain"] >= strain * (1 - 1e-6):
                         recorder.snapshot(strain, solver.time)
                 if self.output_index % numerics.checkpoint_outputs == 0:
                     self.save_checkpoint()

@@ -34,7 +34,7 @@ import dolfinx
 import dolfinx.fem
 import dolfinx.fem.petsc
 from dolfdens import _compat
-from dolfdens.errors import InputError, SimulationAborted
+from dolfdens.errors import InputError, RunawayMotion, SimulationAborted
 from dolfdens.log import get_logger
 from dolfdens.model import materials
 from dolfdens.model.mass import LumpedMass, cell_areas, lumped_mass, scaled_density
@@ -646,7 +646,11 @@ class ExplicitSolver:
             np.negative(f, out=f)
         contributions = []
         for hook in self.hooks:
-            dofs, values = hook.compute(state)
+            try:
+                dofs, values = hook.compute(state)
+            except RunawayMotion as error:
+                # every rank sees the same replicated contact surface, so every rank gets here
+                self._abort(f"NaN/Inf or runaway displacement ({error}; the increment may be unstable)")
             contributions.append((dofs, values))
             if len(dofs):
                 f[dofs] += values  # dofs are unique within a hook
@@ -834,7 +838,7 @@ class ExplicitSolver:
 
     def _abort(self, problem: str) -> None:
         message = f"step {self.step}, t = {self.time:.6g} s: {problem}"
-        if self.failure_dir is not None:
+        if self.failure_dir is not None and self._last_good is not None:
             good = self._last_good
             self.save_checkpoint(self.failure_dir, state=good)
             message += f"; last good state (step {good['step']}, t = {good['time']:.6g} s) saved to {self.failure_dir}"
