@@ -214,9 +214,10 @@ def test_self_contact_forces_are_the_same_on_two_ranks():
 @pytest.mark.mpi(min_size=2)
 def test_plate_crush_gives_the_same_reactions_on_two_ranks():
     """The ring crushed by plates on 2 ranks and on 1 with the same increment: the reaction history
-    agrees to 1e-4 of its maximum until the ring snaps through at the end of the ramp (contact onset
-    is a discrete event, so round-off can move it by a step; after the snap-through the difference is
-    amplified and no longer meaningful)."""
+    agrees to 1e-8 of its maximum (measured: 1e-11) while the ring flattens against the plates. At
+    about two thirds of the travel the flattened walls buckle — a bifurcation, where round-off from
+    the other summation order picks the branch — and from there the two histories part by a few %
+    (the force jumps by 20 % within one output on either)."""
     ramp, fraction = 0.2, 1.3
     _, dt = ring_crush(MPI.COMM_SELF, ramp, fraction, run=False)
     serial, _ = ring_crush(MPI.COMM_SELF, ramp, fraction, time_increment=0.8 * dt)
@@ -224,6 +225,6 @@ def test_plate_crush_gives_the_same_reactions_on_two_ranks():
     d = np.array([h["d"] for h in serial])
     f_serial = np.array([h["force"] for h in serial])
     f_parallel = np.array([h["force"] for h in parallel])
-    before_snap = d < 0.97 * d.max()
+    before_snap = d < 0.65 * d.max()
     assert len(f_serial) == len(f_parallel) and before_snap.sum() > 20
-    assert np.abs(f_serial - f_parallel)[before_snap].max() <= 1e-4 * np.abs(f_serial).max()
+    assert np.abs(f_serial - f_parallel)[before_snap].max() <= 1e-8 * np.abs(f_serial).max()

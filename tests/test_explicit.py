@@ -216,11 +216,14 @@ def test_restart_continues_bit_for_bit(tmp_path):
 
 @pytest.mark.mpi(min_size=2)
 def test_two_ranks_give_the_serial_displacement_history():
-    """Same problem on all ranks and on each rank alone: displacements agree to 1e-10 relative."""
+    """Same problem on all ranks and on each rank alone: displacements agree to 1e-10 relative.
+
+    Both choose their increment and refresh it on the deformed mesh (every 200 steps here): the
+    estimate is rounded to 3 digits, so it is the same on any partition, and so is the history."""
     comm = MPI.COMM_WORLD
     serial = compression_solver(MPI.COMM_SELF)
-    dt = serial.dt
-    parallel = compression_solver(comm, dt=dt)
+    parallel = compression_solver(comm)
+    assert parallel.dt == serial.dt
     from scipy.spatial import cKDTree
 
     x_par = parallel.V.tabulate_dof_coordinates()[:, :2]
@@ -235,6 +238,7 @@ def test_two_ranks_give_the_serial_displacement_history():
         u_ser = serial.u.x.array.reshape(-1, 2)[match]
         scale = max(scale, np.abs(u_ser).max())
         assert np.abs(u_par - u_ser).max() <= 1e-10 * scale
+        assert parallel.dt == serial.dt
     assert scale > 0.1
 
 
