@@ -383,10 +383,11 @@ class ExplicitSolver:
         (every ≤ 100 steps, and sooner while cells are crushed). All other cells pay for SVK alone.
         """
         model, stiffness = self.body.model, self.body.stiffness
-        dx = materials.measure(self.mesh, model)
-        w = ufl.TestFunction(self.V)
         tags = _compat.meshtags(self.mesh, self.mesh.topology.dim, np.arange(self.n_cells),
                                 self._watched.astype(np.int32))
+        # every cell integral of a form must carry the same subdomain data (dolfinx ≥ 0.8 asserts it)
+        dx = materials.measure(self.mesh, model, subdomain_data=tags)
+        w = ufl.TestFunction(self.V)
         barrier_dx = materials.barrier_measure(self.mesh, model, tags, 1)
         self._force_form = dolfinx.fem.form(materials.internal_force_form(self.u, w, stiffness, model, dx, barrier_dx))
         self._energy_form = dolfinx.fem.form(materials.strain_energy(self.u, stiffness, model, dx, barrier_dx))
