@@ -32,7 +32,8 @@ fit the key is refused. Defaults reproduce the study's set-up (SPEC §6)::
     target_time_increment = ...   # optional: scale only elements below it
     safety = 0.9
     mass_damping = "0 1/s"
-    bulk_viscosity = 0.0
+    bulk_viscosity = 0.06         # linear bulk viscosity b1 (ABAQUS/Explicit's default): damps the
+                                  # ringing of small elements at the plates and in contact
     penalty_factor = 5.0
     outputs = 1000                # output intervals over the step
     energy_tolerance = 0.25       # abort when the energy balance is off by more than this fraction:
@@ -143,7 +144,7 @@ class NumericsConfig:
     time_increment_s: float | None = None
     safety: float = 0.9
     mass_damping_per_s: float = 0.0
-    bulk_viscosity: float = 0.0
+    bulk_viscosity: float = 0.06
     penalty_factor: float = 5.0
     outputs: int = 1000
     health_interval: int = 100

@@ -925,14 +925,18 @@ class ExplicitSolver:
             return max(int(np.ceil((t_end - self.time) / self.dt - 1e-9)), 0)
 
         while remaining() > 0:
+            # the refresh comes first in a step, so that a state saved after a step (a checkpoint, or
+            # the last good state of a health check) continues exactly as the run would have
+            if (self.settings.reestimate_interval and self.settings.time_increment is None
+                    and self.step >= self._next_refresh):
+                self.refresh_time_increment()
+                if remaining() <= 0:
+                    break
             output = ((output_every is not None and self.step % output_every == 0) or remaining() == 1
                       or self._initial_energy is None)
             record = self._advance(record_energy=output)
             if self.step % interval == 0 or record is not None:
                 self.check_health()
-            if (self.settings.reestimate_interval and self.settings.time_increment is None
-                    and self.step >= self._next_refresh):
-                self.refresh_time_increment()
             if record is not None:
                 records.append(record)
                 self.check_energy(record)
