@@ -119,20 +119,13 @@ def eval_expression(expression, mesh: dolfinx.mesh.Mesh, cells: np.ndarray) -> n
 
 def pack_coefficients(form) -> dict:
     """Packed coefficient arrays of a compiled form, {(integral type, id): (entities, width)}."""
-    if _NEW:  # pragma: no cover
-        from dolfinx.fem.assemble import pack_coefficients as pack
-
-        return pack(form)
-    return dolfinx.cpp.fem.pack_coefficients(form)
+    # 0.9's Python wrapper hands the Python Form to the C++ function and fails: call C++ directly
+    return dolfinx.cpp.fem.pack_coefficients(form._cpp_object if _NEW else form)
 
 
 def pack_constants(form) -> np.ndarray:
     """Packed constants of a compiled form."""
-    if _NEW:  # pragma: no cover
-        from dolfinx.fem.assemble import pack_constants as pack
-
-        return pack(form)
-    return dolfinx.cpp.fem.pack_constants(form)
+    return dolfinx.cpp.fem.pack_constants(form._cpp_object if _NEW else form)
 
 
 def integration_cells(form, key) -> np.ndarray:
