@@ -6,7 +6,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 # Open MPI refuses to start as root unless told; only set when we are root.
 MPIRUN := $(if $(filter 0,$(shell id -u)),OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1) \
-          OMPI_MCA_rmaps_base_oversubscribe=1 OMPI_MCA_btl_tcp_if_include=lo mpirun
+          OMPI_MCA_rmaps_base_oversubscribe=1 OMPI_MCA_btl_tcp_if_include=lo mpirun --oversubscribe
 PYTEST_ARGS ?=
 
 .PHONY: setup test test-serial test-mpi demo meshes bench clean-venv

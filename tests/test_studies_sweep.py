@@ -229,7 +229,8 @@ def mpirun(n, args, cwd):
     for key in list(env):  # a child mpirun must not think it is a rank of the pytest process's job
         if key.startswith(("OMPI_COMM_WORLD", "PMIX_", "OMPI_MCA_ess", "OMPI_MCA_orte", "OMPI_MCA_pmix")):
             env.pop(key)
-    command = [shutil.which("mpirun"), "-n", str(n), sys.executable, "-m", "dolfdens", "sweep", *args]
+    # --oversubscribe: more ranks than cores (Open MPI 5 ignores the 4.x MCA variable above)
+    command = [shutil.which("mpirun"), "--oversubscribe", "-n", str(n), sys.executable, "-m", "dolfdens", "sweep", *args]
     return subprocess.run(command, cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
 
 
