@@ -186,6 +186,15 @@ def test_nan_stops_the_run_with_a_clear_message():
         solver.check_health()
 
 
+def test_nan_met_by_the_increment_refresh_stops_the_run_the_same_way():
+    """A motion that blows up between health checks may reach the refresh of the increment first:
+    it stops the run with the health check's message, not with an error about eigenvalues."""
+    solver = compression_solver(MPI.COMM_SELF)
+    solver.u.x.array[5] = np.inf
+    with pytest.raises(SimulationAborted, match="NaN/Inf in the displacement or velocity near"):
+        solver.refresh_time_increment()
+
+
 def compression_solver(comm, dt=None):
     mesh = rectangle(comm, 8.0, 8.0, 4, 4, "crossed")
     V = _compat.vector_function_space(mesh)

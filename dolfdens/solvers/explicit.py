@@ -494,6 +494,8 @@ class ExplicitSolver:
         the added mass is reported). The result is scaled by the initial ratio of the global to the
         element estimate. Returns the new Δt (s).
         """
+        if not self.comm.allreduce(bool(np.isfinite(self.u.x.array).all()), op=MPI.LAND):
+            self.check_health()  # the motion blew up since the last check: abort, naming where
         J_min, lam2 = self._distortion()
         self._watch_barrier(J_min)
         # crushed cells stiffen fast (the barrier): look again sooner while any is below J = 0.5
