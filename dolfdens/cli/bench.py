@@ -76,6 +76,34 @@ def _timed_steps(solver, steps: int) -> float:
     return time.perf_counter() - start
 
 
+def _timed_frozen_steps(solver, steps: int, contacts, search_every: int) -> float:
+    """Time ``steps`` explicit steps taken from one fixed state (u, v reset after each step).
+
+    A forced state (the affine squash) is far from equilibrium: stepped on, it would blow up within
+    tens of steps. Resetting keeps the work of every step that of this state; the pair search,
+    which a moving state triggers every so often, is forced every ``search_every`` steps.
+    """
+    u, v = solver.u.x.array, solver.v.x.array
+    u0, v0 = u.copy(), v.copy()
+
+    def one(i):
+        if contacts and search_every and i % search_every == 0:
+            for contact in contacts:
+                contact._search_positions = None
+        solver._advance(record_energy=False)
+        u[:] = u0
+        v[:] = v0
+
+    for i in range(3):  # warm-up (JIT, caches)
+        one(i)
+    solver.comm.barrier()
+    start = time.perf_counter()
+    for i in range(steps):
+        one(i)
+    solver.comm.barrier()
+    return time.perf_counter() - start
+
+
 def _solver(tissue, kind: str, dt: float | None):
     import numpy as np
 
@@ -164,6 +192,11 @@ def run_step(args: argparse.Namespace) -> int:
     return 0
 
 
+#: In the squash mode the pair search is forced every so many steps (in P1 runs of the EW sections
+#: a search falls every 10–50 steps once the lumens close; every 20 is on the costly side).
+SEARCH_EVERY = 20
+
+
 def run_contact(args: argparse.Namespace) -> int:
     import numpy as np
     from mpi4py import MPI
@@ -191,15 +224,22 @@ def run_contact(args: argparse.Namespace) -> int:
         source = f"affine squash of {args.squash:.0%}"
     solver = dens.solver
     solver.settings.energy_balance_tolerance = None
-    solver.check_health = lambda: None  # the timing, not the physics, of a forced state
     solver._next_refresh = 10 ** 12
-    with_contact = _timed_steps(solver, args.steps)
+    contacts = [dens.lumen_contact, dens.outer_contact]
+    if args.run is not None:  # a real state: step on from it
+        with_contact = _timed_steps(solver, args.steps)
+    else:
+        with_contact = _timed_frozen_steps(solver, args.steps, contacts, SEARCH_EVERY)
     report = dens.lumen_contact.report()
     outer = dens.outer_contact.report()
+    searches = dens.lumen_contact.searches
     hooks = list(solver.hooks)
     solver.hooks = []
     solver._hook_work = np.zeros(0)
-    without = _timed_steps(solver, args.steps)
+    if args.run is not None:
+        without = _timed_steps(solver, args.steps)
+    else:
+        without = _timed_frozen_steps(solver, args.steps, [], 0)
     solver.hooks = hooks
     result = {"mesh": str(dens.tissue.path), "state": source, "ranks": comm.size, "steps": args.steps,
               "elements": comm.allreduce(solver.n_cells, op=MPI.SUM),
@@ -207,6 +247,6 @@ def run_contact(args: argparse.Namespace) -> int:
               "overhead": with_contact / without - 1.0,
               "candidate_pairs": report["candidate_pairs"] + outer["candidate_pairs"],
               "active_lumen_contacts": report["active"], "lumen_surface_nodes": dens.lumens.n_nodes,
-              "searches": dens.lumen_contact.searches}
+              "searches": searches}
     _report(result, args.json, comm)
     return 0
