@@ -31,3 +31,10 @@ def _require_fenicsx() -> None:
 
 
 _require_fenicsx()
+
+# Mesh partitions must be the same every time a mesh is read on the same number of ranks: a
+# checkpoint stores each rank's part, and histories are compared across runs. dolfinx partitions
+# with PT-Scotch, whose threaded strategies differ from run to run; one thread makes them repeat.
+import os as _os
+
+_os.environ.setdefault("SCOTCH_PTHREAD_NUMBER", "1")

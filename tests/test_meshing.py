@@ -361,3 +361,14 @@ def test_committed_small_mesh_partitions_under_mpi():
     # the orientation is defined on every local cell, ghosts included
     assert len(tissue.cell_tracheid_ids) == len(_compat.geometry_dofmap(tissue.mesh))
     assert np.all(np.isfinite(tissue.orientation.x.array))
+
+
+@pytest.mark.mpi(min_size=2)
+def test_the_same_mesh_is_partitioned_the_same_way_every_time():
+    """A checkpoint holds each rank's part of the mesh, so reading a mesh again on as many ranks must
+    give every rank the same cells and nodes (PT-Scotch repeats itself only on one thread, which
+    dolfdens sets)."""
+    comm = MPI.COMM_WORLD
+    first, second = (load_tissue_mesh(REPO / "meshes" / "ew_small", comm) for _ in range(2))
+    assert np.array_equal(first.mesh.geometry.x, second.mesh.geometry.x)
+    assert np.array_equal(_compat.geometry_dofmap(first.mesh), _compat.geometry_dofmap(second.mesh))

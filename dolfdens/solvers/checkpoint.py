@@ -50,7 +50,7 @@ def write(directory: str | pathlib.Path, comm: MPI.Comm, state: dict) -> pathlib
     with h5py.File(path, "w") as h5:
         h5.attrs["format"] = FORMAT
         h5.attrs["version"] = VERSION
-        for key in ("u", "v", "accumulators", "density", "omega2_reference", "watched"):
+        for key in ("u", "v", "accumulators", "density", "omega2_reference", "watched", "positions"):
             if key in state:
                 h5.create_dataset(key, data=np.asarray(state[key], dtype=np.float64))
         hooks = h5.create_group("hooks")
@@ -81,8 +81,8 @@ def read(directory: str | pathlib.Path, comm: MPI.Comm, n_hooks: int) -> dict:
         raise InputError(f"checkpoint {str(directory)!r} was written on {meta['ranks']} MPI ranks; "
                          f"restart it on {meta['ranks']} ranks, not {comm.size}")
     with h5py.File(directory / f"rank{comm.rank}.h5", "r") as h5:
-        state = {key: h5[key][()] for key in ("u", "v", "accumulators", "density", "omega2_reference", "watched")
-                 if key in h5}
+        state = {key: h5[key][()] for key in ("u", "v", "accumulators", "density", "omega2_reference", "watched",
+                                             "positions") if key in h5}
         hooks = [_read_tree(h5["hooks"][str(k)]) if str(k) in h5["hooks"] else {} for k in range(n_hooks)]
     state.update(step=meta["step"], time=float.fromhex(meta["time"]), dt=float.fromhex(meta["dt"]),
                  dt_previous=float.fromhex(meta.get("dt_previous", meta["dt"])),

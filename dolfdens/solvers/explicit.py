@@ -856,6 +856,7 @@ class ExplicitSolver:
                 "next_refresh": self._next_refresh,
                 "watched": self._watched.astype(np.float64),
                 "u": self.u.x.array.copy(), "v": self.v.x.array.copy(),
+                "positions": self.reference_positions,  # identifies this rank's part of the mesh
                 "density": self._density.copy(),
                 "omega2_reference": (np.zeros(0) if self._omega2_reference is None else self._omega2_reference.copy()),
                 "accumulators": np.concatenate([[self._dissipated, np.nan if self._initial_energy is None
@@ -863,8 +864,12 @@ class ExplicitSolver:
                 "hooks": [h.state_dict() for h in self.hooks]}
 
     def load_state(self, state: dict) -> None:
-        if state["u"].shape != self.u.x.array.shape:
-            raise InputError("checkpoint does not match this mesh partition (different size on this rank)")
+        same = state["u"].shape == self.u.x.array.shape
+        if same and "positions" in state:
+            same = np.array_equal(np.asarray(state["positions"]), self.reference_positions)
+        if not self.comm.allreduce(same, op=MPI.LAND):
+            raise InputError("the checkpoint does not match this mesh partition: it was written for other "
+                             "nodes on some rank (another mesh, or the mesh partitioned differently)")
         self.step, self.time, self.dt = int(state["step"]), float(state["time"]), float(state["dt"])
         self._dt_previous = float(state.get("dt_previous", self.dt))
         self._next_refresh = int(state.get("next_refresh", self._next_refresh))
