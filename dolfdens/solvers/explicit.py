@@ -786,6 +786,9 @@ class ExplicitSolver:
             if len(match):
                 value = int(tag_values[match[0]])
                 where = f"tracheid {tags.tracheid_id(value)}" if tags.is_tracheid_tag(value) else "the CML"
+        if not np.all(np.isfinite(centre)):  # the motion blew up there: say where it was
+            centre = self._cell_node_positions(deformed=False)[cell].mean(axis=0)
+            return f"{where} at ({centre[0]:.2f}, {centre[1]:.2f}) µm in the undeformed section"
         return f"{where} at ({centre[0]:.2f}, {centre[1]:.2f}) µm"
 
     def check_health(self) -> None:
