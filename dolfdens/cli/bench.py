@@ -192,8 +192,9 @@ def run_step(args: argparse.Namespace) -> int:
     return 0
 
 
-#: In the squash mode the pair search is forced every so many steps (in P1 runs of the EW sections
-#: a search falls every 10–50 steps once the lumens close; every 20 is on the costly side).
+#: In the squash mode the pair search is forced every so many steps: a moving state searches again
+#: once a surface node has moved half the search margin, which at the P1 demos' plate speeds is far
+#: rarer than this; 20 is a deliberately pessimistic stand-in.
 SEARCH_EVERY = 20
 
 
