@@ -223,6 +223,25 @@ def test_restart_continues_bit_for_bit(tmp_path):
     assert final.internal > 0
 
 
+def test_last_good_state_continues_exactly_when_a_refresh_falls_on_it():
+    """The last good state (saved by the health check, what a failed run leaves behind) taken at a
+    step where the increment is also refreshed (every 100 steps here, and it changes there) continues
+    bit for bit as the run itself did: the refresh belongs to the next step, not to the saved one."""
+    straight = compression_solver(MPI.COMM_SELF)
+    straight.run(n_steps=200)
+    good = straight._last_good
+    assert good["step"] == 200
+    dt_before = straight.dt
+    straight.run(n_steps=50)
+    assert straight.dt != dt_before  # a refresh did change the increment at step 200
+    resumed = compression_solver(MPI.COMM_SELF)
+    resumed.load_state(good)
+    resumed.run(n_steps=50)
+    assert resumed.step == straight.step == 250
+    assert np.array_equal(resumed.u.x.array, straight.u.x.array)
+    assert np.array_equal(resumed.v.x.array, straight.v.x.array)
+
+
 @pytest.mark.mpi(min_size=2)
 def test_two_ranks_give_the_serial_displacement_history():
     """Same problem on all ranks and on each rank alone: displacements agree to 1e-10 relative.
