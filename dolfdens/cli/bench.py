@@ -226,21 +226,20 @@ def run_contact(args: argparse.Namespace) -> int:
     solver = dens.solver
     solver.settings.energy_balance_tolerance = None
     solver._next_refresh = 10 ** 12
-    contacts = [dens.lumen_contact, dens.outer_contact]
-    if args.run is not None:  # a real state: step on from it
-        with_contact = _timed_steps(solver, args.steps)
-    else:
-        with_contact = _timed_frozen_steps(solver, args.steps, contacts, SEARCH_EVERY)
+
+    def timed(contacts) -> float:
+        if args.run is not None:  # a real state: step on from it
+            return _timed_steps(solver, args.steps)
+        return _timed_frozen_steps(solver, args.steps, contacts, SEARCH_EVERY)
+
+    with_contact = timed([dens.lumen_contact, dens.outer_contact])
     report = dens.lumen_contact.report()
     outer = dens.outer_contact.report()
     searches = dens.lumen_contact.searches
     hooks = list(solver.hooks)
     solver.hooks = []
     solver._hook_work = np.zeros(0)
-    if args.run is not None:
-        without = _timed_steps(solver, args.steps)
-    else:
-        without = _timed_frozen_steps(solver, args.steps, [], 0)
+    without = timed([])
     solver.hooks = hooks
     result = {"mesh": str(dens.tissue.path), "state": source, "ranks": comm.size, "steps": args.steps,
               "elements": comm.allreduce(solver.n_cells, op=MPI.SUM),

@@ -96,6 +96,17 @@ def _fraction(value: Any, key: str) -> float:
     return units.parse_fraction(value, key)
 
 
+#: A run ends within a fraction of an increment of its step time, where the smooth step is flat to
+#: ~1e-9: its last strain may fall short of the configured one by that trace. A strain this close
+#: (relative) to a target counts as reaching it (snapshots, study metrics).
+STRAIN_REACHED_RTOL = 1e-6
+
+
+def reaches_strain(strain: float, target: float) -> bool:
+    """Whether a radial strain (fraction) has reached ``target``, allowing :data:`STRAIN_REACHED_RTOL`."""
+    return strain >= target * (1.0 - STRAIN_REACHED_RTOL)
+
+
 @dataclasses.dataclass(frozen=True)
 class TissueConfig:
     """Where the tissue comes from: a mesh stem, a geometry file to mesh, or an image to segment."""

@@ -33,7 +33,7 @@ from dolfdens.model import materials
 from dolfdens.outputs import pictures
 from dolfdens.outputs.xdmf import DeformedSeries
 from dolfdens.protocols import setup
-from dolfdens.protocols.config import RunConfig, load_config, to_toml
+from dolfdens.protocols.config import RunConfig, load_config, reaches_strain, to_toml
 
 logger = get_logger("run")
 
@@ -309,9 +309,7 @@ class Run:
                 if field_every and self.output_index % field_every == 0:
                     recorder.frame(solver.time)
                 for strain in self.config.output.snapshot_strains:
-                    # the last output lands within a fraction of an increment of the step time, where the strain may
-                    # fall short of its target by ~1e-9
-                    if strain not in recorder.snapshots_done and row["strain"] >= strain * (1 - 1e-6):
+                    if strain not in recorder.snapshots_done and reaches_strain(row["strain"], strain):
                         recorder.snapshot(strain, solver.time)
                 if self.output_index % numerics.checkpoint_outputs == 0:
                     self.save_checkpoint()

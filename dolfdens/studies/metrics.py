@@ -33,11 +33,15 @@ import dataclasses
 import numpy as np
 
 from dolfdens.errors import InputError
+from dolfdens.protocols.config import reaches_strain
 
 
-# a run ends within a fraction of an increment of its step time, where the smooth step is flat to ~1e-9:
-# a strain that short of a target (relative) still reaches it
-_REACHED = 1e-6
+def _reachable_target(strain: np.ndarray, target: float) -> float | None:
+    """``target``, or the run's last strain when it ends a trace short of it; None if not reached."""
+    last = float(strain.max())
+    if target <= last:
+        return target
+    return last if reaches_strain(last, target) else None
 
 
 def value_at_strain(strain: np.ndarray, values: np.ndarray, target: float) -> float:
@@ -52,11 +56,9 @@ def value_at_strain(strain: np.ndarray, values: np.ndarray, target: float) -> fl
         raise InputError(f"strain and values differ in length ({len(strain)} and {len(values)})")
     if len(strain) == 0 or not strain[0] <= target:
         return float("nan")
-    if target > strain.max():
-        # a run that ends at its target strain may fall short of it by a trace (_REACHED)
-        if target - strain.max() > _REACHED * target:
-            return float("nan")
-        target = float(strain.max())
+    target = _reachable_target(strain, target)
+    if target is None:
+        return float("nan")
     # the first pass of the target: beyond it a P3 strain may wander back
     k = int(np.argmax(strain >= target))
     if k == 0 or strain[k] == target:
@@ -80,9 +82,9 @@ def work_from_stress(strain: np.ndarray, stress: np.ndarray, width_um: float, he
     """
     strain = np.asarray(strain, dtype=float)
     stress = np.asarray(stress, dtype=float)
-    if len(strain) == 0 or target - strain.max() > _REACHED * target:
+    target = _reachable_target(strain, target) if len(strain) else None
+    if target is None:
         return float("nan")
-    target = min(target, float(strain.max()))
     k = int(np.argmax(strain >= target))
     s = np.append(strain[:k], target)
     y = np.append(stress[:k], value_at_strain(strain, stress, target))
