@@ -4,7 +4,10 @@
 on a tissue mesh and reports element-steps per second per core; when Akantu is installed (the
 ``bench`` extra) it times Akantu's explicit lumped-mass solver on the same gmsh mesh with the same
 isotropic linear material and the same number of steps, in the same invocation (on rank 0 only:
-Akantu's Python module runs serially here), and reports the ratios.
+Akantu's Python module runs serially here), and reports the ratios. Each code is timed ``--repeat``
+times over ``--steps`` steps and its median is reported: at a few milliseconds per step, one
+sample is at the mercy of whatever else the machine does. ``--kernel ufl`` times dolfdens with
+dolfinx assembly of the UFL form instead of the compiled kernel (the default).
 
 ``bench contact`` times a step with and without the contact hooks on a densified EW section.
 """
@@ -26,6 +29,10 @@ def register(subparsers) -> None:
     step.add_argument("--mesh", type=pathlib.Path, default=None,
                       help="tissue mesh (stem); default: a generated ~50k-element EW section")
     step.add_argument("--steps", type=int, default=200, help="steps to time (default 200)")
+    step.add_argument("--repeat", type=int, default=3,
+                      help="time the steps this many times and report the median (default 3)")
+    step.add_argument("--kernel", choices=("native", "ufl"), default="native",
+                      help="internal force: compiled kernel (default) or dolfinx assembly of the UFL form")
     step.add_argument("--json", action="store_true", help="print one JSON object")
     step.add_argument("--no-akantu", action="store_true", help="skip the Akantu comparison")
     step.set_defaults(func=run_step)
@@ -67,13 +74,21 @@ def _report(result: dict, as_json: bool, comm) -> None:
             get_logger("bench").info(f"{key:28s} {value}")
 
 
-def _timed_steps(solver, steps: int) -> float:
+def _timed_steps(solver, steps: int, repeat: int = 1) -> float:
+    """Median wall time (s) of ``repeat`` runs of ``steps`` steps, after a warm-up (the slowest rank's)."""
+    import statistics
+
+    from mpi4py import MPI
+
     solver.run(n_steps=5)  # warm-up (JIT, caches)
-    solver.comm.barrier()
-    start = time.perf_counter()
-    solver.run(n_steps=steps)
-    solver.comm.barrier()
-    return time.perf_counter() - start
+    samples = []
+    for _ in range(repeat):
+        solver.comm.barrier()
+        start = time.perf_counter()
+        solver.run(n_steps=steps)
+        solver.comm.barrier()
+        samples.append(solver.comm.allreduce(time.perf_counter() - start, op=MPI.MAX))
+    return statistics.median(samples)
 
 
 def _timed_frozen_steps(solver, steps: int, contacts, search_every: int) -> float:
@@ -104,7 +119,7 @@ def _timed_frozen_steps(solver, steps: int, contacts, search_every: int) -> floa
     return time.perf_counter() - start
 
 
-def _solver(tissue, kind: str, dt: float | None):
+def _solver(tissue, kind: str, dt: float | None, kernel: str = "native"):
     import numpy as np
 
     from dolfdens import _compat, units
@@ -115,15 +130,15 @@ def _solver(tissue, kind: str, dt: float | None):
     stiffness = materials.stiffness_function(tissue.mesh, materials.isotropic_plane_strain(E_MPA, NU))
     body = Body(V, stiffness, units.density_to_internal(RHO_KG_M3) * MASS_SCALING, materials.MaterialModel(kind))
     settings = ExplicitSettings(time_increment=dt, health_interval=10 ** 9, energy_balance_tolerance=None,
-                                reestimate_interval=None)
+                                reestimate_interval=None, force_kernel=kernel)
     solver = ExplicitSolver(body, settings=settings)
     rng = np.random.default_rng(0)
     solver.v.x.array[:] = rng.standard_normal(solver.v.x.array.size) * 1e-3  # a little motion
     return solver
 
 
-def _akantu_rate(msh: pathlib.Path, steps: int, dt: float) -> tuple[float | None, int | None, str | None]:
-    """Element-steps per second of Akantu's explicit solver on the same mesh (serial)."""
+def _akantu_rate(msh: pathlib.Path, steps: int, dt: float, repeat: int = 1) -> tuple[float | None, int | None, str | None]:
+    """Element-steps per second of Akantu's explicit solver on the same mesh (serial; median of ``repeat``)."""
     try:
         import akantu as aka
     except ImportError:
@@ -154,12 +169,16 @@ def _akantu_rate(msh: pathlib.Path, steps: int, dt: float) -> tuple[float | None
         velocity[:] = 1e-3
         for _ in range(5):
             model.solveStep()
-        start = time.perf_counter()
-        for _ in range(steps):
-            model.solveStep()
-        elapsed = time.perf_counter() - start
+        samples = []
+        for _ in range(repeat):
+            start = time.perf_counter()
+            for _ in range(steps):
+                model.solveStep()
+            samples.append(time.perf_counter() - start)
         elements = mesh.getNbElement(type=aka._triangle_6)
-    return elements * steps / elapsed, elements, None
+    import statistics
+
+    return elements * steps / statistics.median(samples), elements, None
 
 
 def run_step(args: argparse.Namespace) -> int:
@@ -171,18 +190,25 @@ def run_step(args: argparse.Namespace) -> int:
     stem = args.mesh or _default_mesh(comm)
     tissue = load_tissue_mesh(stem, comm)
     elements = comm.allreduce(tissue.mesh.topology.index_map(2).size_local, op=MPI.SUM)
-    result = {"mesh": str(stem), "elements": elements, "ranks": comm.size, "steps": args.steps}
-    svk = _solver(tissue, "svk", None)
+    from dolfdens.errors import InputError
+
+    if args.steps < 1 or args.repeat < 1:
+        raise InputError(f"--steps {args.steps} and --repeat {args.repeat} must be ≥ 1")
+    result = {"mesh": str(stem), "elements": elements, "ranks": comm.size, "steps": args.steps,
+              "repeat": args.repeat}
+    svk = _solver(tissue, "svk", None, args.kernel)
     dt = svk.dt
-    linear = _solver(tissue, "linear", dt)
+    linear = _solver(tissue, "linear", dt, args.kernel)
+    # what actually ran: "ufl" also when the kernel could not be compiled (the solver warned)
+    result["force_kernel"] = "native" if svk._native is not None else "ufl"
     for name, solver in (("linear", linear), ("svk", svk)):
-        elapsed = _timed_steps(solver, args.steps)
+        elapsed = _timed_steps(solver, args.steps, args.repeat)
         result[f"{name}_step_ms"] = 1e3 * elapsed / args.steps
         result[f"{name}_elem_steps_per_s"] = elements * args.steps / elapsed / comm.size
     akantu, akantu_elements, note = None, None, "skipped (--no-akantu)"
     if not args.no_akantu:
         if comm.rank == 0:
-            akantu, akantu_elements, note = _akantu_rate(mesh_files(stem)["msh"], args.steps, dt)
+            akantu, akantu_elements, note = _akantu_rate(mesh_files(stem)["msh"], args.steps, dt, args.repeat)
         akantu, akantu_elements, note = comm.bcast((akantu, akantu_elements, note), root=0)
     result.update(akantu_elem_steps_per_s=akantu, akantu_elements=akantu_elements, akantu_note=note,
                   ratio_linear=(result["linear_elem_steps_per_s"] / akantu) if akantu else None,

@@ -210,8 +210,19 @@ def internal_force_form(u, w, stiffness, model: MaterialModel, dx, barrier_dx=No
     if not _has_barrier(model):
         return ufl.inner(stress(u, stiffness, model), ufl.grad(w)) * dx
     svk = deformation_gradient(u) * second_piola(u, stiffness)
-    return (ufl.inner(svk, ufl.grad(w)) * dx
-            + ufl.inner(barrier_piola(u, stiffness, model), ufl.grad(w)) * (barrier_dx or _barrier_measure(dx, model)))
+    return ufl.inner(svk, ufl.grad(w)) * dx + barrier_force_form(u, w, stiffness, model, barrier_dx or _barrier_measure(dx, model))
+
+
+def barrier_force_form(u, w, stiffness, model: MaterialModel, barrier_dx):
+    """The inversion barrier's part of the internal force, ∫ P_barrier : ∇w dX over ``barrier_dx``.
+
+    ``None`` when the model has no barrier (linear law, ``barrier_j0=None`` or a zero factor).
+    The explicit solver's compiled kernel (:mod:`dolfdens.model.native_forces`) does the SVK part
+    and adds this one from UFL.
+    """
+    if not _has_barrier(model):
+        return None
+    return ufl.inner(barrier_piola(u, stiffness, model), ufl.grad(w)) * barrier_dx
 
 
 def cauchy_stress(u, stiffness, model: MaterialModel):

@@ -6,8 +6,10 @@ Algorithm (constant increment Δt, half-step velocities, as ABAQUS/Explicit)::
     v_{n+½}   = v_{n-½} + Δt M⁻¹ f_n            (prescribed dofs: (u_D(t_{n+1}) − u_n)/Δt)
     u_{n+1}   = u_n + Δt v_{n+½}                 (prescribed dofs: exactly u_D(t_{n+1}))
 
-``f_int`` is the assembled UFL form ∫ P(u) : ∇w dX (or K u for the linear model, with K assembled
-once); ``hooks`` are contact and cavity forces that add into the same force vector through
+``f_int`` is ∫ P(u) : ∇w dX, by default from the compiled kernel of
+:mod:`dolfdens.model.native_forces` (the SVK or linear part; the inversion barrier on its watched
+cells from UFL), or with ``force_kernel="ufl"`` the assembled UFL form (K u with K assembled once
+for the linear model); the two agree to round-off. ``hooks`` are contact and cavity forces that add into the same force vector through
 :class:`ForceHook`. One step costs one assembly and two ghost exchanges (reverse add, then forward)
 of the force vector, and a handful of whole-array numpy operations — no Python loop over nodes.
 
@@ -186,6 +188,10 @@ class ExplicitSettings:
         The balance is not judged in the first steps, where the start-up of prescribed motions
         leaves an O(Δt) error on energies that are still tiny; it is judged against the largest
         energy seen so far.
+    force_kernel
+        How the internal force is evaluated each step: ``"native"`` (default; the compiled
+        total-Lagrangian kernel of :mod:`dolfdens.model.native_forces`, falling back to ``"ufl"``
+        with a warning if it cannot be compiled) or ``"ufl"`` (dolfinx assembly of the UFL form).
     """
 
     time_increment: float | None = None
@@ -202,6 +208,7 @@ class ExplicitSettings:
     energy_floor: float = 1e-12
     energy_check_after: int = 2000
     reestimate_interval: int | None = 100
+    force_kernel: str = "native"
 
     def __post_init__(self):
         if self.time_increment is not None and not self.time_increment > 0:
@@ -214,6 +221,8 @@ class ExplicitSettings:
             raise InputError("mass_damping and bulk_viscosity must be ≥ 0")
         if self.health_interval < 1:
             raise InputError(f"health_interval = {self.health_interval!r} must be ≥ 1")
+        if self.force_kernel not in ("native", "ufl"):
+            raise InputError(f"force_kernel = {self.force_kernel!r}: use 'native' or 'ufl'")
 
 
 @dataclasses.dataclass
@@ -309,17 +318,14 @@ class ExplicitSolver:
         model = body.model
         self._linear = model.kind == "linear"
         self._watched = np.zeros(self.n_cells, dtype=bool)  # cells the inversion barrier is integrated on
+        self._native = self._build_native_force() if self.settings.force_kernel == "native" else None
+        self._K = None
         if self._linear:
             self._energy_form = dolfinx.fem.form(materials.strain_energy(self.u, body.stiffness, model, dx))
-            du = ufl.TrialFunction(V)
-            lin = materials.internal_force_form(du, w, body.stiffness, model, dx)
-            K = dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(lin))
-            K.assemble()
-            # 2 × 2 block storage: the same numbers, and K·u a third faster (a quarter of the indices)
-            self._K = K.convert("baij") if K.getBlockSize() == self.bs else K
             self._force_form = None
+            if self._native is None:
+                self._linear_stiffness()
         else:
-            self._K = None
             self._build_forms()
         self._Ku = self._force_vec.duplicate() if self._linear else None
 
@@ -340,6 +346,9 @@ class ExplicitSolver:
         # damping
         self._C_bv = self._bulk_viscosity_matrix(density, areas) if self.settings.bulk_viscosity > 0 else None
         self._damping_vec = self._force_vec.duplicate()
+        self._damping_local = np.zeros(self.n_local)  # the native kernel's unassembled damping force
+        if self._native is not None and self._C_bv is not None:
+            self._native.set_viscosity(self._bulk_viscosity_coefficient(density, areas)[: self.n_cells])
 
         # accumulated local partial sums (summed over ranks at outputs)
         self._motion_work = np.zeros(len(self.motions))
@@ -377,21 +386,52 @@ class ExplicitSolver:
     #: Cells whose smallest det F is below J₀ plus this margin carry the barrier's integral.
     BARRIER_WATCH_MARGIN = 0.25
 
+    def _build_native_force(self):
+        """The compiled internal force over the owned cells (None, with a warning, if unavailable)."""
+        from dolfdens.model import native_forces
+
+        nodes = self._cell_nodes[: self.n_cells]
+        try:
+            return native_forces.internal_force(nodes, self.reference_positions[nodes], self._cell_stiffness()[: self.n_cells],
+                                                self.body.model.quadrature_degree, self._linear)
+        except native_forces.NativeKernelUnavailable as error:
+            logger.warning(f"{error}; the internal force is assembled from UFL instead (force_kernel='ufl')")
+            return None
+
+    def _linear_stiffness(self) -> PETSc.Mat:
+        """K of the linear law, assembled on first use (the ``ufl`` kernel's step, the global estimate)."""
+        if self._K is None:
+            du, w = ufl.TrialFunction(self.V), ufl.TestFunction(self.V)
+            dx = materials.measure(self.mesh, self.body.model)
+            K = dolfinx.fem.petsc.assemble_matrix(
+                dolfinx.fem.form(materials.internal_force_form(du, w, self.body.stiffness, self.body.model, dx)))
+            K.assemble()
+            # 2 × 2 block storage: the same numbers, and K·u a third faster (a quarter of the indices)
+            self._K = K.convert("baij") if K.getBlockSize() == self.bs else K
+        return self._K
+
     def _build_forms(self) -> None:
         """The internal-force and energy forms, with the barrier integrated on the watched cells only.
 
         The barrier is zero above J₀ and costs a 6-point rule; it is integrated only on cells whose
         det F came within ``BARRIER_WATCH_MARGIN`` of J₀ at the last refresh of the increment
         (every ≤ 100 steps, and sooner while cells are crushed). All other cells pay for SVK alone.
+        With the compiled kernel the force form is the barrier's term alone, with the sign of the
+        force vector (−f_barrier), or None without a barrier.
         """
         model, stiffness = self.body.model, self.body.stiffness
+        self._watched_here = bool(self._watched.any())
         tags = _compat.meshtags(self.mesh, self.mesh.topology.dim, np.arange(self.n_cells),
                                 self._watched.astype(np.int32))
         # every cell integral of a form must carry the same subdomain data (dolfinx ≥ 0.8 asserts it)
         dx = materials.measure(self.mesh, model, subdomain_data=tags)
         w = ufl.TestFunction(self.V)
         barrier_dx = materials.barrier_measure(self.mesh, model, tags, 1)
-        self._force_form = dolfinx.fem.form(materials.internal_force_form(self.u, w, stiffness, model, dx, barrier_dx))
+        if self._native is not None:
+            barrier = materials.barrier_force_form(self.u, w, stiffness, model, barrier_dx)
+            self._force_form = dolfinx.fem.form(-barrier) if barrier is not None else None
+        else:
+            self._force_form = dolfinx.fem.form(materials.internal_force_form(self.u, w, stiffness, model, dx, barrier_dx))
         self._energy_form = dolfinx.fem.form(materials.strain_energy(self.u, stiffness, model, dx, barrier_dx))
         self._prepack_force_form()
 
@@ -413,9 +453,11 @@ class ExplicitSolver:
         checked against dolfinx's own packing here, and the solver falls back to dolfinx packing if
         they differ (as they would for an element that needs dof transformations).
         """
+        self._u_gathers = None
+        if self._force_form is None:
+            return
         self._constants = _compat.pack_constants(self._force_form)
         self._coefficients = _compat.pack_coefficients(self._force_form)
-        self._u_gathers = None
         columns = _compat.coefficient_columns(self._force_form, self.u)
         saved = self.u.x.array.copy()
         pattern = np.arange(self.u.x.array.size, dtype=float)  # shows any mix-up of rows or columns
@@ -541,14 +583,22 @@ class ExplicitSolver:
         nodes = np.array([[0, 0], [1, 0], [0, 1], [.5, .5], [0, .5], [.5, 0]], dtype=float)
         return np.vstack([points, nodes])
 
-    def _bulk_viscosity_matrix(self, density: np.ndarray, areas: np.ndarray) -> PETSc.Mat:
-        """C_bv with f = −C_bv v: ∫ b₁ ρ c_d L_e div(v) div(w) dX (ABAQUS-like linear bulk viscosity)."""
+    def _bulk_viscosity_coefficient(self, density: np.ndarray, areas: np.ndarray) -> np.ndarray:
+        """η = b₁ ρ c_d L_e per local cell (µN·s/µm²): c_d from the mean of C11 and C22, L_e = √(2 A_e)."""
         stiffness = self._cell_stiffness()
         speed = np.sqrt(0.5 * (stiffness[:, 0, 0] + stiffness[:, 1, 1]) / density)
         length = np.sqrt(2.0 * areas)
+        return self.settings.bulk_viscosity * density * speed * length
+
+    def _bulk_viscosity_matrix(self, density: np.ndarray, areas: np.ndarray) -> PETSc.Mat:
+        """C_bv with f = −C_bv v: ∫ b₁ ρ c_d L_e div(v) div(w) dX (ABAQUS-like linear bulk viscosity).
+
+        The native kernel applies the same form cell by cell; the matrix serves the ``ufl`` kernel
+        and the damping bound of the stable increment.
+        """
         Q = _compat.function_space(self.mesh, "DG", 0)
         coefficient = dolfinx.fem.Function(Q)
-        coefficient.x.array[:] = self.settings.bulk_viscosity * density * speed * length
+        coefficient.x.array[:] = self._bulk_viscosity_coefficient(density, areas)
         du, w = ufl.TrialFunction(self.V), ufl.TestFunction(self.V)
         dx = materials.measure(self.mesh, self.body.model)
         C = dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(coefficient * ufl.div(du) * ufl.div(w) * dx))
@@ -558,7 +608,7 @@ class ExplicitSolver:
     def stiffness_matrix(self, deformed: bool = True) -> PETSc.Mat:
         """Tangent stiffness of the internal force at the current state (linear: K)."""
         if self._linear:
-            return self._K
+            return self._linear_stiffness()
         du, w = ufl.TrialFunction(self.V), ufl.TestFunction(self.V)
         dx = materials.measure(self.mesh, self.body.model)
         if deformed:
@@ -639,15 +689,17 @@ class ExplicitSolver:
     def _assemble_forces(self, state: StepState) -> list[tuple[np.ndarray, np.ndarray]]:
         f = self.force.x.array
         f[:] = 0.0
-        if not self._linear:
-            if self._u_gathers is not None:
-                u = self.u.x.array
-                for index, view in self._u_gathers:
-                    np.take(u, index, out=view, mode="clip")
-                dolfinx.fem.petsc.assemble_vector(self._force_vec, self._force_form, self._constants,
-                                                  self._coefficients)
+        if self._native is not None:
+            if self._C_bv is not None:  # internal and bulk-viscosity forces in one pass over the cells
+                self._damping_local[:] = 0.0
+                self._native.subtract(self.u.x.array, f, self.v.x.array, self._damping_local)
             else:
-                dolfinx.fem.petsc.assemble_vector(self._force_vec, self._force_form)
+                self._native.subtract(self.u.x.array, f)
+            # the barrier's form carries the force vector's sign; it runs over the watched cells only
+            if self._force_form is not None and self._watched_here:
+                self._assemble_force_form()
+        elif not self._linear:
+            self._assemble_force_form()
             np.negative(f, out=f)
         contributions = []
         for hook in self.hooks:
@@ -660,12 +712,20 @@ class ExplicitSolver:
             if len(dofs):
                 f[dofs] += values  # dofs are unique within a hook
         self._force_vec.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-        if self._linear:
+        if self._linear and self._native is None:
             self._K.mult(self._u_vec, self._Ku)
             self._force_vec.axpy(-1.0, self._Ku)
-        damping = self._damping_vec
-        have_damping = self.settings.mass_damping > 0 or self._C_bv is not None
-        if have_damping:
+        if self._native is not None:
+            # the bulk viscosity is in f already (and its local share in _damping_local)
+            if self.settings.mass_damping > 0:
+                owned = slice(0, self.n_owned)
+                mass_damping = self.settings.mass_damping * self._m[owned] * self.v.x.array[owned]
+                if self._C_bv is None:
+                    self._damping_local[:] = 0.0
+                self._damping_local[owned] += mass_damping
+                f[owned] -= mass_damping
+        elif self.settings.mass_damping > 0 or self._C_bv is not None:
+            damping = self._damping_vec
             if self._C_bv is not None:
                 self._C_bv.mult(self._v_vec, damping)
             else:
@@ -675,6 +735,16 @@ class ExplicitSolver:
             self._force_vec.axpy(-1.0, damping)
         self._force_vec.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
         return contributions
+
+    def _assemble_force_form(self) -> None:
+        """Add the assembled force form into the force vector (u gathered into prepacked columns)."""
+        if self._u_gathers is not None:
+            u = self.u.x.array
+            for index, view in self._u_gathers:
+                np.take(u, index, out=view, mode="clip")
+            dolfinx.fem.petsc.assemble_vector(self._force_vec, self._force_form, self._constants, self._coefficients)
+        else:
+            dolfinx.fem.petsc.assemble_vector(self._force_vec, self._force_form)
 
     def _advance(self, record_energy: bool) -> EnergyRecord | None:
         dt = self.dt
@@ -714,7 +784,11 @@ class ExplicitSolver:
                                for dofs, values in contributions])
         dissipation_power = 0.0
         if self.settings.mass_damping > 0 or self._C_bv is not None:
-            dissipation_power = float(np.dot(self._damping_vec.array, v_mid[: self.n_owned]))
+            if self._native is not None:
+                # unassembled shares on owned and ghost dofs: their sum over ranks is the power
+                dissipation_power = float(np.dot(self._damping_local, v_mid))
+            else:
+                dissipation_power = float(np.dot(self._damping_vec.array, v_mid[: self.n_owned]))
         # trapezoid: the first step counts half, and a record at step n leaves out the half of
         # step n that lies after t_n
         weight = 0.5 * dt if self.step == 0 else dt_velocity

@@ -1,0 +1,158 @@
+/* Internal force of the cell-wall material (dolfdens.model.materials) over 6-node triangles.
+ *
+ * The same integrals as the UFL forms of materials.py, written out for the explicit step:
+ *
+ *   svk:     f_a,i = Σ_q w_q P_iJ(F_q) G_q,a,J,   F = I + Σ_a u_a ⊗ G_q,a,   P = F S,
+ *            S = C : E (Voigt [11, 22, 12], engineering shear), E = ½ (FᵀF − I);
+ *   linear:  f_a,i = Σ_q w_q σ_iJ G_q,a,J,        σ = C : ε,  ε = sym(Σ_a u_a ⊗ G_q,a).
+ *
+ * G_q,a = ∂N_a/∂X at quadrature point q of the reference (undeformed) element and
+ * w_q = weight · |det ∂X/∂ξ| are computed once (total Lagrangian form); C is the cell's 3 × 3
+ * Voigt stiffness in tissue axes. The internal force is *subtracted* from `force` (the stepper's
+ * force vector is external minus internal).
+ *
+ * With a velocity `v`, the linear bulk viscosity of the stepper is subtracted in the same pass,
+ *
+ *   d_a,i = Σ_q w_q η (div v)_q G_q,a,i,   div v = Σ_a v_a · G_q,a,
+ *
+ * (the form ∫ η div v div w dX on the reference element, η per cell) and also added into
+ * `damping`, which then holds this rank's unassembled share of the damping force.
+ *
+ * Cells go in batches of LANES, one cell per lane of a vector of doubles (GCC vector extensions:
+ * the same element-wise IEEE operations as scalar code, so every lane width gives the same bits;
+ * on x86-64 an AVX2 clone is picked at run time where the CPU has it, and SSE2 otherwise).
+ * Layout of `records`, per batch: the fields one after another, each as LANES values (one per
+ * cell): n_points × [G (6 × 2, row-major), w], then C (3 × 3, row-major), then η — 13 n_points + 10
+ * fields.
+ * `nodes` holds the six local node indices of each cell (DOLFINx P2 order), padded to whole
+ * batches; dof i of node a is 2 a + i. The scatter adds cell by cell in order, and only for the
+ * `n_cells` real cells, so a node shared by cells of one batch gets their sum in cell order.
+ * Units: µm, MPa, µN (per µm of depth).
+ */
+#include <stdint.h>
+
+#if defined(__GNUC__) && !defined(__clang__)
+/* GCC 12 takes the element-wise vector initialisers of the gather below for reads of an
+ * uninitialised vector (a false "may be used uninitialized" in the AVX2 clone) */
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
+
+#define LANES 4 /* the gather below is written out for four lanes */
+typedef double vd __attribute__((vector_size(LANES * sizeof(double)), aligned(sizeof(double))));
+
+/* Cells per batch, for the Python side that lays out the records. */
+int native_lanes(void) { return LANES; }
+
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+__attribute__((target_clones("avx2", "default")))
+#endif
+void subtract_internal_forces(int64_t n_cells, int n_points, int linear, const int32_t *nodes,
+                              const double *records, const double *u, const double *v, double *force,
+                              double *damping)
+{
+    const int64_t fields = (int64_t)n_points * 13 + 10;
+    const int64_t n_batches = (n_cells + LANES - 1) / LANES;
+    for (int64_t b = 0; b < n_batches; ++b)
+    {
+        const int32_t *cells = nodes + 6 * LANES * b;
+        const vd *data = (const vd *)(records + fields * LANES * b);
+        const vd *C = data + 13 * n_points;
+        const vd viscosity = C[9];
+        vd ux[6], uy[6], fx[6], fy[6], vx[6], vy[6], dx[6], dy[6];
+        for (int a = 0; a < 6; ++a)
+        {
+            const int64_t n0 = 2 * (int64_t)cells[a], n1 = 2 * (int64_t)cells[6 + a];
+            const int64_t n2 = 2 * (int64_t)cells[12 + a], n3 = 2 * (int64_t)cells[18 + a];
+            ux[a] = (vd){u[n0], u[n1], u[n2], u[n3]};
+            uy[a] = (vd){u[n0 + 1], u[n1 + 1], u[n2 + 1], u[n3 + 1]};
+            fx[a] = (vd){0};
+            fy[a] = (vd){0};
+            if (v)
+            {
+                vx[a] = (vd){v[n0], v[n1], v[n2], v[n3]};
+                vy[a] = (vd){v[n0 + 1], v[n1 + 1], v[n2 + 1], v[n3 + 1]};
+                dx[a] = (vd){0};
+                dy[a] = (vd){0};
+            }
+        }
+        for (int q = 0; q < n_points; ++q)
+        {
+            const vd *G = data + 13 * q;
+            /* H = ∇u: H_iJ = Σ_a u_a,i G_a,J */
+            vd H00 = {0}, H01 = {0}, H10 = {0}, H11 = {0};
+            for (int a = 0; a < 6; ++a)
+            {
+                H00 += ux[a] * G[2 * a];
+                H01 += ux[a] * G[2 * a + 1];
+                H10 += uy[a] * G[2 * a];
+                H11 += uy[a] * G[2 * a + 1];
+            }
+            vd P00, P01, P10, P11;
+            if (linear)
+            {
+                const vd e0 = H00, e1 = H11, e2 = H01 + H10;
+                const vd s0 = C[0] * e0 + C[1] * e1 + C[2] * e2;
+                const vd s1 = C[3] * e0 + C[4] * e1 + C[5] * e2;
+                const vd s2 = C[6] * e0 + C[7] * e1 + C[8] * e2;
+                P00 = s0;
+                P01 = s2;
+                P10 = s2;
+                P11 = s1;
+            }
+            else
+            {
+                const vd F00 = 1.0 + H00, F01 = H01, F10 = H10, F11 = 1.0 + H11;
+                const vd E0 = 0.5 * (F00 * F00 + F10 * F10 - 1.0);
+                const vd E1 = 0.5 * (F01 * F01 + F11 * F11 - 1.0);
+                const vd E2 = F00 * F01 + F10 * F11;
+                const vd S0 = C[0] * E0 + C[1] * E1 + C[2] * E2;
+                const vd S1 = C[3] * E0 + C[4] * E1 + C[5] * E2;
+                const vd S2 = C[6] * E0 + C[7] * E1 + C[8] * E2;
+                P00 = F00 * S0 + F01 * S2;
+                P01 = F00 * S2 + F01 * S1;
+                P10 = F10 * S0 + F11 * S2;
+                P11 = F10 * S2 + F11 * S1;
+            }
+            const vd w = G[12];
+            P00 *= w;
+            P01 *= w;
+            P10 *= w;
+            P11 *= w;
+            for (int a = 0; a < 6; ++a)
+            {
+                fx[a] += P00 * G[2 * a] + P01 * G[2 * a + 1];
+                fy[a] += P10 * G[2 * a] + P11 * G[2 * a + 1];
+            }
+            if (v)
+            {
+                vd divergence = {0};
+                for (int a = 0; a < 6; ++a)
+                    divergence += vx[a] * G[2 * a] + vy[a] * G[2 * a + 1];
+                const vd s = w * viscosity * divergence;
+                for (int a = 0; a < 6; ++a)
+                {
+                    dx[a] += s * G[2 * a];
+                    dy[a] += s * G[2 * a + 1];
+                }
+            }
+        }
+        const int64_t remaining = n_cells - LANES * b;
+        const int lanes = remaining < LANES ? (int)remaining : LANES;
+        for (int l = 0; l < lanes; ++l)
+            for (int a = 0; a < 6; ++a)
+            {
+                force[2 * (int64_t)cells[6 * l + a]] -= fx[a][l];
+                force[2 * (int64_t)cells[6 * l + a] + 1] -= fy[a][l];
+            }
+        if (v)
+            for (int l = 0; l < lanes; ++l)
+                for (int a = 0; a < 6; ++a)
+                {
+                    const int64_t dof = 2 * (int64_t)cells[6 * l + a];
+                    force[dof] -= dx[a][l];
+                    force[dof + 1] -= dy[a][l];
+                    damping[dof] += dx[a][l];
+                    damping[dof + 1] += dy[a][l];
+                }
+    }
+}
