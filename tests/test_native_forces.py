@@ -63,23 +63,25 @@ def test_kernel_matches_the_ufl_form_on_curved_elements(kind, degree):
     np.testing.assert_allclose(native, reference, rtol=0, atol=RTOL * np.abs(reference).max())
 
 
-def test_kernel_with_the_barrier_on_watched_cells_matches_the_ufl_form():
-    """A squash to J = 0.55 of the left half with the barrier watched there: the kernel's SVK plus
-    the UFL barrier equal the whole UFL form (which carries both terms)."""
+def test_barrier_kernel_on_watched_cells_matches_the_ufl_form():
+    """A squash to J = 0.53 of the left half with the barrier watched there: the SVK kernel plus the
+    barrier kernel (degree 4, watched cells only) equal the whole UFL form (which carries both)."""
     mesh = rectangle(MPI.COMM_SELF, 6.0, 3.0, 6, 3, "crossed")
     body = body_with_rotated_walls(mesh)
     x = body.V.tabulate_dof_coordinates()[:, :2]
-    # stretch 0.55 along x left of x = 3 (a grid line), a rigid shift right of it
-    u = np.column_stack([-0.45 * np.minimum(x[:, 0], 3.0), np.zeros(len(x))]).ravel()
+    # stretch 0.55 along x left of x = 3 (a grid line), and a shear everywhere: F = [[0.55, 0.2], [0.1, 1]]
+    # on the left (J = 0.53), [[1, 0.2], [0.1, 1]] on the right (J = 0.98)
+    u = np.column_stack([-0.45 * np.minimum(x[:, 0], 3.0) + 0.2 * x[:, 1], 0.1 * x[:, 0]]).ravel()
     forces = {}
     for kernel in ("ufl", "native"):
         solver = ExplicitSolver(body, settings=ExplicitSettings(time_increment=1e-9, force_kernel=kernel,
                                                                 reestimate_interval=None))
         solver.u.x.array[:] = u
         J_min = solver._jacobian_at_points().min(axis=1)
-        assert J_min.min() < 0.6 and (J_min > 0.99).any()
+        assert J_min.min() < 0.6 and (J_min > 0.95).any()
         solver._watch_barrier(J_min)
         assert 0 < solver._watched.sum() < solver.n_cells
+        assert (solver._native_barrier is not None) == (kernel == "native")
         solver._assemble_forces(None)
         forces[kernel] = solver.force.x.array.copy()
     # the barrier matters here: without it the force differs by far more than the tolerance

@@ -121,7 +121,8 @@ def _barrier_active(J, model: MaterialModel):
     return ufl.lt(J, model.barrier_j0)
 
 
-def _has_barrier(model: MaterialModel) -> bool:
+def has_barrier(model: MaterialModel) -> bool:
+    """Whether the model carries the inversion barrier (SVK with J₀ set and a positive factor)."""
     return model.kind == "svk" and model.barrier_j0 is not None and model.barrier_factor > 0
 
 
@@ -143,7 +144,7 @@ def barrier_energy_density(u, stiffness, model: MaterialModel):
 def first_piola(u, stiffness, model: MaterialModel):
     """P = F S (+ the inversion barrier's κ ln(J/J₀) F⁻ᵀ below J₀), MPa."""
     P = deformation_gradient(u) * second_piola(u, stiffness)
-    if _has_barrier(model):
+    if has_barrier(model):
         P = P + barrier_piola(u, stiffness, model)
     return P
 
@@ -160,7 +161,7 @@ def strain_energy_density(u, stiffness, model: MaterialModel):
         return 0.5 * ufl.dot(eps, ufl.dot(stiffness, eps))
     E = to_voigt(green_lagrange(u))
     W = 0.5 * ufl.dot(E, ufl.dot(stiffness, E))
-    if _has_barrier(model):
+    if has_barrier(model):
         W = W + barrier_energy_density(u, stiffness, model)
     return W
 
@@ -175,7 +176,7 @@ def strain_energy(u, stiffness, model: MaterialModel, dx, barrier_dx=None):
     ``barrier_dx`` restricts the barrier term to a measure of its own (see
     :func:`internal_force_form`).
     """
-    if not _has_barrier(model):
+    if not has_barrier(model):
         return strain_energy_density(u, stiffness, model) * dx
     E = to_voigt(green_lagrange(u))
     return (0.5 * ufl.dot(E, ufl.dot(stiffness, E)) * dx
@@ -207,7 +208,7 @@ def internal_force_form(u, w, stiffness, model: MaterialModel, dx, barrier_dx=No
     J ≈ 1; the six points of the degree-4 rule lie close to the vertices and mid-edges.
     ``barrier_dx`` (from :func:`barrier_measure`) restricts that term to some cells.
     """
-    if not _has_barrier(model):
+    if not has_barrier(model):
         return ufl.inner(stress(u, stiffness, model), ufl.grad(w)) * dx
     svk = deformation_gradient(u) * second_piola(u, stiffness)
     return ufl.inner(svk, ufl.grad(w)) * dx + barrier_force_form(u, w, stiffness, model, barrier_dx or _barrier_measure(dx, model))
@@ -220,7 +221,7 @@ def barrier_force_form(u, w, stiffness, model: MaterialModel, barrier_dx):
     The explicit solver's compiled kernel (:mod:`dolfdens.model.native_forces`) does the SVK part
     and adds this one from UFL.
     """
-    if not _has_barrier(model):
+    if not has_barrier(model):
         return None
     return ufl.inner(barrier_piola(u, stiffness, model), ufl.grad(w)) * barrier_dx
 

@@ -29,6 +29,7 @@
  * `n_cells` real cells, so a node shared by cells of one batch gets their sum in cell order.
  * Units: µm, MPa, µN (per µm of depth).
  */
+#include <math.h>
 #include <stdint.h>
 
 #if defined(__GNUC__) && !defined(__clang__)
@@ -154,5 +155,79 @@ void subtract_internal_forces(int64_t n_cells, int n_points, int linear, const i
                     damping[dof] += dx[a][l];
                     damping[dof + 1] += dy[a][l];
                 }
+    }
+}
+
+/* The inversion barrier of materials.py over a set of (watched) cells:
+ *
+ *   f_a,i = Σ_q w_q P_iJ G_q,a,J,   P = κ ln(J/J₀) F⁻ᵀ  for J = det F < J₀,  0 otherwise,
+ *
+ * subtracted from `force`. Records per batch as above but with n_points × [G, w] and then κ
+ * (13 n_points + 1 fields); the rule is the barrier's own (degree 4 by default). A cell with
+ * J ≤ 0 gets NaN or ±Inf, as the UFL form does (the health check then stops the run).
+ */
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+__attribute__((target_clones("avx2", "default")))
+#endif
+void subtract_barrier_forces(int64_t n_cells, int n_points, double j0, const int32_t *nodes,
+                             const double *records, const double *u, double *force)
+{
+    const int64_t fields = (int64_t)n_points * 13 + 1;
+    const int64_t n_batches = (n_cells + LANES - 1) / LANES;
+    for (int64_t b = 0; b < n_batches; ++b)
+    {
+        const int32_t *cells = nodes + 6 * LANES * b;
+        const vd *data = (const vd *)(records + fields * LANES * b);
+        const vd kappa = data[13 * n_points];
+        vd ux[6], uy[6], fx[6], fy[6];
+        for (int a = 0; a < 6; ++a)
+        {
+            const int64_t n0 = 2 * (int64_t)cells[a], n1 = 2 * (int64_t)cells[6 + a];
+            const int64_t n2 = 2 * (int64_t)cells[12 + a], n3 = 2 * (int64_t)cells[18 + a];
+            ux[a] = (vd){u[n0], u[n1], u[n2], u[n3]};
+            uy[a] = (vd){u[n0 + 1], u[n1 + 1], u[n2 + 1], u[n3 + 1]};
+            fx[a] = (vd){0};
+            fy[a] = (vd){0};
+        }
+        for (int q = 0; q < n_points; ++q)
+        {
+            const vd *G = data + 13 * q;
+            vd H00 = {0}, H01 = {0}, H10 = {0}, H11 = {0};
+            for (int a = 0; a < 6; ++a)
+            {
+                H00 += ux[a] * G[2 * a];
+                H01 += ux[a] * G[2 * a + 1];
+                H10 += uy[a] * G[2 * a];
+                H11 += uy[a] * G[2 * a + 1];
+            }
+            const vd F00 = 1.0 + H00, F01 = H01, F10 = H10, F11 = 1.0 + H11;
+            const vd J = F00 * F11 - F01 * F10;
+            /* c = κ ln(J/J₀) / J where the barrier acts; P = c · cof F = κ ln(J/J₀) F⁻ᵀ */
+            vd c = {0};
+            int active = 0;
+            for (int l = 0; l < LANES; ++l)
+                if (!(J[l] >= j0)) /* J < J₀, and NaN too */
+                {
+                    c[l] = kappa[l] * log(J[l] / j0) / J[l];
+                    active = 1;
+                }
+            if (!active)
+                continue;
+            const vd w = G[12] * c;
+            const vd P00 = w * F11, P01 = -w * F10, P10 = -w * F01, P11 = w * F00;
+            for (int a = 0; a < 6; ++a)
+            {
+                fx[a] += P00 * G[2 * a] + P01 * G[2 * a + 1];
+                fy[a] += P10 * G[2 * a] + P11 * G[2 * a + 1];
+            }
+        }
+        const int64_t remaining = n_cells - LANES * b;
+        const int lanes = remaining < LANES ? (int)remaining : LANES;
+        for (int l = 0; l < lanes; ++l)
+            for (int a = 0; a < 6; ++a)
+            {
+                force[2 * (int64_t)cells[6 * l + a]] -= fx[a][l];
+                force[2 * (int64_t)cells[6 * l + a] + 1] -= fy[a][l];
+            }
     }
 }

@@ -7,14 +7,13 @@ module computes once, per cell and quadrature point, the gradients G = ∂N/∂X
 functions and the weight w = weight · |det ∂X/∂ξ| (:func:`element_records`), and a small C loop
 (``native_forces.c``) does the rest per step: gather u, F = I + Σ u ⊗ G, the SVK (or linear)
 stress, and f −= Σ w P G. Same integrals, same quadrature rule (basix's, as FFCx uses), and no
-geometry recomputed per step. (Storing (∂X/∂ξ)⁻¹ instead of G halves the records but was measured
+geometry recomputed per step. The inversion barrier has a kernel of its own over the watched cells,
+on its own (degree-4) rule: :class:`BarrierForce`. (Storing (∂X/∂ξ)⁻¹ instead of G halves the records but was measured
 12 % slower: the kernel is bound by arithmetic, not by memory.)
 
 The UFL forms stay the definition: the kernel's internal force is checked against the assembled
 UFL form in the tests (to round-off, orthotropic rotated C, large deformation, any degree), and
-``ExplicitSettings(force_kernel="ufl")`` steps with dolfinx assembly instead. Only the plain
-SVK/linear part is here; the inversion barrier (on the few watched cells) is still assembled
-from UFL.
+``ExplicitSettings(force_kernel="ufl")`` steps with dolfinx assembly instead.
 
 The C source is compiled with cffi (as FFCx compiles its kernels) on first use and cached under
 ``$DOLFDENS_CACHE_DIR`` (default ``~/.cache/dolfdens``), keyed by the source and the Python
@@ -40,6 +39,8 @@ SOURCE = pathlib.Path(__file__).with_name("native_forces.c")
 COMPILE_ARGS = ("-O3", "-std=c99")
 _DECLARATION = ("void subtract_internal_forces(int64_t n_cells, int n_points, int linear, const int32_t *nodes, "
                 "const double *records, const double *u, const double *v, double *force, double *damping); "
+                "void subtract_barrier_forces(int64_t n_cells, int n_points, double j0, const int32_t *nodes, "
+                "const double *records, const double *u, double *force); "
                 "int native_lanes(void);")
 
 
@@ -75,7 +76,7 @@ def library():
             with tempfile.TemporaryDirectory(dir=directory) as scratch:
                 ffi = cffi.FFI()
                 ffi.cdef(_DECLARATION)
-                ffi.set_source(name, source, extra_compile_args=list(COMPILE_ARGS))
+                ffi.set_source(name, source, extra_compile_args=list(COMPILE_ARGS), libraries=["m"])
                 built = pathlib.Path(ffi.compile(tmpdir=scratch))
                 os.replace(built, target)
         except Exception as error:  # compiler missing or failing: say so, the caller may fall back
@@ -106,23 +107,29 @@ def element_records(node_positions: np.ndarray, stiffness: np.ndarray, quadratur
     -------
     (n, 13 · n_points + 10) float64 array.
     """
+    per_point = point_records(node_positions, quadrature_degree)
+    n = len(per_point)
+    eta = np.zeros(n) if viscosity is None else np.asarray(viscosity, dtype=float)
+    return np.hstack([per_point, np.asarray(stiffness, dtype=float).reshape(n, 9), eta[:, None]])
+
+
+def point_records(node_positions: np.ndarray, quadrature_degree: int) -> np.ndarray:
+    """Per cell and point of basix's rule: G = ∂N/∂X (6 × 2, row-major) and w = weight · |det ∂X/∂ξ|,
+    as (n, 13 · n_points); ``node_positions`` (n, 6, 2) in µm."""
     from dolfdens.solvers.stable import p2_reference_gradients, triangle_quadrature
 
     points, weights = triangle_quadrature(quadrature_degree)
     dN = p2_reference_gradients(points)  # (q, 6, 2) ∂N/∂ξ
-    J = np.einsum("eak,qal->eqkl", node_positions, dN)  # ∂X_k/∂ξ_l
+    J = np.einsum("eak,qal->eqkl", np.asarray(node_positions, dtype=float), dN)  # ∂X_k/∂ξ_l
     detJ = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
     if np.any(detJ == 0) or not np.all(np.isfinite(detJ)):
         raise ValueError("degenerate reference element (det ∂X/∂ξ = 0 or not finite)")
-    G = np.einsum("qal,eqlk->eqak", dN, np.linalg.inv(J))  # ∂N_a/∂X_k
     n, q = detJ.shape
-    records = np.empty((n, 13 * q + 10))
-    per_point = records[:, : 13 * q].reshape(n, q, 13)
-    per_point[..., :12] = G.reshape(n, q, 12)
-    per_point[..., 12] = weights[None, :] * np.abs(detJ)
-    records[:, 13 * q: 13 * q + 9] = np.asarray(stiffness, dtype=float).reshape(n, 9)
-    records[:, -1] = 0.0 if viscosity is None else np.asarray(viscosity, dtype=float)
-    return records
+    records = np.empty((n, q, 13))
+    if n:
+        records[..., :12] = np.einsum("qal,eqlk->eqak", dN, np.linalg.inv(J)).reshape(n, q, 12)  # ∂N_a/∂X_k
+    records[..., 12] = weights[None, :] * np.abs(detJ)
+    return records.reshape(n, 13 * q)
 
 
 def batch_layout(nodes: np.ndarray, records: np.ndarray, lanes: int) -> tuple[np.ndarray, np.ndarray]:
@@ -140,8 +147,34 @@ def batch_layout(nodes: np.ndarray, records: np.ndarray, lanes: int) -> tuple[np
     return batched_nodes, batched_records
 
 
+class _BatchedCells:
+    """Cells of a kernel in its batched layout, with the pointers handed to C."""
+
+    def _lay_out(self, nodes: np.ndarray, records: np.ndarray, fields: int, n_points: int) -> None:
+        if nodes.ndim != 2 or nodes.shape[1] != 6:
+            raise ValueError(f"nodes must be (n, 6), got {nodes.shape}")
+        if records.shape != (len(nodes), fields):
+            raise ValueError(f"records {records.shape} do not match {len(nodes)} cells of {n_points} points")
+        module = library()
+        self._lib, self._ffi = module.lib, module.ffi
+        self._batched_nodes, self._batched_records = batch_layout(nodes, records, module.lib.native_lanes())
+        self._nodes_pointer = self._ffi.cast("const int32_t *", self._batched_nodes.ctypes.data)
+        self._records_pointer = self._ffi.cast("const double *", self._batched_records.ctypes.data)
+        self._max_node = int(nodes.max()) if nodes.size else -1
+
+    def _pointers(self, *arrays: np.ndarray):
+        """C pointers to flat local arrays (None → NULL), after checking type, layout and size."""
+        size = arrays[0].size
+        for array in arrays:
+            if array is not None and (array.dtype != np.float64 or not array.flags.c_contiguous or array.size != size):
+                raise TypeError("the arrays must be contiguous float64 arrays of one size")
+        if size < 2 * (self._max_node + 1):
+            raise ValueError(f"the arrays ({size}) are too short for node {self._max_node}")
+        return [self._ffi.NULL if a is None else self._ffi.cast("double *", a.ctypes.data) for a in arrays]
+
+
 @dataclasses.dataclass
-class InternalForce:
+class InternalForce(_BatchedCells):
     """The compiled internal force over a set of cells; :meth:`subtract` is the per-step call.
 
     Attributes
@@ -164,17 +197,7 @@ class InternalForce:
     def __post_init__(self):
         self.nodes = np.ascontiguousarray(self.nodes, dtype=np.int32)
         self.records = np.ascontiguousarray(self.records, dtype=np.float64)
-        if self.nodes.ndim != 2 or self.nodes.shape[1] != 6:
-            raise ValueError(f"nodes must be (n, 6), got {self.nodes.shape}")
-        if self.records.shape != (len(self.nodes), 13 * self.n_points + 10):
-            raise ValueError(f"records {self.records.shape} do not match {len(self.nodes)} cells of "
-                             f"{self.n_points} points")
-        module = library()
-        self._function = module.lib.subtract_internal_forces
-        self._ffi = module.ffi
-        self._batched_nodes, self._batched_records = batch_layout(self.nodes, self.records, module.lib.native_lanes())
-        self._nodes_pointer = self._ffi.cast("const int32_t *", self._batched_nodes.ctypes.data)
-        self._records_pointer = self._ffi.cast("const double *", self._batched_records.ctypes.data)
+        self._lay_out(self.nodes, self.records, 13 * self.n_points + 10, self.n_points)
 
     def subtract(self, u: np.ndarray, force: np.ndarray, velocity: np.ndarray | None = None,
                  damping: np.ndarray | None = None) -> None:
@@ -183,16 +206,11 @@ class InternalForce:
         With ``velocity`` (µm/s), also force −= d and damping += d for the bulk-viscosity force
         d = ∫ η div v div w dX (this rank's unassembled share, µN).
         """
-        arrays = [u, force] + ([velocity, damping] if velocity is not None else [])
-        if any(a.dtype != np.float64 or not a.flags.c_contiguous or a.size != u.size for a in arrays):
-            raise TypeError("u, force (and velocity, damping) must be contiguous float64 arrays of one size")
-        if self.nodes.size and u.size < 2 * (int(self._max_node) + 1):
-            raise ValueError(f"the arrays ({u.size}) are too short for node {self._max_node}")
-        cast = self._ffi.cast
-        v = cast("const double *", velocity.ctypes.data) if velocity is not None else self._ffi.NULL
-        d = cast("double *", damping.ctypes.data) if velocity is not None else self._ffi.NULL
-        self._function(len(self.nodes), self.n_points, int(self.linear), self._nodes_pointer, self._records_pointer,
-                       cast("const double *", u.ctypes.data), v, cast("double *", force.ctypes.data), d)
+        if (velocity is None) != (damping is None):
+            raise TypeError("velocity and damping go together")
+        u_p, f_p, v_p, d_p = self._pointers(u, force, velocity, damping)
+        self._lib.subtract_internal_forces(len(self.nodes), self.n_points, int(self.linear), self._nodes_pointer,
+                                           self._records_pointer, u_p, v_p, f_p, d_p)
 
     def set_viscosity(self, viscosity: np.ndarray) -> None:
         """Set η per cell (n,) of the bulk viscosity (µN·s/µm²) in place."""
@@ -205,9 +223,53 @@ class InternalForce:
                                                     viscosity[-1] if len(viscosity) else 0.0)])
         self._batched_records[:, -1, :] = padded.reshape(-1, lanes)
 
-    @functools.cached_property
-    def _max_node(self) -> int:
-        return int(self.nodes.max()) if self.nodes.size else -1
+
+@dataclasses.dataclass
+class BarrierForce(_BatchedCells):
+    """The compiled inversion barrier of :mod:`dolfdens.model.materials` over a set of cells.
+
+    f = ∫ κ ln(J/J₀) F⁻ᵀ : ∇w dX where J = det F < J₀ (zero elsewhere), on the barrier's own rule.
+
+    Attributes
+    ----------
+    nodes
+        (n, 6) local node indices of the cells (int32).
+    records
+        :func:`point_records` of the cells with κ (MPa) appended, (n, 13 · n_points + 1).
+    n_points
+        Quadrature points per cell.
+    j0
+        J₀ of the barrier (0 < J₀ < 1).
+    """
+
+    nodes: np.ndarray
+    records: np.ndarray
+    n_points: int
+    j0: float
+
+    def __post_init__(self):
+        self.nodes = np.ascontiguousarray(self.nodes, dtype=np.int32)
+        self.records = np.ascontiguousarray(self.records, dtype=np.float64)
+        if not 0.0 < self.j0 < 1.0:
+            raise ValueError(f"j0 = {self.j0!r} must lie in (0, 1)")
+        self._lay_out(self.nodes, self.records, 13 * self.n_points + 1, self.n_points)
+
+    def subtract(self, u: np.ndarray, force: np.ndarray) -> None:
+        """force −= f_barrier(u) for the flat local arrays (µm, µN)."""
+        if not len(self.nodes):
+            return
+        u_p, f_p = self._pointers(u, force)
+        self._lib.subtract_barrier_forces(len(self.nodes), self.n_points, float(self.j0), self._nodes_pointer,
+                                          self._records_pointer, u_p, f_p)
+
+
+def barrier_force(nodes: np.ndarray, node_positions: np.ndarray, kappa: np.ndarray, quadrature_degree: int,
+                  j0: float) -> BarrierForce:
+    """The compiled barrier over cells with ``nodes`` (n, 6), reference ``node_positions`` (n, 6, 2)
+    in µm and barrier modulus ``kappa`` (n,) in MPa, on basix's rule of ``quadrature_degree``."""
+    per_point = point_records(node_positions, quadrature_degree)
+    records = np.hstack([per_point, np.asarray(kappa, dtype=float).reshape(-1, 1)])
+    return BarrierForce(nodes, records, per_point.shape[1] // 13, j0)
 
 
 def internal_force(nodes: np.ndarray, node_positions: np.ndarray, stiffness: np.ndarray, quadrature_degree: int,

@@ -319,6 +319,7 @@ class ExplicitSolver:
         self._linear = model.kind == "linear"
         self._watched = np.zeros(self.n_cells, dtype=bool)  # cells the inversion barrier is integrated on
         self._native = self._build_native_force() if self.settings.force_kernel == "native" else None
+        self._native_barrier = None  # the compiled barrier over the watched cells (see _build_forms)
         self._K = None
         if self._linear:
             self._energy_form = dolfinx.fem.form(materials.strain_energy(self.u, body.stiffness, model, dx))
@@ -416,8 +417,8 @@ class ExplicitSolver:
         The barrier is zero above J₀ and costs a 6-point rule; it is integrated only on cells whose
         det F came within ``BARRIER_WATCH_MARGIN`` of J₀ at the last refresh of the increment
         (every ≤ 100 steps, and sooner while cells are crushed). All other cells pay for SVK alone.
-        With the compiled kernel the force form is the barrier's term alone, with the sign of the
-        force vector (−f_barrier), or None without a barrier.
+        With the compiled kernel the barrier has a compiled kernel of its own over the watched cells
+        (None while no cell of this rank is watched) and there is no force form.
         """
         model, stiffness = self.body.model, self.body.stiffness
         self._watched_here = bool(self._watched.any())
@@ -427,9 +428,17 @@ class ExplicitSolver:
         dx = materials.measure(self.mesh, model, subdomain_data=tags)
         w = ufl.TestFunction(self.V)
         barrier_dx = materials.barrier_measure(self.mesh, model, tags, 1)
+        self._native_barrier = None
         if self._native is not None:
-            barrier = materials.barrier_force_form(self.u, w, stiffness, model, barrier_dx)
-            self._force_form = dolfinx.fem.form(-barrier) if barrier is not None else None
+            self._force_form = None
+            if self._watched_here and materials.has_barrier(model):
+                from dolfdens.model import native_forces
+
+                cells = np.nonzero(self._watched)[0]
+                nodes = self._cell_nodes[cells]
+                self._native_barrier = native_forces.barrier_force(
+                    nodes, self.reference_positions[nodes], self._barrier_modulus(self._cell_stiffness()[cells]),
+                    model.barrier_quadrature_degree, model.barrier_j0)
         else:
             self._force_form = dolfinx.fem.form(materials.internal_force_form(self.u, w, stiffness, model, dx, barrier_dx))
         self._energy_form = dolfinx.fem.form(materials.strain_energy(self.u, stiffness, model, dx, barrier_dx))
@@ -522,11 +531,16 @@ class ExplicitSolver:
         effective = stiffness * np.maximum(lam2, 1.0)[:, None, None]
         model = self.body.model
         if model.barrier_j0 is not None and model.barrier_factor > 0:
-            kappa = model.barrier_factor * (stiffness[:, 0, 0] + stiffness[:, 1, 1] + 2 * stiffness[:, 0, 1]) / 4
+            kappa = self._barrier_modulus(stiffness)
             extra = np.where(J_min < model.barrier_j0, kappa * (1.0 - np.log(J_min / model.barrier_j0)), 0.0)
             volumetric = np.array([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 0.0]])
             effective = effective + extra[:, None, None] * volumetric
         return effective
+
+    def _barrier_modulus(self, stiffness: np.ndarray) -> np.ndarray:
+        """κ of the inversion barrier per cell (MPa): the factor times the plane bulk modulus of (n, 3, 3) C."""
+        bulk = (stiffness[:, 0, 0] + stiffness[:, 1, 1] + 2 * stiffness[:, 0, 1]) / 4  # materials.bulk_modulus
+        return self.body.model.barrier_factor * bulk
 
     def refresh_time_increment(self) -> float:
         """Cheap re-estimate of Δt on the deformed mesh, and variable mass scaling to the target increment.
@@ -695,9 +709,8 @@ class ExplicitSolver:
                 self._native.subtract(self.u.x.array, f, self.v.x.array, self._damping_local)
             else:
                 self._native.subtract(self.u.x.array, f)
-            # the barrier's form carries the force vector's sign; it runs over the watched cells only
-            if self._force_form is not None and self._watched_here:
-                self._assemble_force_form()
+            if self._native_barrier is not None:  # over the watched cells only
+                self._native_barrier.subtract(self.u.x.array, f)
         elif not self._linear:
             self._assemble_force_form()
             np.negative(f, out=f)
