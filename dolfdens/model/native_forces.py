@@ -7,12 +7,13 @@ module computes once, per cell and quadrature point, the gradients G = ∂N/∂X
 functions and the weight w = weight · |det ∂X/∂ξ| (:func:`element_records`), and a small C loop
 (``native_forces.c``) does the rest per step: gather u, F = I + Σ u ⊗ G, the SVK (or linear)
 stress, and f −= Σ w P G. Same integrals, same quadrature rule (basix's, as FFCx uses), and no
-geometry recomputed per step. The inversion barrier has a kernel of its own over the watched cells,
-on its own (degree-4) rule: :class:`BarrierForce`. (Storing (∂X/∂ξ)⁻¹ instead of G halves the records but was measured
-12 % slower: the kernel is bound by arithmetic, not by memory.)
+geometry recomputed per step; the stepper's bulk viscosity ∫ η div v div w dX rides along in the
+same pass. The inversion barrier has a kernel of its own over the watched cells, on its own
+(degree-4) rule: :class:`BarrierForce`. (Storing (∂X/∂ξ)⁻¹ instead of G halves the records but was
+measured 12 % slower: the kernel is bound by arithmetic, not by memory.)
 
-The UFL forms stay the definition: the kernel's internal force is checked against the assembled
-UFL form in the tests (to round-off, orthotropic rotated C, large deformation, any degree), and
+The UFL forms stay the definition: the kernels are checked against the assembled UFL forms in the
+tests (to round-off, orthotropic rotated C, large deformation, any degree, with the barrier), and
 ``ExplicitSettings(force_kernel="ufl")`` steps with dolfinx assembly instead.
 
 The C source is compiled with cffi (as FFCx compiles its kernels) on first use and cached under

@@ -6,12 +6,14 @@ Algorithm (constant increment Δt, half-step velocities, as ABAQUS/Explicit)::
     v_{n+½}   = v_{n-½} + Δt M⁻¹ f_n            (prescribed dofs: (u_D(t_{n+1}) − u_n)/Δt)
     u_{n+1}   = u_n + Δt v_{n+½}                 (prescribed dofs: exactly u_D(t_{n+1}))
 
-``f_int`` is ∫ P(u) : ∇w dX, by default from the compiled kernel of
-:mod:`dolfdens.model.native_forces` (the SVK or linear part; the inversion barrier on its watched
-cells from UFL), or with ``force_kernel="ufl"`` the assembled UFL form (K u with K assembled once
-for the linear model); the two agree to round-off. ``hooks`` are contact and cavity forces that add into the same force vector through
-:class:`ForceHook`. One step costs one assembly and two ghost exchanges (reverse add, then forward)
-of the force vector, and a handful of whole-array numpy operations — no Python loop over nodes.
+``f_int`` is ∫ P(u) : ∇w dX, by default from the compiled kernels of
+:mod:`dolfdens.model.native_forces` (SVK or linear law with the bulk viscosity in one pass over the
+owned cells, the inversion barrier over its watched cells), or with ``force_kernel="ufl"`` the
+assembled UFL form (K u with K assembled once for the linear model); the two agree to round-off.
+``hooks`` are contact and cavity forces that add into the same force vector through
+:class:`ForceHook`. One step costs one pass of the kernel and two ghost exchanges (reverse add, then
+forward) of the force vector, and a handful of whole-array numpy operations — no Python loop over
+nodes.
 
 Energies (SPEC §4), all in pJ per µm of depth, at the integer step n with v_n = (v_{n-½} + v_{n+½})/2:
 kinetic ½ vₙᵀMvₙ; internal ∫ W(uₙ) dX (assembled exactly); work of each prescribed motion, of each
