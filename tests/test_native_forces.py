@@ -148,14 +148,38 @@ def test_an_unavailable_compiler_falls_back_to_ufl_with_a_warning(monkeypatch, c
 
 
 def test_kernel_compiles_into_the_cache_directory(tmp_path, monkeypatch):
+    from dolfdens import native
+
     monkeypatch.setenv("DOLFDENS_CACHE_DIR", str(tmp_path / "cache"))
-    module = native_forces.library.__wrapped__()
-    built = list((tmp_path / "cache").glob("_dolfdens_native_*"))
+    module = native.load.__wrapped__(native_forces.SOURCE, native_forces._DECLARATION)
+    built = list((tmp_path / "cache").glob("_dolfdens_native_forces_*"))
     assert len(built) == 1 and built[0].is_file()
     assert module.lib.native_lanes() >= 1
     assert not [p for p in (tmp_path / "cache").iterdir() if p.is_dir()]  # the scratch build is gone
-    again = native_forces.library.__wrapped__()  # loaded, not rebuilt
+    stamp = built[0].stat().st_mtime_ns
+    again = native.load.__wrapped__(native_forces.SOURCE, native_forces._DECLARATION)  # loaded, not rebuilt
     assert again.lib.native_lanes() == module.lib.native_lanes()
+    assert built[0].stat().st_mtime_ns == stamp
+
+
+def test_compiled_update_gives_the_numpy_bits():
+    """The C central-difference update against the numpy form of the stepper, bit for bit."""
+    from dolfdens.solvers.explicit import CompiledUpdate
+
+    rng = np.random.default_rng(5)
+    n = 1001
+    f, inverse_mass, v, u = rng.standard_normal(n), rng.uniform(0.5, 2.0, n), rng.standard_normal(n), rng.standard_normal(n)
+    h, dt = 0.37e-5, 0.71e-5
+    expected_mid = f * inverse_mass * h + v
+    expected_v = (-v + expected_mid) + expected_mid
+    expected_u = u + expected_v * dt
+    update = CompiledUpdate.load()
+    v_mid = np.empty(n)
+    update.velocity(f, inverse_mass, h, v, v_mid)
+    update.position(v, dt, u)
+    assert np.array_equal(v_mid, expected_mid) and np.array_equal(v, expected_v) and np.array_equal(u, expected_u)
+    with pytest.raises(TypeError, match="contiguous float64"):
+        update.position(v[::2], dt, u[::2].copy())
 
 
 def test_bad_records_are_refused():
@@ -230,3 +254,15 @@ def test_damped_run_on_two_ranks_gives_the_serial_history_and_dissipation():
     assert np.abs(parallel.u.x.array.reshape(-1, 2) - u_serial).max() <= 1e-10 * np.abs(u_serial).max()
     assert records_serial[-1].dissipated > 0.01 * records_serial[-1].internal
     assert records_parallel[-1].dissipated == pytest.approx(records_serial[-1].dissipated, rel=1e-9)
+
+
+def test_a_run_with_the_compiled_update_is_bit_for_bit_the_numpy_run():
+    """200 damped steps of a compressed body with prescribed motions: the same bits either way."""
+    with_c, with_numpy = damped_compression(MPI.COMM_SELF), damped_compression(MPI.COMM_SELF)
+    assert with_c._update is not None
+    with_numpy._update = None
+    with_c.run(n_steps=200)
+    with_numpy.run(n_steps=200)
+    assert np.abs(with_c.u.x.array).max() > 1e-3  # the top has moved (0.8 µm at the end of the ramp)
+    assert np.array_equal(with_c.u.x.array, with_numpy.u.x.array)
+    assert np.array_equal(with_c.v.x.array, with_numpy.v.x.array)

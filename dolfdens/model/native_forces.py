@@ -16,28 +16,19 @@ The UFL forms stay the definition: the kernels are checked against the assembled
 tests (to round-off, orthotropic rotated C, large deformation, any degree, with the barrier), and
 ``ExplicitSettings(force_kernel="ufl")`` steps with dolfinx assembly instead.
 
-The C source is compiled with cffi (as FFCx compiles its kernels) on first use and cached under
-``$DOLFDENS_CACHE_DIR`` (default ``~/.cache/dolfdens``), keyed by the source and the Python
-version. Units: µm, MPa, µN (per µm of depth).
+The C source is compiled on first use and cached (:mod:`dolfdens.native`). Units: µm, MPa, µN
+(per µm of depth).
 """
 from __future__ import annotations
 
 import dataclasses
-import functools
-import hashlib
-import importlib.util
-import os
 import pathlib
-import sys
-import sysconfig
-import tempfile
 
 import numpy as np
 
+from dolfdens import native
+
 SOURCE = pathlib.Path(__file__).with_name("native_forces.c")
-#: Portable optimisation only: no -march=native (the cache may be shared by different machines)
-#: and no -ffast-math (NaN must stay NaN for the health checks).
-COMPILE_ARGS = ("-O3", "-std=c99")
 _DECLARATION = ("void subtract_internal_forces(int64_t n_cells, int n_points, int linear, const int32_t *nodes, "
                 "const double *records, const double *u, const double *v, double *force, double *damping); "
                 "void subtract_barrier_forces(int64_t n_cells, int n_points, double j0, const int32_t *nodes, "
@@ -45,47 +36,12 @@ _DECLARATION = ("void subtract_internal_forces(int64_t n_cells, int n_points, in
                 "int native_lanes(void);")
 
 
-class NativeKernelUnavailable(RuntimeError):
-    """The C kernel could not be compiled or loaded (no C compiler, no cffi)."""
+NativeKernelUnavailable = native.NativeKernelUnavailable
 
 
-def cache_directory() -> pathlib.Path:
-    """Where compiled kernels are kept: ``$DOLFDENS_CACHE_DIR`` or ``~/.cache/dolfdens``."""
-    root = os.environ.get("DOLFDENS_CACHE_DIR")
-    return pathlib.Path(root) if root else pathlib.Path.home() / ".cache" / "dolfdens"
-
-
-@functools.lru_cache(maxsize=None)
 def library():
-    """The compiled module (``.lib``, ``.ffi``); compiled on first use, then loaded from the cache.
-
-    Several MPI ranks may compile at once: each builds in a directory of its own and moves the
-    finished shared object into place atomically (the same bytes whichever rank wins).
-    """
-    try:
-        import cffi
-    except ImportError as error:  # pragma: no cover - cffi comes with dolfinx
-        raise NativeKernelUnavailable("cffi is not installed") from error
-    source = SOURCE.read_text()
-    key = hashlib.sha256("\n".join([source, _DECLARATION, *COMPILE_ARGS, sys.version]).encode()).hexdigest()[:16]
-    name = f"_dolfdens_native_{key}"
-    directory = cache_directory()
-    target = directory / (name + sysconfig.get_config_var("EXT_SUFFIX"))
-    if not target.exists():
-        try:
-            directory.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=directory) as scratch:
-                ffi = cffi.FFI()
-                ffi.cdef(_DECLARATION)
-                ffi.set_source(name, source, extra_compile_args=list(COMPILE_ARGS), libraries=["m"])
-                built = pathlib.Path(ffi.compile(tmpdir=scratch))
-                os.replace(built, target)
-        except Exception as error:  # compiler missing or failing: say so, the caller may fall back
-            raise NativeKernelUnavailable(f"compiling {SOURCE.name} failed: {error}") from error
-    spec = importlib.util.spec_from_file_location(name, target)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    """The compiled module of ``native_forces.c`` (``.lib``, ``.ffi``; see :func:`dolfdens.native.load`)."""
+    return native.load(SOURCE, _DECLARATION)
 
 
 def element_records(node_positions: np.ndarray, stiffness: np.ndarray, quadrature_degree: int,

@@ -322,6 +322,7 @@ class ExplicitSolver:
         self._watched = np.zeros(self.n_cells, dtype=bool)  # cells the inversion barrier is integrated on
         self._native = self._build_native_force() if self.settings.force_kernel == "native" else None
         self._native_barrier = None  # the compiled barrier over the watched cells (see _build_forms)
+        self._update = CompiledUpdate.load() if self._native is not None else None
         self._K = None
         if self._linear:
             self._energy_form = dolfinx.fem.form(materials.strain_energy(self.u, body.stiffness, model, dx))
@@ -772,14 +773,17 @@ class ExplicitSolver:
         f = self.force.x.array
         buffers = self._buffers
         acceleration, v_mid = buffers["a"], buffers["v_mid"]
-        np.multiply(f, self._m_inv, out=acceleration)
         v_old_prescribed = [v[m.dofs] for m in self.motions]
         # v_mid = v_{n-1/2} + Δt_n/2 a;  v_{n+1/2} = 2 v_mid − v_{n-1/2}
-        np.multiply(acceleration, 0.5 * dt_velocity, out=v_mid)
-        v_mid += v
-        v *= -1.0
-        v += v_mid
-        v += v_mid
+        if self._update is not None:
+            self._update.velocity(f, self._m_inv, 0.5 * dt_velocity, v, v_mid)
+        else:
+            np.multiply(f, self._m_inv, out=acceleration)
+            np.multiply(acceleration, 0.5 * dt_velocity, out=v_mid)
+            v_mid += v
+            v *= -1.0
+            v += v_mid
+            v += v_mid
         t_next = self.time + dt
         u_next_prescribed = []
         for motion, v_old_m in zip(self.motions, v_old_prescribed):
@@ -816,8 +820,11 @@ class ExplicitSolver:
             record = self._energy_record(v_mid, self._motion_work - half * motion_power,
                                          self._hook_work - half * hook_power,
                                          self._dissipated - half * dissipation_power)
-        np.multiply(v, dt, out=acceleration)  # reuse the buffer: dt · v_{n+1/2}
-        u += acceleration
+        if self._update is not None:
+            self._update.position(v, dt, u)
+        else:
+            np.multiply(v, dt, out=acceleration)  # reuse the buffer: dt · v_{n+1/2}
+            u += acceleration
         for motion, target in zip(self.motions, u_next_prescribed):
             u[motion.dofs] = target
         self.time = t_next
@@ -1050,6 +1057,46 @@ class ExplicitSolver:
     def energy(self) -> EnergyRecord:
         """Energies at the current state without stepping (velocity taken as v_{n-½})."""
         return self._energy_record(self.v.x.array)
+
+
+class CompiledUpdate:
+    """The central-difference update in C (``central_difference.c``): one pass per array instead of
+    numpy's six and two, the same operations in the same order, so the same bits."""
+
+    SOURCE = pathlib.Path(__file__).with_name("central_difference.c")
+    DECLARATION = ("void velocity_update(int64_t n, const double *force, const double *inverse_mass, "
+                   "double half_increment, double *velocity, double *velocity_mid); "
+                   "void position_update(int64_t n, const double *velocity, double increment, double *displacement);")
+
+    def __init__(self, module):
+        self._lib, self._ffi = module.lib, module.ffi
+
+    @classmethod
+    def load(cls) -> "CompiledUpdate | None":
+        """The compiled update, or None (numpy does it) if it cannot be compiled."""
+        from dolfdens import native
+
+        try:
+            return cls(native.load(cls.SOURCE, cls.DECLARATION))
+        except native.NativeKernelUnavailable as error:
+            logger.warning(f"{error}; the central-difference update runs in numpy")
+            return None
+
+    def _pointer(self, array: np.ndarray, size: int):
+        if array.dtype != np.float64 or not array.flags.c_contiguous or array.size != size:
+            raise TypeError("the update needs contiguous float64 arrays of one size")
+        return self._ffi.cast("double *", array.ctypes.data)
+
+    def velocity(self, force, inverse_mass, half_increment: float, velocity, velocity_mid) -> None:
+        """v_mid = f m⁻¹ h + v and v ← 2 v_mid − v (as (−v + v_mid) + v_mid), in place (h in s)."""
+        n = velocity.size
+        self._lib.velocity_update(n, self._pointer(force, n), self._pointer(inverse_mass, n), float(half_increment),
+                                  self._pointer(velocity, n), self._pointer(velocity_mid, n))
+
+    def position(self, velocity, increment: float, displacement) -> None:
+        """u ← u + v Δt in place (Δt in s)."""
+        n = displacement.size
+        self._lib.position_update(n, self._pointer(velocity, n), float(increment), self._pointer(displacement, n))
 
 
 def round_increment(dt: float, digits: int = 3) -> float:

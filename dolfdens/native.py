@@ -1,0 +1,65 @@
+"""Compiling and loading the C kernels of the explicit step (cffi, as FFCx compiles its kernels).
+
+A kernel source is compiled on first use into ``$DOLFDENS_CACHE_DIR`` (default
+``~/.cache/dolfdens``) under a name keyed by the source, its declarations, the compiler flags and
+the Python version, and loaded from there afterwards. Flags are portable: ``-O3`` without
+``-march=native`` (a cache in a shared home may serve different machines; the sources ask for
+their AVX2 variants themselves, chosen at run time) and without ``-ffast-math`` (NaN must stay
+NaN for the health checks, and sums keep their order).
+"""
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib.util
+import os
+import pathlib
+import sys
+import sysconfig
+import tempfile
+
+COMPILE_ARGS = ("-O3", "-std=c99")
+
+
+class NativeKernelUnavailable(RuntimeError):
+    """A C kernel could not be compiled or loaded (no C compiler, no cffi)."""
+
+
+def cache_directory() -> pathlib.Path:
+    """Where compiled kernels are kept: ``$DOLFDENS_CACHE_DIR`` or ``~/.cache/dolfdens``."""
+    root = os.environ.get("DOLFDENS_CACHE_DIR")
+    return pathlib.Path(root) if root else pathlib.Path.home() / ".cache" / "dolfdens"
+
+
+@functools.lru_cache(maxsize=None)
+def load(source_path: pathlib.Path, declaration: str):
+    """The compiled module of a C source (``.lib``, ``.ffi``); compiled on first use, then cached.
+
+    Several MPI ranks may compile at once: each builds in a directory of its own and moves the
+    finished shared object into place atomically (the same bytes whichever rank wins).
+    """
+    try:
+        import cffi
+    except ImportError as error:  # pragma: no cover - cffi comes with dolfinx
+        raise NativeKernelUnavailable("cffi is not installed") from error
+    source_path = pathlib.Path(source_path)
+    source = source_path.read_text()
+    key = hashlib.sha256("\n".join([source, declaration, *COMPILE_ARGS, sys.version]).encode()).hexdigest()[:16]
+    name = f"_dolfdens_{source_path.stem}_{key}"
+    directory = cache_directory()
+    target = directory / (name + sysconfig.get_config_var("EXT_SUFFIX"))
+    if not target.exists():
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryDirectory(dir=directory) as scratch:
+                ffi = cffi.FFI()
+                ffi.cdef(declaration)
+                ffi.set_source(name, source, extra_compile_args=list(COMPILE_ARGS), libraries=["m"])
+                built = pathlib.Path(ffi.compile(tmpdir=scratch))
+                os.replace(built, target)
+        except Exception as error:  # compiler missing or failing: say so, the caller may fall back
+            raise NativeKernelUnavailable(f"compiling {source_path.name} failed: {error}") from error
+    spec = importlib.util.spec_from_file_location(name, target)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
