@@ -38,83 +38,18 @@
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 #endif
 
-#define LANES 4 /* gather() is written out for four lanes */
+#define LANES 4 /* the gather below is written out for four lanes */
 typedef double vd __attribute__((vector_size(LANES * sizeof(double)), aligned(sizeof(double))));
 
 /* Cells per batch, for the Python side that lays out the records. */
 int native_lanes(void) { return LANES; }
 
-/* Helpers shared by the kernels; inlined into each (and so into its AVX2 clone). */
-#define INLINE static inline __attribute__((always_inline))
-
-/* u (or v) of the six nodes of the batch's four cells: x[a], y[a] hold node a of each cell. */
-INLINE void gather(const int32_t *cells, const double *values, vd x[6], vd y[6])
-{
-    for (int a = 0; a < 6; ++a)
-    {
-        const int64_t n0 = 2 * (int64_t)cells[a], n1 = 2 * (int64_t)cells[6 + a];
-        const int64_t n2 = 2 * (int64_t)cells[12 + a], n3 = 2 * (int64_t)cells[18 + a];
-        x[a] = (vd){values[n0], values[n1], values[n2], values[n3]};
-        y[a] = (vd){values[n0 + 1], values[n1 + 1], values[n2 + 1], values[n3 + 1]};
-    }
-}
-
-/* H = ∇u at a point: H_iJ = Σ_a u_a,i G_a,J */
-INLINE void gradient(const vd ux[6], const vd uy[6], const vd *G, vd H[4])
-{
-    vd H00 = {0}, H01 = {0}, H10 = {0}, H11 = {0};
-    for (int a = 0; a < 6; ++a)
-    {
-        H00 += ux[a] * G[2 * a];
-        H01 += ux[a] * G[2 * a + 1];
-        H10 += uy[a] * G[2 * a];
-        H11 += uy[a] * G[2 * a + 1];
-    }
-    H[0] = H00, H[1] = H01, H[2] = H10, H[3] = H11;
-}
-
-/* f_a,i += P_iJ G_a,J (P already weighted) */
-INLINE void add_divergence(const vd P[4], const vd *G, vd fx[6], vd fy[6])
-{
-    for (int a = 0; a < 6; ++a)
-    {
-        fx[a] += P[0] * G[2 * a] + P[1] * G[2 * a + 1];
-        fy[a] += P[2] * G[2 * a] + P[3] * G[2 * a + 1];
-    }
-}
-
-/* target −= f of the batch's real cells (in cell order), and plus += f if given */
-INLINE void scatter(const int32_t *cells, int lanes, const vd fx[6], const vd fy[6], double *target, double *plus)
-{
-    for (int l = 0; l < lanes; ++l)
-        for (int a = 0; a < 6; ++a)
-        {
-            const int64_t dof = 2 * (int64_t)cells[6 * l + a];
-            target[dof] -= fx[a][l];
-            target[dof + 1] -= fy[a][l];
-            if (plus)
-            {
-                plus[dof] += fx[a][l];
-                plus[dof + 1] += fy[a][l];
-            }
-        }
-}
-
-INLINE int lanes_of_batch(int64_t n_cells, int64_t b)
-{
-    const int64_t remaining = n_cells - LANES * b;
-    return remaining < LANES ? (int)remaining : LANES;
-}
-
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
-#define CLONES __attribute__((target_clones("avx2", "default")))
-#else
-#define CLONES
+__attribute__((target_clones("avx2", "default")))
 #endif
-
-CLONES void subtract_internal_forces(int64_t n_cells, int n_points, int linear, const int32_t *nodes,
-                                     const double *records, const double *u, const double *v, double *force,
-                                     double *damping)
+void subtract_internal_forces(int64_t n_cells, int n_points, int linear, const int32_t *nodes,
+                              const double *records, const double *u, const double *v, double *force,
+                              double *damping)
 {
     const int64_t fields = (int64_t)n_points * 13 + 10;
     const int64_t n_batches = (n_cells + LANES - 1) / LANES;
@@ -124,47 +59,77 @@ CLONES void subtract_internal_forces(int64_t n_cells, int n_points, int linear, 
         const vd *data = (const vd *)(records + fields * LANES * b);
         const vd *C = data + 13 * n_points;
         const vd viscosity = C[9];
-        vd ux[6], uy[6], vx[6], vy[6], fx[6] = {{0}}, fy[6] = {{0}}, dx[6] = {{0}}, dy[6] = {{0}};
-        gather(cells, u, ux, uy);
-        if (v)
-            gather(cells, v, vx, vy);
+        vd ux[6], uy[6], fx[6], fy[6], vx[6], vy[6], dx[6], dy[6];
+        for (int a = 0; a < 6; ++a)
+        {
+            const int64_t n0 = 2 * (int64_t)cells[a], n1 = 2 * (int64_t)cells[6 + a];
+            const int64_t n2 = 2 * (int64_t)cells[12 + a], n3 = 2 * (int64_t)cells[18 + a];
+            ux[a] = (vd){u[n0], u[n1], u[n2], u[n3]};
+            uy[a] = (vd){u[n0 + 1], u[n1 + 1], u[n2 + 1], u[n3 + 1]};
+            fx[a] = (vd){0};
+            fy[a] = (vd){0};
+            if (v)
+            {
+                vx[a] = (vd){v[n0], v[n1], v[n2], v[n3]};
+                vy[a] = (vd){v[n0 + 1], v[n1 + 1], v[n2 + 1], v[n3 + 1]};
+                dx[a] = (vd){0};
+                dy[a] = (vd){0};
+            }
+        }
         for (int q = 0; q < n_points; ++q)
         {
             const vd *G = data + 13 * q;
-            const vd w = G[12];
-            vd H[4], P[4];
-            gradient(ux, uy, G, H);
+            /* H = ∇u: H_iJ = Σ_a u_a,i G_a,J */
+            vd H00 = {0}, H01 = {0}, H10 = {0}, H11 = {0};
+            for (int a = 0; a < 6; ++a)
+            {
+                H00 += ux[a] * G[2 * a];
+                H01 += ux[a] * G[2 * a + 1];
+                H10 += uy[a] * G[2 * a];
+                H11 += uy[a] * G[2 * a + 1];
+            }
+            vd P00, P01, P10, P11;
             if (linear)
             {
-                const vd e0 = H[0], e1 = H[3], e2 = H[1] + H[2];
+                const vd e0 = H00, e1 = H11, e2 = H01 + H10;
                 const vd s0 = C[0] * e0 + C[1] * e1 + C[2] * e2;
                 const vd s1 = C[3] * e0 + C[4] * e1 + C[5] * e2;
                 const vd s2 = C[6] * e0 + C[7] * e1 + C[8] * e2;
-                P[0] = s0, P[1] = s2, P[2] = s2, P[3] = s1;
+                P00 = s0;
+                P01 = s2;
+                P10 = s2;
+                P11 = s1;
             }
             else
             {
-                const vd F00 = 1.0 + H[0], F01 = H[1], F10 = H[2], F11 = 1.0 + H[3];
+                const vd F00 = 1.0 + H00, F01 = H01, F10 = H10, F11 = 1.0 + H11;
                 const vd E0 = 0.5 * (F00 * F00 + F10 * F10 - 1.0);
                 const vd E1 = 0.5 * (F01 * F01 + F11 * F11 - 1.0);
                 const vd E2 = F00 * F01 + F10 * F11;
                 const vd S0 = C[0] * E0 + C[1] * E1 + C[2] * E2;
                 const vd S1 = C[3] * E0 + C[4] * E1 + C[5] * E2;
                 const vd S2 = C[6] * E0 + C[7] * E1 + C[8] * E2;
-                P[0] = F00 * S0 + F01 * S2;
-                P[1] = F00 * S2 + F01 * S1;
-                P[2] = F10 * S0 + F11 * S2;
-                P[3] = F10 * S2 + F11 * S1;
+                P00 = F00 * S0 + F01 * S2;
+                P01 = F00 * S2 + F01 * S1;
+                P10 = F10 * S0 + F11 * S2;
+                P11 = F10 * S2 + F11 * S1;
             }
-            for (int k = 0; k < 4; ++k)
-                P[k] *= w;
-            add_divergence(P, G, fx, fy);
+            const vd w = G[12];
+            P00 *= w;
+            P01 *= w;
+            P10 *= w;
+            P11 *= w;
+            for (int a = 0; a < 6; ++a)
+            {
+                fx[a] += P00 * G[2 * a] + P01 * G[2 * a + 1];
+                fy[a] += P10 * G[2 * a] + P11 * G[2 * a + 1];
+            }
             if (v)
             {
                 vd divergence = {0};
                 for (int a = 0; a < 6; ++a)
                     divergence += vx[a] * G[2 * a] + vy[a] * G[2 * a + 1];
-                const vd s = w * viscosity * divergence; /* d_a = s ∇N_a */
+                const vd s = w * viscosity * divergence;
                 for (int a = 0; a < 6; ++a)
                 {
                     dx[a] += s * G[2 * a];
@@ -172,10 +137,24 @@ CLONES void subtract_internal_forces(int64_t n_cells, int n_points, int linear, 
                 }
             }
         }
-        const int lanes = lanes_of_batch(n_cells, b);
-        scatter(cells, lanes, fx, fy, force, NULL);
+        const int64_t remaining = n_cells - LANES * b;
+        const int lanes = remaining < LANES ? (int)remaining : LANES;
+        for (int l = 0; l < lanes; ++l)
+            for (int a = 0; a < 6; ++a)
+            {
+                force[2 * (int64_t)cells[6 * l + a]] -= fx[a][l];
+                force[2 * (int64_t)cells[6 * l + a] + 1] -= fy[a][l];
+            }
         if (v)
-            scatter(cells, lanes, dx, dy, force, damping);
+            for (int l = 0; l < lanes; ++l)
+                for (int a = 0; a < 6; ++a)
+                {
+                    const int64_t dof = 2 * (int64_t)cells[6 * l + a];
+                    force[dof] -= dx[a][l];
+                    force[dof + 1] -= dy[a][l];
+                    damping[dof] += dx[a][l];
+                    damping[dof + 1] += dy[a][l];
+                }
     }
 }
 
@@ -186,9 +165,16 @@ CLONES void subtract_internal_forces(int64_t n_cells, int n_points, int linear, 
  * subtracted from `force`. Records per batch as above but with n_points × [G, w] and then κ
  * (13 n_points + 1 fields); the rule is the barrier's own (degree 4 by default). A cell with
  * J ≤ 0 gets NaN or ±Inf, as the UFL form does (the health check then stops the run).
+ *
+ * The gather, the gradient and the scatter repeat those of the kernel above on purpose: with them
+ * in shared always-inline helpers (vectors passed as arrays) GCC 12 made the internal-force
+ * kernel about twice as slow (measured on the 52k-element benchmark section).
  */
-CLONES void subtract_barrier_forces(int64_t n_cells, int n_points, double j0, const int32_t *nodes,
-                                    const double *records, const double *u, double *force)
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+__attribute__((target_clones("avx2", "default")))
+#endif
+void subtract_barrier_forces(int64_t n_cells, int n_points, double j0, const int32_t *nodes,
+                             const double *records, const double *u, double *force)
 {
     const int64_t fields = (int64_t)n_points * 13 + 1;
     const int64_t n_batches = (n_cells + LANES - 1) / LANES;
@@ -197,14 +183,28 @@ CLONES void subtract_barrier_forces(int64_t n_cells, int n_points, double j0, co
         const int32_t *cells = nodes + 6 * LANES * b;
         const vd *data = (const vd *)(records + fields * LANES * b);
         const vd kappa = data[13 * n_points];
-        vd ux[6], uy[6], fx[6] = {{0}}, fy[6] = {{0}};
-        gather(cells, u, ux, uy);
+        vd ux[6], uy[6], fx[6], fy[6];
+        for (int a = 0; a < 6; ++a)
+        {
+            const int64_t n0 = 2 * (int64_t)cells[a], n1 = 2 * (int64_t)cells[6 + a];
+            const int64_t n2 = 2 * (int64_t)cells[12 + a], n3 = 2 * (int64_t)cells[18 + a];
+            ux[a] = (vd){u[n0], u[n1], u[n2], u[n3]};
+            uy[a] = (vd){u[n0 + 1], u[n1 + 1], u[n2 + 1], u[n3 + 1]};
+            fx[a] = (vd){0};
+            fy[a] = (vd){0};
+        }
         for (int q = 0; q < n_points; ++q)
         {
             const vd *G = data + 13 * q;
-            vd H[4];
-            gradient(ux, uy, G, H);
-            const vd F00 = 1.0 + H[0], F01 = H[1], F10 = H[2], F11 = 1.0 + H[3];
+            vd H00 = {0}, H01 = {0}, H10 = {0}, H11 = {0};
+            for (int a = 0; a < 6; ++a)
+            {
+                H00 += ux[a] * G[2 * a];
+                H01 += ux[a] * G[2 * a + 1];
+                H10 += uy[a] * G[2 * a];
+                H11 += uy[a] * G[2 * a + 1];
+            }
+            const vd F00 = 1.0 + H00, F01 = H01, F10 = H10, F11 = 1.0 + H11;
             const vd J = F00 * F11 - F01 * F10;
             /* c = κ ln(J/J₀) / J where the barrier acts; P = c · cof F = κ ln(J/J₀) F⁻ᵀ */
             vd c = {0};
@@ -218,9 +218,20 @@ CLONES void subtract_barrier_forces(int64_t n_cells, int n_points, double j0, co
             if (!active)
                 continue;
             const vd w = G[12] * c;
-            const vd P[4] = {w * F11, -w * F10, -w * F01, w * F00};
-            add_divergence(P, G, fx, fy);
+            const vd P00 = w * F11, P01 = -w * F10, P10 = -w * F01, P11 = w * F00;
+            for (int a = 0; a < 6; ++a)
+            {
+                fx[a] += P00 * G[2 * a] + P01 * G[2 * a + 1];
+                fy[a] += P10 * G[2 * a] + P11 * G[2 * a + 1];
+            }
         }
-        scatter(cells, lanes_of_batch(n_cells, b), fx, fy, force, NULL);
+        const int64_t remaining = n_cells - LANES * b;
+        const int lanes = remaining < LANES ? (int)remaining : LANES;
+        for (int l = 0; l < lanes; ++l)
+            for (int a = 0; a < 6; ++a)
+            {
+                force[2 * (int64_t)cells[6 * l + a]] -= fx[a][l];
+                force[2 * (int64_t)cells[6 * l + a] + 1] -= fy[a][l];
+            }
     }
 }
