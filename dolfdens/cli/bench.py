@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
+import statistics
 import time
 
 #: The isotropic material of the comparison: E = 10 GPa, ν = 0.3, 1500 kg/m³ (×1e12 mass scaling).
@@ -76,8 +77,6 @@ def _report(result: dict, as_json: bool, comm) -> None:
 
 def _timed_steps(solver, steps: int, repeat: int = 1) -> float:
     """Median wall time (s) of ``repeat`` runs of ``steps`` steps, after a warm-up (the slowest rank's)."""
-    import statistics
-
     from mpi4py import MPI
 
     solver.run(n_steps=5)  # warm-up (JIT, caches)
@@ -176,8 +175,6 @@ def _akantu_rate(msh: pathlib.Path, steps: int, dt: float, repeat: int = 1) -> t
                 model.solveStep()
             samples.append(time.perf_counter() - start)
         elements = mesh.getNbElement(type=aka._triangle_6)
-    import statistics
-
     return elements * steps / statistics.median(samples), elements, None
 
 
@@ -186,14 +183,14 @@ def run_step(args: argparse.Namespace) -> int:
 
     from dolfdens.meshing.load import load_tissue_mesh, mesh_files
 
-    comm = MPI.COMM_WORLD
-    stem = args.mesh or _default_mesh(comm)
-    tissue = load_tissue_mesh(stem, comm)
-    elements = comm.allreduce(tissue.mesh.topology.index_map(2).size_local, op=MPI.SUM)
     from dolfdens.errors import InputError
 
     if args.steps < 1 or args.repeat < 1:
         raise InputError(f"--steps {args.steps} and --repeat {args.repeat} must be ≥ 1")
+    comm = MPI.COMM_WORLD
+    stem = args.mesh or _default_mesh(comm)
+    tissue = load_tissue_mesh(stem, comm)
+    elements = comm.allreduce(tissue.mesh.topology.index_map(2).size_local, op=MPI.SUM)
     result = {"mesh": str(stem), "elements": elements, "ranks": comm.size, "steps": args.steps,
               "repeat": args.repeat}
     svk = _solver(tissue, "svk", None, args.kernel)

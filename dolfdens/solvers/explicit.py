@@ -542,8 +542,7 @@ class ExplicitSolver:
 
     def _barrier_modulus(self, stiffness: np.ndarray) -> np.ndarray:
         """κ of the inversion barrier per cell (MPa): the factor times the plane bulk modulus of (n, 3, 3) C."""
-        bulk = (stiffness[:, 0, 0] + stiffness[:, 1, 1] + 2 * stiffness[:, 0, 1]) / 4  # materials.bulk_modulus
-        return self.body.model.barrier_factor * bulk
+        return self.body.model.barrier_factor * materials.bulk_modulus(np.moveaxis(stiffness, 0, -1))
 
     def refresh_time_increment(self) -> float:
         """Cheap re-estimate of Δt on the deformed mesh, and variable mass scaling to the target increment.
