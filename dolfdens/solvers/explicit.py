@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
-import time as _time
 from typing import Callable, Protocol, Sequence
 
 import numpy as np
@@ -316,7 +315,6 @@ class ExplicitSolver:
         self.step = 0
 
         dx = materials.measure(self.mesh, body.model)
-        w = ufl.TestFunction(V)
         model = body.model
         self._linear = model.kind == "linear"
         self._watched = np.zeros(self.n_cells, dtype=bool)  # cells the inversion barrier is integrated on
