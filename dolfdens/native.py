@@ -18,6 +18,8 @@ import sys
 import sysconfig
 import tempfile
 
+import numpy as np
+
 COMPILE_ARGS = ("-O3", "-std=c99")
 
 
@@ -29,6 +31,19 @@ def cache_directory() -> pathlib.Path:
     """Where compiled kernels are kept: ``$DOLFDENS_CACHE_DIR`` or ``~/.cache/dolfdens``."""
     root = os.environ.get("DOLFDENS_CACHE_DIR")
     return pathlib.Path(root) if root else pathlib.Path.home() / ".cache" / "dolfdens"
+
+
+def double_pointers(ffi, *arrays):
+    """``double *`` for each flat float64 array of one size (None → NULL), for a kernel's arguments.
+
+    A kernel reads and writes the arrays' memory directly: a wrong type, a strided view or a short
+    array would be silent garbage, so each is checked first.
+    """
+    size = next(a.size for a in arrays if a is not None)
+    for array in arrays:
+        if array is not None and (array.dtype != np.float64 or not array.flags.c_contiguous or array.size != size):
+            raise TypeError("the arrays must be contiguous float64 arrays of one size")
+    return [ffi.NULL if a is None else ffi.cast("double *", a.ctypes.data) for a in arrays]
 
 
 @functools.lru_cache(maxsize=None)

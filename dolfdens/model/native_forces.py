@@ -121,13 +121,10 @@ class _BatchedCells:
 
     def _pointers(self, *arrays: np.ndarray):
         """C pointers to flat local arrays (None → NULL), after checking type, layout and size."""
-        size = arrays[0].size
-        for array in arrays:
-            if array is not None and (array.dtype != np.float64 or not array.flags.c_contiguous or array.size != size):
-                raise TypeError("the arrays must be contiguous float64 arrays of one size")
-        if size < 2 * (self._max_node + 1):
-            raise ValueError(f"the arrays ({size}) are too short for node {self._max_node}")
-        return [self._ffi.NULL if a is None else self._ffi.cast("double *", a.ctypes.data) for a in arrays]
+        pointers = native.double_pointers(self._ffi, *arrays)
+        if arrays[0].size < 2 * (self._max_node + 1):
+            raise ValueError(f"the arrays ({arrays[0].size}) are too short for node {self._max_node}")
+        return pointers
 
 
 @dataclasses.dataclass

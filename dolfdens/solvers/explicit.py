@@ -36,7 +36,7 @@ from petsc4py import PETSc
 import dolfinx
 import dolfinx.fem
 import dolfinx.fem.petsc
-from dolfdens import _compat
+from dolfdens import _compat, native
 from dolfdens.errors import InputError, RunawayMotion, SimulationAborted
 from dolfdens.log import get_logger
 from dolfdens.model import materials
@@ -1071,29 +1071,21 @@ class CompiledUpdate:
     @classmethod
     def load(cls) -> "CompiledUpdate | None":
         """The compiled update, or None (numpy does it) if it cannot be compiled."""
-        from dolfdens import native
-
         try:
             return cls(native.load(cls.SOURCE, cls.DECLARATION))
         except native.NativeKernelUnavailable as error:
             logger.warning(f"{error}; the central-difference update runs in numpy")
             return None
 
-    def _pointer(self, array: np.ndarray, size: int):
-        if array.dtype != np.float64 or not array.flags.c_contiguous or array.size != size:
-            raise TypeError("the update needs contiguous float64 arrays of one size")
-        return self._ffi.cast("double *", array.ctypes.data)
-
     def velocity(self, force, inverse_mass, half_increment: float, velocity, velocity_mid) -> None:
         """v_mid = f m⁻¹ h + v and v ← 2 v_mid − v (as (−v + v_mid) + v_mid), in place (h in s)."""
-        n = velocity.size
-        self._lib.velocity_update(n, self._pointer(force, n), self._pointer(inverse_mass, n), float(half_increment),
-                                  self._pointer(velocity, n), self._pointer(velocity_mid, n))
+        f, m, v, v_mid = native.double_pointers(self._ffi, force, inverse_mass, velocity, velocity_mid)
+        self._lib.velocity_update(velocity.size, f, m, float(half_increment), v, v_mid)
 
     def position(self, velocity, increment: float, displacement) -> None:
         """u ← u + v Δt in place (Δt in s)."""
-        n = displacement.size
-        self._lib.position_update(n, self._pointer(velocity, n), float(increment), self._pointer(displacement, n))
+        v, u = native.double_pointers(self._ffi, velocity, displacement)
+        self._lib.position_update(displacement.size, v, float(increment), u)
 
 
 def round_increment(dt: float, digits: int = 3) -> float:
