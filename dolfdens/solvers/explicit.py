@@ -329,7 +329,7 @@ class ExplicitSolver:
                 self._linear_stiffness()
         else:
             self._build_forms()
-        self._Ku = self._force_vec.duplicate() if self._linear else None
+        self._Ku = self._force_vec.duplicate() if self._linear and self._native is None else None  # K u (ufl kernel)
 
         # mass, with mass scaling
         areas = cell_areas(self.mesh)
@@ -347,8 +347,9 @@ class ExplicitSolver:
 
         # damping
         self._C_bv = self._bulk_viscosity_matrix(density, areas) if self.settings.bulk_viscosity > 0 else None
-        self._damping_vec = self._force_vec.duplicate()
-        self._damping_local = np.zeros(self.n_local)  # the native kernel's unassembled damping force
+        # the damping force: assembled on owned dofs (ufl kernel), or the native kernel's unassembled share
+        self._damping_vec = self._force_vec.duplicate() if self._native is None else None
+        self._damping_local = np.zeros(self.n_local) if self._native is not None else None
         if self._native is not None and self._C_bv is not None:
             self._native.set_viscosity(self._bulk_viscosity_coefficient(density, areas)[: self.n_cells])
 
