@@ -565,11 +565,9 @@ def sweep_tissue(tissue, moistures: Sequence[float] = STUDY_MOISTURES, reds: Seq
         units.check_red(r)
     homogenizer = tissue_homogenizer(tissue, 0.0, 1.0, params, **options)
     stiffness = homogenizer.stiffness
-    cell_dofs = _compat.dofmap_array(stiffness.function_space)[:, 0]
 
     def at(moisture: float, red: float) -> EffectiveStiffness:
-        values = cell_stiffness(tissue, moisture, red, params)
-        stiffness.x.array.reshape(-1, 9)[cell_dofs] = values.reshape(-1, 9)
+        materials.assign_stiffness(stiffness, cell_stiffness(tissue, moisture, red, params))
         return homogenizer.compute()
 
     reference = at(0.0, 1.0)
@@ -592,10 +590,9 @@ def plot_sweep(sweep: Sweep, path: str | pathlib.Path, title: str | None = None)
     Written to ``path`` (PNG) with matplotlib's Agg backend; the y axes of all panels and all
     tissues share the range 0–1.05 so that figures of different tissues compare at a glance.
     """
-    import matplotlib
+    from dolfdens.plotting import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     path = pathlib.Path(path)
     keys = ("C11", "C22", "C66", "E_T", "E_R", "G_RT")

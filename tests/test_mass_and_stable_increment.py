@@ -19,7 +19,8 @@ from dolfdens import _compat
 from dolfdens.errors import InputError
 from dolfdens.micromechanics import rotate_plane_strain
 from dolfdens.model import materials
-from dolfdens.model.mass import HRZ_CORNER, HRZ_MIDSIDE, cell_areas, lumped_mass, scaled_density
+from dolfdens.model.mass import cell_areas, lumped_mass, scaled_density
+from dolfdens.p2_element import HRZ_CORNER, HRZ_MIDSIDE
 from dolfdens.solvers import stable
 
 from mechanics_util import RHO_TEST, curved_square, isotropic_stiffness, orthotropic_wall_stiffness, rectangle

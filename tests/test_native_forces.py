@@ -1,4 +1,4 @@
-"""The compiled internal force (dolfdens.model.native_forces) against two independent references:
+"""The compiled internal force (dolfdens.native.forces) against two independent references:
 the assembled UFL form of materials.py (dolfinx + FFCx, its own geometry and quadrature code) and,
 for the linear law, the numpy element stiffness of dolfdens.solvers.stable (f = −K_e u_e)."""
 from __future__ import annotations
@@ -10,7 +10,8 @@ from mpi4py import MPI
 import dolfinx
 from dolfdens import _compat
 from dolfdens.micromechanics import rotate_plane_strain
-from dolfdens.model import materials, native_forces
+from dolfdens.model import materials
+from dolfdens.native import forces as native_forces
 from dolfdens.solvers import stable
 from dolfdens.solvers.explicit import Body, ExplicitSettings, ExplicitSolver
 
@@ -107,7 +108,7 @@ def test_linear_kernel_is_minus_the_element_stiffness_times_u(n_cells):
     n_nodes = 6 * n_cells
     stiffness = rotate_plane_strain(orthotropic_wall_stiffness(), rng.uniform(0, np.pi, n_cells))
     u = rng.standard_normal(2 * n_nodes)
-    kernel = native_forces.internal_force(nodes, positions, stiffness, 2, linear=True)
+    kernel = native_forces.internal_force(nodes, positions, stiffness, 2, law="linear")
     force = np.zeros_like(u)
     kernel.subtract(u, force)
     K = stable.element_stiffness(positions, stiffness, 2)
@@ -135,7 +136,7 @@ def test_nan_stays_in_the_cells_that_touch_it():
 
 def test_an_unavailable_compiler_falls_back_to_ufl_with_a_warning(monkeypatch, caplog):
     def broken():
-        raise native_forces.NativeKernelUnavailable("compiling native_forces.c failed: no compiler")
+        raise native_forces.NativeKernelUnavailable("compiling internal_force.c failed: no compiler")
 
     monkeypatch.setattr(native_forces, "library", broken)
     mesh = rectangle(MPI.COMM_SELF, 2.0, 1.0, 2, 1)
@@ -151,20 +152,20 @@ def test_kernel_compiles_into_the_cache_directory(tmp_path, monkeypatch):
     from dolfdens import native
 
     monkeypatch.setenv("DOLFDENS_CACHE_DIR", str(tmp_path / "cache"))
-    module = native.load.__wrapped__(native_forces.SOURCE, native_forces._DECLARATION)
-    built = list((tmp_path / "cache").glob("_dolfdens_native_forces_*"))
+    module = native.load.__wrapped__(native_forces.KERNEL)
+    built = list((tmp_path / "cache").glob("_dolfdens_internal_force_*"))
     assert len(built) == 1 and built[0].is_file()
     assert module.lib.native_lanes() >= 1
     assert not [p for p in (tmp_path / "cache").iterdir() if p.is_dir()]  # the scratch build is gone
     stamp = built[0].stat().st_mtime_ns
-    again = native.load.__wrapped__(native_forces.SOURCE, native_forces._DECLARATION)  # loaded, not rebuilt
+    again = native.load.__wrapped__(native_forces.KERNEL)  # loaded, not rebuilt
     assert again.lib.native_lanes() == module.lib.native_lanes()
     assert built[0].stat().st_mtime_ns == stamp
 
 
 def test_compiled_update_gives_the_numpy_bits():
     """The C central-difference update against the numpy form of the stepper, bit for bit."""
-    from dolfdens.solvers.explicit import CompiledUpdate
+    from dolfdens.native.update import CompiledUpdate
 
     rng = np.random.default_rng(5)
     n = 1001
@@ -184,9 +185,9 @@ def test_compiled_update_gives_the_numpy_bits():
 
 def test_bad_records_are_refused():
     with pytest.raises(ValueError, match="nodes must be"):
-        native_forces.InternalForce(np.zeros((2, 5)), np.zeros((2, 49)), 3, False)
+        native_forces.InternalForce(np.zeros((2, 5)), np.zeros((2, 49)), 3, "svk")
     with pytest.raises(ValueError, match="do not match"):
-        native_forces.InternalForce(np.zeros((2, 6)), np.zeros((2, 48)), 3, False)
+        native_forces.InternalForce(np.zeros((2, 6)), np.zeros((2, 48)), 3, "svk")
     with pytest.raises(ValueError, match="degenerate"):
         native_forces.element_records(np.zeros((1, 6, 2)), np.eye(3)[None], 2)
 

@@ -104,7 +104,7 @@ def _timed_frozen_steps(solver, steps: int, contacts, search_every: int) -> floa
         if contacts and search_every and i % search_every == 0:
             for contact in contacts:
                 contact._search_positions = None
-        solver._advance(record_energy=False)
+        solver.advance()
         u[:] = u0
         v[:] = v0
 

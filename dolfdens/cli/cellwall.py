@@ -123,10 +123,9 @@ def format_table(moisture: float, red: float, wall_thickness_um: float, params) 
 
 def plot(path: pathlib.Path, params, reds=PLOT_REDS, walls_um=PLOT_WALLS_UM, n_moisture: int = 31) -> None:
     """Draw S2 constants, the CML and the plane-strain stiffness of ``walls_um`` against ω (0–30 %)."""
-    import matplotlib
+    from dolfdens.plotting import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     import numpy as np
 
     from dolfdens import micromechanics as mm

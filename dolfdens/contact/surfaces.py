@@ -24,6 +24,7 @@ from mpi4py import MPI
 import dolfinx
 from dolfdens import _compat
 from dolfdens.errors import InputError
+from dolfdens.model import materials
 
 #: Local nodes of facet i of a 6-node triangle (DOLFINx order): the two vertices, then the mid-side node.
 _FACET_NODES = np.array([[1, 2, 3], [0, 2, 4], [0, 1, 5]])
@@ -273,12 +274,6 @@ def normal_stiffness(stiffness: np.ndarray, normal: np.ndarray) -> np.ndarray:
     return np.einsum("ni,nij,nj->n", strain, stiffness, strain)
 
 
-def cell_stiffness_array(stiffness: dolfinx.fem.Function) -> np.ndarray:
-    """Per local cell (n, 3, 3) values of a DG0 (3, 3) stiffness field."""
-    cell_dofs = _compat.dofmap_array(stiffness.function_space)[:, 0]
-    return stiffness.x.array.reshape(-1, 9)[cell_dofs].reshape(-1, 3, 3)
-
-
 def contact_surface(V: dolfinx.fem.FunctionSpace, facet_tags, tag_values, stiffness: dolfinx.fem.Function,
                     penalty_factor: float = 5.0, thickness_by_tag: dict[int, float] | None = None) -> ContactSurface:
     """Build the replicated :class:`ContactSurface` of the facets tagged with any of ``tag_values``.
@@ -312,7 +307,7 @@ def contact_surface(V: dolfinx.fem.FunctionSpace, facet_tags, tag_values, stiffn
     from dolfdens.model.mass import cell_areas
 
     height = 2.0 * cell_areas(V.mesh)[cells] / np.maximum(length, 1e-300)
-    penalty = penalty_factor * normal_stiffness(cell_stiffness_array(stiffness)[cells], normal) / height
+    penalty = penalty_factor * normal_stiffness(materials.stiffness_values(stiffness)[cells], normal) / height
     thickness = height.copy()
     if thickness_by_tag:
         for tag, value in thickness_by_tag.items():

@@ -13,10 +13,11 @@ def draw_mesh(mesh, cell_tags, path: str | pathlib.Path, dpi: int = 150, title: 
     """Save the local cells of ``mesh`` (straight-sided corner triangles) coloured by tag: the CML
     grey, each tracheid wall its own colour, element edges thin. Axes in µm. Returns the path."""
     import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import matplotlib.tri as mtri
+
+    from dolfdens.plotting import pyplot
+
+    plt = pyplot()
 
     x = mesh.geometry.x[:, :2]
     corners = _compat.geometry_dofmap(mesh)[:, :3]

@@ -24,12 +24,8 @@ from petsc4py import PETSc
 import dolfinx
 import dolfinx.fem
 import dolfinx.fem.petsc
-from dolfdens import _compat
+from dolfdens import _compat, p2_element
 from dolfdens.errors import InputError
-
-#: HRZ weights of a 6-node triangle: corners (local dofs 0-2) and mid-side nodes (3-5).
-HRZ_CORNER = 1.0 / 19.0
-HRZ_MIDSIDE = 16.0 / 57.0
 
 
 @dataclasses.dataclass
@@ -101,7 +97,7 @@ def lumped_mass(V: dolfinx.fem.FunctionSpace, element_density: np.ndarray | floa
     physical = density if physical_density is None else np.broadcast_to(
         np.asarray(physical_density, dtype=float), areas.shape)
     element_mass = density[:n_owned] * areas[:n_owned]
-    weights = np.array([HRZ_CORNER] * 3 + [HRZ_MIDSIDE] * 3)
+    weights = p2_element.hrz_weights()
     node_mass = dolfinx.fem.Function(V)
     bs = V.dofmap.index_map_bs
     n_nodes = V.dofmap.index_map.size_local + V.dofmap.index_map.num_ghosts

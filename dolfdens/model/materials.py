@@ -218,7 +218,7 @@ def barrier_force_form(u, w, stiffness, model: MaterialModel, barrier_dx):
     """The inversion barrier's part of the internal force, ∫ P_barrier : ∇w dX over ``barrier_dx``.
 
     ``None`` when the model has no barrier (linear law, ``barrier_j0=None`` or a zero factor).
-    The explicit solver's compiled kernel (:mod:`dolfdens.model.native_forces`) does the SVK part
+    The explicit solver's compiled kernel (:mod:`dolfdens.native.forces`) does the SVK part
     and adds this one from UFL.
     """
     if not has_barrier(model):
@@ -259,7 +259,7 @@ def stiffness_function(mesh, stiffness) -> "dolfinx.fem.Function":
     """A DG0 tensor Function (3 × 3 per cell, MPa) from one stiffness or one per local cell.
 
     ``stiffness`` is (3, 3) for all cells, or (n_local_cells, 3, 3) for the owned and ghost cells in
-    local order.
+    local order. :func:`stiffness_values` is the inverse.
     """
     import dolfinx.fem
 
@@ -267,9 +267,26 @@ def stiffness_function(mesh, stiffness) -> "dolfinx.fem.Function":
 
     Q = _compat.function_space(mesh, "DG", 0, (3, 3))
     function = dolfinx.fem.Function(Q, name="stiffness")
-    cell_dofs = _compat.dofmap_array(Q)[:, 0]
+    assign_stiffness(function, stiffness)
+    return function
+
+
+def assign_stiffness(function: "dolfinx.fem.Function", stiffness) -> None:
+    """Write one stiffness (3, 3), or one per local cell (n_local_cells, 3, 3), into the DG0 field
+    ``function`` in place (MPa)."""
+    cell_dofs = _stiffness_cell_dofs(function)
     n_cells = len(cell_dofs)
     values = np.broadcast_to(np.asarray(stiffness, dtype=float), (n_cells, 3, 3))
-    array = function.x.array.reshape(-1, 9)
-    array[cell_dofs] = values.reshape(n_cells, 9)
-    return function
+    function.x.array.reshape(-1, 9)[cell_dofs] = values.reshape(n_cells, 9)
+
+
+def stiffness_values(function: "dolfinx.fem.Function") -> np.ndarray:
+    """The (n_local_cells, 3, 3) Voigt stiffness (MPa) of every local cell (owned and ghost, local
+    order) of a DG0 field made by :func:`stiffness_function`."""
+    return function.x.array.reshape(-1, 9)[_stiffness_cell_dofs(function)].reshape(-1, 3, 3)
+
+
+def _stiffness_cell_dofs(function) -> np.ndarray:
+    from dolfdens import _compat
+
+    return _compat.dofmap_array(function.function_space)[:, 0]

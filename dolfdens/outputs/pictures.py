@@ -6,12 +6,12 @@ from __future__ import annotations
 
 import pathlib
 
-import matplotlib
+import matplotlib.tri as mtri
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import matplotlib.tri as mtri  # noqa: E402
-import numpy as np  # noqa: E402
+from dolfdens.plotting import pyplot
+
+plt = pyplot()
 
 #: Each 6-node triangle (XDMF order v0 v1 v2 m01 m12 m20) drawn as four linear triangles.
 _SUBDIVISION = np.array([[0, 3, 5], [3, 1, 4], [5, 4, 2], [3, 4, 5]])

@@ -34,6 +34,7 @@ from dolfdens.outputs import pictures
 from dolfdens.outputs.xdmf import DeformedSeries
 from dolfdens.protocols import setup
 from dolfdens.protocols.config import RunConfig, load_config, reaches_strain, to_toml
+from dolfdens.versions import stack_versions
 
 logger = get_logger("run")
 
@@ -229,12 +230,6 @@ def _read_history(out: pathlib.Path, last_step: int) -> tuple[list[dict], list[l
     return rows, lumen_rows
 
 
-def _versions() -> dict:
-    from dolfdens.cli.info import stack_versions
-
-    return stack_versions()
-
-
 class Run:
     """One densification run in ``out`` (collective on ``comm``)."""
 
@@ -351,7 +346,7 @@ class Run:
                             "quasi-static; lengthen the step time or add mass damping")
         summary = {
             "status": status, "reason": reason,
-            "inputs": self.config.to_dict(), "versions": _versions(),
+            "inputs": self.config.to_dict(), "versions": stack_versions(),
             "mesh": {"path": str(dens.tissue.path), "cells": n_cells, "nodes": n_nodes,
                      "tracheids": int(len(dens.tissue.tracheid_ids)), "width_um": dens.tissue.width,
                      "height_um": dens.tissue.height, "section_area_um2": dens.tissue.section_area,

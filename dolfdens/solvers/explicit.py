@@ -36,7 +36,9 @@ from petsc4py import PETSc
 import dolfinx
 import dolfinx.fem
 import dolfinx.fem.petsc
-from dolfdens import _compat, native
+from dolfdens import _compat, p2_element
+from dolfdens.native import forces as native_forces
+from dolfdens.native.update import CompiledUpdate
 from dolfdens.errors import InputError, RunawayMotion, SimulationAborted
 from dolfdens.log import get_logger
 from dolfdens.model import materials
@@ -320,7 +322,7 @@ class ExplicitSolver:
         self._watched = np.zeros(self.n_cells, dtype=bool)  # cells the inversion barrier is integrated on
         self._native = self._build_native_force() if self.settings.force_kernel == "native" else None
         self._native_barrier = None  # the compiled barrier over the watched cells (see _build_forms)
-        self._update = CompiledUpdate.load() if self._native is not None else None
+        self._update = _compiled_update() if self._native is not None else None
         self._K = None
         if self._linear:
             self._energy_form = dolfinx.fem.form(materials.strain_energy(self.u, body.stiffness, model, dx))
@@ -391,12 +393,10 @@ class ExplicitSolver:
 
     def _build_native_force(self):
         """The compiled internal force over the owned cells (None, with a warning, if unavailable)."""
-        from dolfdens.model import native_forces
-
         nodes = self._cell_nodes[: self.n_cells]
         try:
             return native_forces.internal_force(nodes, self.reference_positions[nodes], self._cell_stiffness()[: self.n_cells],
-                                                self.body.model.quadrature_degree, self._linear)
+                                                self.body.model.quadrature_degree, self.body.model.kind)
         except native_forces.NativeKernelUnavailable as error:
             logger.warning(f"{error}; the internal force is assembled from UFL instead (force_kernel='ufl')")
             return None
@@ -434,8 +434,6 @@ class ExplicitSolver:
         if self._native is not None:
             self._force_form = None
             if self._watched_here and materials.has_barrier(model):
-                from dolfdens.model import native_forces
-
                 cells = np.nonzero(self._watched)[0]
                 nodes = self._cell_nodes[cells]
                 self._native_barrier = native_forces.barrier_force(
@@ -594,9 +592,7 @@ class ExplicitSolver:
 
     def _evaluation_points(self) -> np.ndarray:
         """Quadrature points and the six nodes of the reference triangle."""
-        points, _ = stable.triangle_quadrature(self.body.model.quadrature_degree)
-        nodes = np.array([[0, 0], [1, 0], [0, 1], [.5, .5], [0, .5], [.5, 0]], dtype=float)
-        return np.vstack([points, nodes])
+        return p2_element.evaluation_points(self.body.model.quadrature_degree)
 
     def _bulk_viscosity_coefficient(self, density: np.ndarray, areas: np.ndarray) -> np.ndarray:
         """η = b₁ ρ c_d L_e per local cell (µN·s/µm²): c_d from the mean of C11 and C22, L_e = √(2 A_e)."""
@@ -760,7 +756,7 @@ class ExplicitSolver:
         else:
             dolfinx.fem.petsc.assemble_vector(self._force_vec, self._force_form)
 
-    def _advance(self, record_energy: bool) -> EnergyRecord | None:
+    def advance(self, record_energy: bool = False) -> EnergyRecord | None:
         dt = self.dt
         # Δt_n for the velocity update: the mean of the half-step increments around t_n
         dt_velocity = 0.5 * (self._dt_previous + dt)
@@ -1040,7 +1036,7 @@ class ExplicitSolver:
                     break
             output = ((output_every is not None and self.step % output_every == 0) or remaining() == 1
                       or self._initial_energy is None)
-            record = self._advance(record_energy=output)
+            record = self.advance(record_energy=output)
             if self.step % interval == 0 or record is not None:
                 self.check_health()
             if record is not None:
@@ -1057,36 +1053,13 @@ class ExplicitSolver:
         return self._energy_record(self.v.x.array)
 
 
-class CompiledUpdate:
-    """The central-difference update in C (``central_difference.c``): one pass per array instead of
-    numpy's six and two, the same operations in the same order, so the same bits."""
-
-    SOURCE = pathlib.Path(__file__).with_name("central_difference.c")
-    DECLARATION = ("void velocity_update(int64_t n, const double *force, const double *inverse_mass, "
-                   "double half_increment, double *velocity, double *velocity_mid); "
-                   "void position_update(int64_t n, const double *velocity, double increment, double *displacement);")
-
-    def __init__(self, module):
-        self._lib, self._ffi = module.lib, module.ffi
-
-    @classmethod
-    def load(cls) -> "CompiledUpdate | None":
-        """The compiled update, or None (numpy does it) if it cannot be compiled."""
-        try:
-            return cls(native.load(cls.SOURCE, cls.DECLARATION))
-        except native.NativeKernelUnavailable as error:
-            logger.warning(f"{error}; the central-difference update runs in numpy")
-            return None
-
-    def velocity(self, force, inverse_mass, half_increment: float, velocity, velocity_mid) -> None:
-        """v_mid = f m⁻¹ h + v and v ← 2 v_mid − v (as (−v + v_mid) + v_mid), in place (h in s)."""
-        f, m, v, v_mid = native.double_pointers(self._ffi, force, inverse_mass, velocity, velocity_mid)
-        self._lib.velocity_update(velocity.size, f, m, float(half_increment), v, v_mid)
-
-    def position(self, velocity, increment: float, displacement) -> None:
-        """u ← u + v Δt in place (Δt in s)."""
-        v, u = native.double_pointers(self._ffi, velocity, displacement)
-        self._lib.position_update(displacement.size, v, float(increment), u)
+def _compiled_update() -> CompiledUpdate | None:
+    """The compiled update, or None (numpy does it) if it cannot be compiled."""
+    try:
+        return CompiledUpdate.load()
+    except native_forces.NativeKernelUnavailable as error:
+        logger.warning(f"{error}; the central-difference update runs in numpy")
+        return None
 
 
 def round_increment(dt: float, digits: int = 3) -> float:

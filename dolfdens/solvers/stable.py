@@ -23,35 +23,10 @@ import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from dolfdens import p2_element
+
 #: Default safety factor on the critical increment.
 DEFAULT_SAFETY = 0.9
-
-
-def p2_reference_gradients(points: np.ndarray) -> np.ndarray:
-    """Gradients of the six P2 shape functions at reference points (q, 6, 2), DOLFINx node order.
-
-    Reference triangle (0,0), (1,0), (0,1); nodes v0, v1, v2, then mid-sides of edges (v1,v2),
-    (v0,v2), (v0,v1). With L0 = 1 − x − y, L1 = x, L2 = y: N_vi = Li(2Li − 1), N_e0 = 4 L1 L2,
-    N_e1 = 4 L0 L2, N_e2 = 4 L0 L1.
-    """
-    x, y = np.asarray(points, dtype=float).T
-    L0, L1, L2 = 1.0 - x - y, x, y
-    dL = np.array([[-1.0, -1.0], [1.0, 0.0], [0.0, 1.0]])  # ∇L0, ∇L1, ∇L2
-    L = np.stack([L0, L1, L2], axis=1)  # (q, 3)
-    grads = np.empty((len(x), 6, 2))
-    for i in range(3):
-        grads[:, i] = (4.0 * L[:, i] - 1.0)[:, None] * dL[i]
-    for k, (i, j) in enumerate([(1, 2), (0, 2), (0, 1)]):
-        grads[:, 3 + k] = 4.0 * (L[:, i, None] * dL[j] + L[:, j, None] * dL[i])
-    return grads
-
-
-def triangle_quadrature(degree: int) -> tuple[np.ndarray, np.ndarray]:
-    """Quadrature points (q, 2) and weights (q,) on the reference triangle (area 1/2)."""
-    import basix
-
-    points, weights = basix.make_quadrature(basix.CellType.triangle, degree)
-    return np.asarray(points, dtype=float), np.asarray(weights, dtype=float)
 
 
 def element_stiffness(node_coordinates: np.ndarray, stiffness: np.ndarray, quadrature_degree: int = 2) -> np.ndarray:
@@ -64,19 +39,14 @@ def element_stiffness(node_coordinates: np.ndarray, stiffness: np.ndarray, quadr
     stiffness
         (n, 3, 3) Voigt stiffness per element (MPa), [11, 22, 12] with engineering shear.
     """
-    points, weights = triangle_quadrature(max(quadrature_degree, 2))
-    dN = p2_reference_gradients(points)  # (q, 6, 2)
-    J = np.einsum("eak,qal->eqkl", node_coordinates, dN)  # (n, q, 2, 2): dx_k / dX_l
-    detJ = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
-    J_inv = np.linalg.inv(J)
-    grad = np.einsum("qal,eqlk->eqak", dN, J_inv)  # (n, q, 6, 2): dN_a / dx_k
+    grad, weighted_jacobian = p2_element.physical_gradients(node_coordinates, max(quadrature_degree, 2))
     n, q = grad.shape[:2]
     B = np.zeros((n, q, 3, 12))
     B[:, :, 0, 0::2] = grad[..., 0]
     B[:, :, 1, 1::2] = grad[..., 1]
     B[:, :, 2, 0::2] = grad[..., 1]
     B[:, :, 2, 1::2] = grad[..., 0]
-    scale = weights[None, :] * np.abs(detJ)
+    scale = np.abs(weighted_jacobian)
     CB = np.matmul(stiffness[:, None], B)  # (n, q, 3, 12)
     return np.matmul(np.swapaxes(B, -1, -2) * scale[:, :, None, None], CB).sum(axis=1)
 
@@ -87,10 +57,8 @@ def element_omega2(node_coordinates: np.ndarray, stiffness: np.ndarray, element_
 
     ``element_mass`` is ρ_e A_e (kg).
     """
-    from dolfdens.model.mass import HRZ_CORNER, HRZ_MIDSIDE
-
     if hrz_weights is None:
-        hrz_weights = np.array([HRZ_CORNER] * 3 + [HRZ_MIDSIDE] * 3)
+        hrz_weights = p2_element.hrz_weights()
     K = element_stiffness(node_coordinates, stiffness, quadrature_degree)
     inv_sqrt_m = 1.0 / np.sqrt(np.repeat(element_mass[:, None] * hrz_weights[None, :], 2, axis=1))  # (n, 12)
     A = K * inv_sqrt_m[:, :, None] * inv_sqrt_m[:, None, :]

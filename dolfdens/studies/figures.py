@@ -18,14 +18,13 @@ import json
 import math
 import pathlib
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from dolfdens.errors import InputError
+from dolfdens.log import get_logger
+from dolfdens.plotting import pyplot
 
-from dolfdens.errors import InputError  # noqa: E402
-from dolfdens.log import get_logger  # noqa: E402
+plt = pyplot()
 
 logger = get_logger("figures")
 

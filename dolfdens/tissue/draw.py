@@ -17,10 +17,9 @@ def draw_tissue(geometry: TissueGeometry, path: str | pathlib.Path, ids: bool = 
 
     Axes are tissue axes in µm (x = T, y = R). Returns the path of the PNG.
     """
-    import matplotlib
+    from dolfdens.plotting import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     box = geometry.bounding_box
     size = box[1] - box[0]

@@ -28,10 +28,9 @@ def save_overlay(result, image: np.ndarray, path: str | pathlib.Path, dpi: int =
     path
         Output PNG.
     """
-    import matplotlib
+    from dolfdens.plotting import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -11,6 +11,8 @@
  */
 #include <stdint.h>
 
+#include "central_difference.h"
+
 void velocity_update(int64_t n, const double *force, const double *inverse_mass, double half_increment,
                      double *velocity, double *velocity_mid)
 {

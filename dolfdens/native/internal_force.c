@@ -32,6 +32,8 @@
 #include <math.h>
 #include <stdint.h>
 
+#include "internal_force.h"
+
 #if defined(__GNUC__) && !defined(__clang__)
 /* GCC 12 takes the element-wise vector initialisers of the gather below for reads of an
  * uninitialised vector (a false "may be used uninitialized" in the AVX2 clone) */
@@ -47,7 +49,7 @@ int native_lanes(void) { return LANES; }
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
 __attribute__((target_clones("avx2", "default")))
 #endif
-void subtract_internal_forces(int64_t n_cells, int n_points, int linear, const int32_t *nodes,
+void subtract_internal_forces(int64_t n_cells, int n_points, int law, const int32_t *nodes,
                               const double *records, const double *u, const double *v, double *force,
                               double *damping)
 {
@@ -89,7 +91,7 @@ void subtract_internal_forces(int64_t n_cells, int n_points, int linear, const i
                 H11 += uy[a] * G[2 * a + 1];
             }
             vd P00, P01, P10, P11;
-            if (linear)
+            if (law == LAW_LINEAR)
             {
                 const vd e0 = H00, e1 = H11, e2 = H01 + H10;
                 const vd s0 = C[0] * e0 + C[1] * e1 + C[2] * e2;

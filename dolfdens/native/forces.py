@@ -5,7 +5,7 @@ that costs a coefficient gather, a generated kernel that recomputes the referenc
 every element, and a scatter. In a total-Lagrangian law the geometry never changes, so this
 module computes once, per cell and quadrature point, the gradients G = ∂N/∂X of the six P2 shape
 functions and the weight w = weight · |det ∂X/∂ξ| (:func:`element_records`), and a small C loop
-(``native_forces.c``) does the rest per step: gather u, F = I + Σ u ⊗ G, the SVK (or linear)
+(``internal_force.c``) does the rest per step: gather u, F = I + Σ u ⊗ G, the SVK (or linear)
 stress, and f −= Σ w P G. Same integrals, same quadrature rule (basix's, as FFCx uses), and no
 geometry recomputed per step; the stepper's bulk viscosity ∫ η div v div w dX rides along in the
 same pass. The inversion barrier has a kernel of its own over the watched cells, on its own
@@ -16,32 +16,32 @@ The UFL forms stay the definition: the kernels are checked against the assembled
 tests (to round-off, orthotropic rotated C, large deformation, any degree, with the barrier), and
 ``ExplicitSettings(force_kernel="ufl")`` steps with dolfinx assembly instead.
 
-The C source is compiled on first use and cached (:mod:`dolfdens.native`). Units: µm, MPa, µN
-(per µm of depth).
+The C source is compiled on first use and cached (:mod:`dolfdens.native.loader`). Units: µm, MPa,
+µN (per µm of depth).
 """
 from __future__ import annotations
 
 import dataclasses
-import pathlib
 
 import numpy as np
 
-from dolfdens import native
+from dolfdens import p2_element
+from dolfdens.native.loader import NativeKernelUnavailable, double_pointers, load
 
-SOURCE = pathlib.Path(__file__).with_name("native_forces.c")
-_DECLARATION = ("void subtract_internal_forces(int64_t n_cells, int n_points, int linear, const int32_t *nodes, "
-                "const double *records, const double *u, const double *v, double *force, double *damping); "
-                "void subtract_barrier_forces(int64_t n_cells, int n_points, double j0, const int32_t *nodes, "
-                "const double *records, const double *u, double *force); "
-                "int native_lanes(void);")
+#: The kernel's name: ``internal_force.c`` with its declarations in ``internal_force.h``.
+KERNEL = "internal_force"
 
+#: The laws of the kernel, by the name :class:`dolfdens.model.materials.MaterialModel` gives them
+#: (the values of ``enum internal_force_law`` in the header).
+LAWS = {"linear": 0, "svk": 1}
 
-NativeKernelUnavailable = native.NativeKernelUnavailable
+__all__ = ["BarrierForce", "InternalForce", "LAWS", "NativeKernelUnavailable", "barrier_force", "element_records",
+           "internal_force", "library", "point_records"]
 
 
 def library():
-    """The compiled module of ``native_forces.c`` (``.lib``, ``.ffi``; see :func:`dolfdens.native.load`)."""
-    return native.load(SOURCE, _DECLARATION)
+    """The compiled module of ``internal_force.c`` (``.lib``, ``.ffi``; see :func:`dolfdens.native.load`)."""
+    return load(KERNEL)
 
 
 def element_records(node_positions: np.ndarray, stiffness: np.ndarray, quadrature_degree: int,
@@ -73,19 +73,17 @@ def element_records(node_positions: np.ndarray, stiffness: np.ndarray, quadratur
 def point_records(node_positions: np.ndarray, quadrature_degree: int) -> np.ndarray:
     """Per cell and point of basix's rule: G = ∂N/∂X (6 × 2, row-major) and w = weight · |det ∂X/∂ξ|,
     as (n, 13 · n_points); ``node_positions`` (n, 6, 2) in µm."""
-    from dolfdens.solvers.stable import p2_reference_gradients, triangle_quadrature
-
-    points, weights = triangle_quadrature(quadrature_degree)
-    dN = p2_reference_gradients(points)  # (q, 6, 2) ∂N/∂ξ
-    J = np.einsum("eak,qal->eqkl", np.asarray(node_positions, dtype=float), dN)  # ∂X_k/∂ξ_l
-    detJ = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
-    if np.any(detJ == 0) or not np.all(np.isfinite(detJ)):
-        raise ValueError("degenerate reference element (det ∂X/∂ξ = 0 or not finite)")
-    n, q = detJ.shape
+    degenerate = ValueError("degenerate reference element (det ∂X/∂ξ = 0 or not finite)")
+    try:
+        gradients, weighted_jacobian = p2_element.physical_gradients(node_positions, quadrature_degree)
+    except np.linalg.LinAlgError:
+        raise degenerate from None
+    if np.any(weighted_jacobian == 0) or not np.all(np.isfinite(weighted_jacobian)):
+        raise degenerate
+    n, q = weighted_jacobian.shape
     records = np.empty((n, q, 13))
-    if n:
-        records[..., :12] = np.einsum("qal,eqlk->eqak", dN, np.linalg.inv(J)).reshape(n, q, 12)  # ∂N_a/∂X_k
-    records[..., 12] = weights[None, :] * np.abs(detJ)
+    records[..., :12] = gradients.reshape(n, q, 12)  # ∂N_a/∂X_k
+    records[..., 12] = np.abs(weighted_jacobian)
     return records.reshape(n, 13 * q)
 
 
@@ -121,7 +119,7 @@ class _BatchedCells:
 
     def _pointers(self, *arrays: np.ndarray):
         """C pointers to flat local arrays (None → NULL), after checking type, layout and size."""
-        pointers = native.double_pointers(self._ffi, *arrays)
+        pointers = double_pointers(self._ffi, *arrays)
         if arrays[0].size < 2 * (self._max_node + 1):
             raise ValueError(f"the arrays ({arrays[0].size}) are too short for node {self._max_node}")
         return pointers
@@ -139,16 +137,18 @@ class InternalForce(_BatchedCells):
         :func:`element_records` of the cells (laid out in the kernel's batches on construction).
     n_points
         Quadrature points per cell.
-    linear
-        Small-strain law instead of SVK.
+    law
+        The wall law: ``"svk"`` or ``"linear"`` (small strain), see :data:`LAWS`.
     """
 
     nodes: np.ndarray
     records: np.ndarray
     n_points: int
-    linear: bool
+    law: str
 
     def __post_init__(self):
+        if self.law not in LAWS:
+            raise ValueError(f"law {self.law!r} has no compiled kernel; the kernel has {', '.join(LAWS)}")
         self.nodes = np.ascontiguousarray(self.nodes, dtype=np.int32)
         self.records = np.ascontiguousarray(self.records, dtype=np.float64)
         self._lay_out(self.nodes, self.records, 13 * self.n_points + 10, self.n_points)
@@ -163,7 +163,7 @@ class InternalForce(_BatchedCells):
         if (velocity is None) != (damping is None):
             raise TypeError("velocity and damping go together")
         u_p, f_p, v_p, d_p = self._pointers(u, force, velocity, damping)
-        self._lib.subtract_internal_forces(len(self.nodes), self.n_points, int(self.linear), self._nodes_pointer,
+        self._lib.subtract_internal_forces(len(self.nodes), self.n_points, LAWS[self.law], self._nodes_pointer,
                                            self._records_pointer, u_p, v_p, f_p, d_p)
 
     def set_viscosity(self, viscosity: np.ndarray) -> None:
@@ -227,12 +227,11 @@ def barrier_force(nodes: np.ndarray, node_positions: np.ndarray, kappa: np.ndarr
 
 
 def internal_force(nodes: np.ndarray, node_positions: np.ndarray, stiffness: np.ndarray, quadrature_degree: int,
-                   linear: bool, viscosity: np.ndarray | None = None) -> InternalForce:
+                   law: str, viscosity: np.ndarray | None = None) -> InternalForce:
     """The compiled internal force of cells with ``nodes`` (n, 6), reference ``node_positions``
-    (n, 6, 2) in µm and Voigt ``stiffness`` (n, 3, 3) in MPa, on basix's rule of ``quadrature_degree``;
-    ``viscosity`` η per cell (µN·s/µm²) for the bulk viscosity (see :func:`element_records`)."""
-    from dolfdens.solvers.stable import triangle_quadrature
-
-    n_points = len(triangle_quadrature(quadrature_degree)[1])
+    (n, 6, 2) in µm and Voigt ``stiffness`` (n, 3, 3) in MPa, on basix's rule of ``quadrature_degree``,
+    for the wall ``law`` (``"svk"`` or ``"linear"``); ``viscosity`` η per cell (µN·s/µm²) for the
+    bulk viscosity (see :func:`element_records`)."""
+    n_points = len(p2_element.quadrature(quadrature_degree)[1])
     return InternalForce(nodes, element_records(node_positions, stiffness, quadrature_degree, viscosity),
-                         n_points, linear)
+                         n_points, law)

@@ -1,0 +1,96 @@
+"""Compiling and loading the C kernels (cffi, as FFCx compiles its kernels).
+
+Each kernel is a pair of package files, ``NAME.c`` and ``NAME.h``: the header holds the
+declarations, which the C source includes and cffi parses for the binding, so they are written
+once. A kernel is compiled on first use into ``$DOLFDENS_CACHE_DIR`` (default
+``~/.cache/dolfdens``) under a name keyed by both files, the compiler flags and the Python
+version, and loaded from there afterwards. Flags are portable: ``-O3`` without ``-march=native``
+(a cache in a shared home may serve different machines; the sources ask for their AVX2 variants
+themselves, chosen at run time) and without ``-ffast-math`` (NaN must stay NaN for the health
+checks, and sums keep their order).
+
+Anything that keeps a kernel from loading — no compiler, no cffi, a source missing from an
+installation — raises :class:`NativeKernelUnavailable`, on which callers fall back to their
+numpy or dolfinx path.
+"""
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib.resources
+import importlib.util
+import os
+import pathlib
+import sys
+import sysconfig
+import tempfile
+
+import numpy as np
+
+COMPILE_ARGS = ("-O3", "-std=c99")
+
+
+class NativeKernelUnavailable(RuntimeError):
+    """A C kernel could not be compiled or loaded (no C compiler, no cffi, a missing source)."""
+
+
+def cache_directory() -> pathlib.Path:
+    """Where compiled kernels are kept: ``$DOLFDENS_CACHE_DIR`` or ``~/.cache/dolfdens``."""
+    root = os.environ.get("DOLFDENS_CACHE_DIR")
+    return pathlib.Path(root) if root else pathlib.Path.home() / ".cache" / "dolfdens"
+
+
+def double_pointers(ffi, *arrays):
+    """``double *`` for each flat float64 array of one size (None → NULL), for a kernel's arguments.
+
+    A kernel reads and writes the arrays' memory directly: a wrong type, a strided view or a short
+    array would be silent garbage, so each is checked first.
+    """
+    size = next(a.size for a in arrays if a is not None)
+    for array in arrays:
+        if array is not None and (array.dtype != np.float64 or not array.flags.c_contiguous or array.size != size):
+            raise TypeError("the arrays must be contiguous float64 arrays of one size")
+    return [ffi.NULL if a is None else ffi.cast("double *", a.ctypes.data) for a in arrays]
+
+
+def kernel_sources(name: str) -> tuple[str, str]:
+    """The C source and the header of kernel ``name`` (package data of :mod:`dolfdens.native`)."""
+    package = importlib.resources.files("dolfdens.native")
+    return (package / f"{name}.c").read_text(), (package / f"{name}.h").read_text()
+
+
+@functools.lru_cache(maxsize=None)
+def load(name: str):
+    """The compiled module (``.lib``, ``.ffi``) of kernel ``name``; compiled on first use, then cached.
+
+    Several MPI ranks may compile at once: each builds in a directory of its own and moves the
+    finished shared object into place atomically (the same bytes whichever rank wins).
+    """
+    try:
+        import cffi
+
+        source, header = kernel_sources(name)
+    except (ImportError, OSError) as error:  # no cffi, or an installation without the C files
+        raise NativeKernelUnavailable(f"kernel {name!r} cannot be built: {error}") from error
+    key = hashlib.sha256("\n".join([source, header, *COMPILE_ARGS, sys.version]).encode()).hexdigest()[:16]
+    module_name = f"_dolfdens_{name}_{key}"
+    directory = cache_directory()
+    target = directory / (module_name + sysconfig.get_config_var("EXT_SUFFIX"))
+    if not target.exists():
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryDirectory(dir=directory) as scratch:
+                # the header sits beside the source in the scratch directory, for its #include
+                pathlib.Path(scratch, f"{name}.h").write_text(header)
+                ffi = cffi.FFI()
+                ffi.cdef(header)
+                ffi.set_source(module_name, source, extra_compile_args=list(COMPILE_ARGS), libraries=["m"],
+                               include_dirs=[scratch])
+                built = pathlib.Path(ffi.compile(tmpdir=scratch))
+                os.replace(built, target)
+        except Exception as error:  # compiler missing or failing: say so, the caller may fall back
+            raise NativeKernelUnavailable(f"compiling {name}.c failed: {error}") from error
+    spec = importlib.util.spec_from_file_location(module_name, target)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

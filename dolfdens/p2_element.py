@@ -1,0 +1,78 @@
+"""The 6-node triangle (P2) that every dolfdens mesh is made of: shape-function gradients,
+quadrature, the physical gradients and weights of a cell's points, and the HRZ mass weights.
+
+The explicit step's compiled kernels (:mod:`dolfdens.native`), the element estimate of the stable
+increment (:mod:`dolfdens.solvers.increment`) and the lumped mass (:mod:`dolfdens.model.mass`)
+all compute with this element outside of dolfinx's generated code; this module is the one place
+that knows its node order, its shape functions and its rules. Units: µm for positions.
+
+Reference triangle (0, 0), (1, 0), (0, 1); DOLFINx node order v0, v1, v2, then the mid-sides of
+edges (v1, v2), (v0, v2), (v0, v1).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+#: HRZ weights of a 6-node triangle: the share of the element mass at each corner (local nodes
+#: 0–2) and each mid-side node (3–5) — Hinton, Rock & Zienkiewicz (1976), exact for straight sides.
+HRZ_CORNER = 1.0 / 19.0
+HRZ_MIDSIDE = 16.0 / 57.0
+
+#: The six nodes of the reference triangle, DOLFINx order.
+REFERENCE_NODES = np.array([[0, 0], [1, 0], [0, 1], [.5, .5], [0, .5], [.5, 0]], dtype=float)
+
+
+def hrz_weights() -> np.ndarray:
+    """The six HRZ mass weights in node order (they sum to 1)."""
+    return np.array([HRZ_CORNER] * 3 + [HRZ_MIDSIDE] * 3)
+
+
+def reference_gradients(points: np.ndarray) -> np.ndarray:
+    """Gradients ∂N/∂ξ of the six P2 shape functions at reference points, (q, 6, 2).
+
+    With L0 = 1 − x − y, L1 = x, L2 = y: N_vi = Li(2Li − 1), N_e0 = 4 L1 L2, N_e1 = 4 L0 L2,
+    N_e2 = 4 L0 L1.
+    """
+    x, y = np.asarray(points, dtype=float).T
+    L0, L1, L2 = 1.0 - x - y, x, y
+    dL = np.array([[-1.0, -1.0], [1.0, 0.0], [0.0, 1.0]])  # ∇L0, ∇L1, ∇L2
+    L = np.stack([L0, L1, L2], axis=1)  # (q, 3)
+    grads = np.empty((len(x), 6, 2))
+    for i in range(3):
+        grads[:, i] = (4.0 * L[:, i] - 1.0)[:, None] * dL[i]
+    for k, (i, j) in enumerate([(1, 2), (0, 2), (0, 1)]):
+        grads[:, 3 + k] = 4.0 * (L[:, i, None] * dL[j] + L[:, j, None] * dL[i])
+    return grads
+
+
+def quadrature(degree: int) -> tuple[np.ndarray, np.ndarray]:
+    """basix's default rule of ``degree`` on the reference triangle (area 1/2), as FFCx uses it:
+    points (q, 2) and weights (q,)."""
+    import basix
+
+    points, weights = basix.make_quadrature(basix.CellType.triangle, degree)
+    return np.asarray(points, dtype=float), np.asarray(weights, dtype=float)
+
+
+def evaluation_points(quadrature_degree: int) -> np.ndarray:
+    """The rule's points followed by the six nodes of the reference triangle: where the health
+    checks look at det F (an element can invert at a node before it does at a quadrature point)."""
+    points, _ = quadrature(quadrature_degree)
+    return np.vstack([points, REFERENCE_NODES])
+
+
+def physical_gradients(node_positions: np.ndarray, quadrature_degree: int) -> tuple[np.ndarray, np.ndarray]:
+    """∂N/∂X at the rule's points of each cell, (n, q, 6, 2), and w = weight · det ∂X/∂ξ, (n, q).
+
+    ``node_positions`` (n, 6, 2) are the cells' node positions (µm), DOLFINx order; w keeps the
+    sign of the Jacobian (callers take |w| for integrals over a possibly inverted cell).
+    """
+    points, weights = quadrature(quadrature_degree)
+    dN = reference_gradients(points)  # (q, 6, 2) ∂N/∂ξ
+    J = np.einsum("eak,qal->eqkl", np.asarray(node_positions, dtype=float), dN)  # ∂X_k/∂ξ_l
+    detJ = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
+    n, q = detJ.shape
+    grads = np.empty((n, q, 6, 2))
+    if n:
+        grads[:] = np.einsum("qal,eqlk->eqak", dN, np.linalg.inv(J))  # ∂N_a/∂X_k
+    return grads, weights[None, :] * detJ
