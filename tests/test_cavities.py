@@ -11,7 +11,7 @@ from dolfdens.cavities.fluid import (SCAFFOLD_PRESSURE_SCALE, FluidCavities, Hyd
                                      segment_pressure_loads)
 from dolfdens.contact.surfaces import contact_surface
 from dolfdens.model import materials
-from dolfdens.solvers.explicit import StepState
+from dolfdens.solvers.problem import StepState
 
 from mechanics_util import gmsh_mesh, isotropic_stiffness, ring_geometry
 

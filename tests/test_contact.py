@@ -11,7 +11,8 @@ from dolfdens.contact import RigidPlate, SelfContact, contact_surface
 from dolfdens.contact.projection import project
 from dolfdens.model import materials
 from dolfdens.solvers import amplitudes
-from dolfdens.solvers.explicit import Body, ExplicitSettings, ExplicitSolver, PrescribedMotion
+from dolfdens.solvers.explicit import ExplicitSettings, ExplicitSolver
+from dolfdens.solvers.problem import Body, PrescribedMotion
 from dolfdens.tissue import polygons
 
 from mechanics_util import (E_TEST, NU_TEST, RHO_TEST, block_geometry, component_dofs, gmsh_mesh,
@@ -175,7 +176,7 @@ def squashed_ring_contact(comm):
     """A ring whose middle part is moved analytically so that the top and bottom lumen walls overlap by
     about 0.1 µm; returns the self-contact forces at every lumen node (by position), the penalty
     energy and the report."""
-    from dolfdens.solvers.explicit import StepState
+    from dolfdens.solvers.problem import StepState
 
     radius, wall = 4.0, 0.8
     mesh, cell_tags, facet_tags = gmsh_mesh(comm, ring_geometry(radius, radius - wall), 0.4)

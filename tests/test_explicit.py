@@ -13,7 +13,8 @@ from dolfdens.meshing import tags
 from dolfdens.micromechanics import rotate_plane_strain
 from dolfdens.model import materials
 from dolfdens.solvers import amplitudes
-from dolfdens.solvers.explicit import Body, ExplicitSettings, ExplicitSolver, PrescribedMotion
+from dolfdens.solvers.explicit import ExplicitSettings, ExplicitSolver
+from dolfdens.solvers.problem import Body, PrescribedMotion
 
 from mechanics_util import (E_TEST, NU_TEST, RHO_TEST, component_dofs, isotropic_stiffness,
                             orthotropic_wall_stiffness, rectangle)
@@ -219,7 +220,7 @@ def test_restart_continues_bit_for_bit(tmp_path):
     assert np.array_equal(resumed.u.x.array, straight.u.x.array)
     assert np.array_equal(resumed.v.x.array, straight.v.x.array)
     final = straight.energy()
-    assert records[-1].motion_work == pytest.approx(straight._energy_record(straight.v.x.array).motion_work, rel=1e-12)
+    assert records[-1].motion_work == pytest.approx(straight.energy().motion_work, rel=1e-12)
     assert final.internal > 0
 
 
@@ -229,7 +230,7 @@ def test_last_good_state_continues_exactly_when_a_refresh_falls_on_it():
     bit for bit as the run itself did: the refresh belongs to the next step, not to the saved one."""
     straight = compression_solver(MPI.COMM_SELF)
     straight.run(n_steps=200)
-    good = straight._last_good
+    good = straight.last_good_state
     assert good["step"] == 200
     dt_before = straight.dt
     straight.run(n_steps=50)

@@ -20,7 +20,8 @@ from dolfdens.micromechanics import rotate_plane_strain
 from dolfdens.model import materials
 from dolfdens.model.mass import lumped_mass
 from dolfdens.solvers import amplitudes, implicit
-from dolfdens.solvers.explicit import Body, ExplicitSettings, ExplicitSolver, PrescribedMotion
+from dolfdens.solvers.explicit import ExplicitSettings, ExplicitSolver
+from dolfdens.solvers.problem import Body, PrescribedMotion
 
 from mechanics_util import (RHO_TEST, block_geometry, component_dofs, gmsh_mesh,
                             isotropic_stiffness, orthotropic_wall_stiffness, rectangle, ring_geometry)

@@ -13,7 +13,8 @@ from dolfdens.micromechanics import rotate_plane_strain
 from dolfdens.model import materials
 from dolfdens.native import forces as native_forces
 from dolfdens.solvers import stable
-from dolfdens.solvers.explicit import Body, ExplicitSettings, ExplicitSolver
+from dolfdens.solvers.explicit import ExplicitSettings, ExplicitSolver
+from dolfdens.solvers.problem import Body
 
 from mechanics_util import RHO_TEST, curved_square, orthotropic_wall_stiffness, rectangle
 
@@ -44,9 +45,9 @@ def large_deformation(V, seed=0):
 def internal_force(body, u, kernel):
     solver = ExplicitSolver(body, settings=ExplicitSettings(time_increment=1e-9, force_kernel=kernel,
                                                             reestimate_interval=None))
-    assert (solver._native is not None) == (kernel == "native")
+    assert (solver.force_kernel == "native") == (kernel == "native")
     solver.u.x.array[:] = u
-    solver._assemble_forces(None)
+    solver.assemble_forces()
     return solver.force.x.array.copy(), solver
 
 
@@ -78,12 +79,12 @@ def test_barrier_kernel_on_watched_cells_matches_the_ufl_form():
         solver = ExplicitSolver(body, settings=ExplicitSettings(time_increment=1e-9, force_kernel=kernel,
                                                                 reestimate_interval=None))
         solver.u.x.array[:] = u
-        J_min = solver._jacobian_at_points().min(axis=1)
+        J_min = solver.probe.jacobians().min(axis=1)
         assert J_min.min() < 0.6 and (J_min > 0.95).any()
-        solver._watch_barrier(J_min)
-        assert 0 < solver._watched.sum() < solver.n_cells
-        assert (solver._native_barrier is not None) == (kernel == "native")
-        solver._assemble_forces(None)
+        solver.forces.watch_barrier(J_min)
+        assert 0 < solver.forces.watched.sum() < solver.n_cells
+        assert getattr(solver.forces, "has_compiled_barrier", False) == (kernel == "native")
+        solver.assemble_forces()
         forces[kernel] = solver.force.x.array.copy()
     # the barrier matters here: without it the force differs by far more than the tolerance
     no_barrier, _ = internal_force(body_with_rotated_walls(mesh, barrier=False), u, "native")
@@ -124,11 +125,11 @@ def test_nan_stays_in_the_cells_that_touch_it():
     mesh = rectangle(MPI.COMM_SELF, 5.0, 1.0, 5, 1)
     body = body_with_rotated_walls(mesh)
     solver = ExplicitSolver(body, settings=ExplicitSettings(time_increment=1e-9, reestimate_interval=None))
-    nodes = solver._cell_nodes[: solver.n_cells]
+    nodes = solver.cell_nodes[: solver.n_cells]
     last = nodes[-1]
     node = int(last[0])
     solver.u.x.array[2 * node] = np.nan
-    solver._assemble_forces(None)
+    solver.assemble_forces()
     bad_nodes = np.unique(np.nonzero(~np.isfinite(solver.force.x.array))[0] // 2)
     touching = np.unique(nodes[(nodes == node).any(axis=1)])
     assert np.array_equal(bad_nodes, touching)
@@ -143,7 +144,7 @@ def test_an_unavailable_compiler_falls_back_to_ufl_with_a_warning(monkeypatch, c
     body = body_with_rotated_walls(mesh)
     with caplog.at_level("WARNING"):
         solver = ExplicitSolver(body, settings=ExplicitSettings(time_increment=1e-9))
-    assert solver._native is None
+    assert solver.force_kernel == "ufl"
     assert "assembled from UFL instead" in caplog.text
     solver.run(n_steps=3)
 
@@ -226,7 +227,7 @@ def test_bulk_viscosity_in_the_kernel_gives_the_matrix_history_and_dissipation(m
 
 def damped_compression(comm):
     from dolfdens.solvers import amplitudes
-    from dolfdens.solvers.explicit import PrescribedMotion
+    from dolfdens.solvers.problem import PrescribedMotion
 
     from mechanics_util import component_dofs
 
@@ -247,7 +248,7 @@ def test_damped_run_on_two_ranks_gives_the_serial_history_and_dissipation():
     from scipy.spatial import cKDTree
 
     serial, parallel = damped_compression(MPI.COMM_SELF), damped_compression(MPI.COMM_WORLD)
-    assert serial._native is not None and parallel._native is not None
+    assert serial.force_kernel == "native" and parallel.force_kernel == "native"
     records_serial = serial.run(n_steps=300, output_every=100)
     records_parallel = parallel.run(n_steps=300, output_every=100)
     _, match = cKDTree(serial.V.tabulate_dof_coordinates()[:, :2]).query(parallel.V.tabulate_dof_coordinates()[:, :2])
@@ -260,8 +261,8 @@ def test_damped_run_on_two_ranks_gives_the_serial_history_and_dissipation():
 def test_a_run_with_the_compiled_update_is_bit_for_bit_the_numpy_run():
     """200 damped steps of a compressed body with prescribed motions: the same bits either way."""
     with_c, with_numpy = damped_compression(MPI.COMM_SELF), damped_compression(MPI.COMM_SELF)
-    assert with_c._update is not None
-    with_numpy._update = None
+    assert with_c.compiled_update is not None
+    with_numpy.compiled_update = None
     with_c.run(n_steps=200)
     with_numpy.run(n_steps=200)
     assert np.abs(with_c.u.x.array).max() > 1e-3  # the top has moved (0.8 µm at the end of the ramp)

@@ -143,6 +143,11 @@ class SelfContact:
         self._search_positions = positions.copy()
         self.searches += 1
 
+    def request_search(self) -> None:
+        """Search for pairs again at the next step, whatever the motion since the last search
+        (benchmarks time the search this way; the refresh rule alone never misses a contact)."""
+        self._search_positions = None
+
     @property
     def candidate_pairs(self) -> int:
         """Candidate pairs on this rank after the last search."""

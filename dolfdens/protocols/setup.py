@@ -29,7 +29,8 @@ from dolfdens.model import materials
 from dolfdens.model.tissue import tissue_stiffness, wall_density
 from dolfdens.protocols.config import RunConfig
 from dolfdens.solvers import amplitudes
-from dolfdens.solvers.explicit import Body, ExplicitSettings, ExplicitSolver
+from dolfdens.solvers.explicit import ExplicitSettings, ExplicitSolver
+from dolfdens.solvers.problem import Body
 
 logger = get_logger("protocols")
 

@@ -5,7 +5,7 @@ Both work on exactly the constitutive forms of :mod:`dolfdens.model.materials` �
 stiffness field — so the explicit stepper, these solvers and the homogenisation share one copy of
 the constitutive law.
 
-Prescribed displacements are the explicit stepper's :class:`~dolfdens.solvers.explicit.PrescribedMotion`
+Prescribed displacements are the explicit stepper's :class:`~dolfdens.solvers.problem.PrescribedMotion`
 (flat local dofs ``node · 2 + component`` and a function of "time"); for the static solvers the
 time is a load factor ``t`` (the motion's value at ``t = 1`` is the full load). They are imposed
 symmetrically on the PETSc matrix (``MatZeroRowsColumns`` with a diagonal of the order of K's)
@@ -42,7 +42,7 @@ from dolfdens import _compat
 from dolfdens.errors import InputError, SimulationAborted
 from dolfdens.log import get_logger
 from dolfdens.model import materials
-from dolfdens.solvers.explicit import PrescribedMotion
+from dolfdens.solvers.problem import PrescribedMotion
 
 logger = get_logger("implicit")
 
