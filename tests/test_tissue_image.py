@@ -12,6 +12,7 @@ from skimage import filters, morphology
 
 from dolfdens.errors import InputError
 from dolfdens.tissue import image as im
+from dolfdens.tissue import polygons
 
 
 def lumen_grid(n=3, lumen=20, wall=6, frame=None):
@@ -177,7 +178,7 @@ def test_spurs_are_pruned_without_merging_cells():
     assert len(interior_cells(labels)) == 4
     # what is left of the skeleton separates regions: each pixel touches two labels (or is frame)
     rows, cols = np.nonzero(skeleton & ~im._frame(walls.shape))
-    assert (im._distinct_nonzero(im._neighbour_labels(labels, rows, cols)) != 1).all()
+    assert (im._distinct_nonzero(im.neighbour_labels(labels, rows, cols)) != 1).all()
 
 
 def test_border_cells_are_removed():
@@ -282,14 +283,14 @@ def test_wall_thickness_of_square_cells_is_the_known_wall():
     assert m2["centroid_x_um"][0] == pytest.approx(0.5 * image.shape[1] / 2, abs=0.3)
     # the rebuilt lumen: iso-line t inside the skeleton square is the a × a square
     contour = im.cell_contour(im.skeleton_distance(skeleton), labels, centre, float(t))
-    assert abs(im._shoelace(contour)) == pytest.approx(a * a, rel=0.02)
+    assert polygons.area(contour) == pytest.approx(a * a, rel=0.02)
 
 
 def test_skeleton_pixels_are_shared_out_completely():
     walls, skeleton, labels = segment_grid(lumen_grid())
     shares = im.skeleton_shares(skeleton, labels)
     rows, cols = np.nonzero(skeleton)
-    orphans = (im._distinct_nonzero(im._neighbour_labels(labels, rows, cols)) == 0).sum()
+    orphans = (im._distinct_nonzero(im.neighbour_labels(labels, rows, cols)) == 0).sum()
     assert shares.sum() + orphans == pytest.approx(skeleton.sum())
 
 

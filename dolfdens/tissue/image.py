@@ -31,14 +31,17 @@ from scipy import ndimage
 from skimage import exposure, filters, measure, morphology, transform
 
 from dolfdens.errors import InputError
+from dolfdens.tissue import polygons
 
 #: Colour channel indices of an RGB(A) image.
 CHANNELS = {"red": 0, "green": 1, "blue": 2}
 
 
 # ------------------------------------------------------------------------------------ intensity
-def _as_unit_float(image: np.ndarray) -> np.ndarray:
-    """Integer images scaled by their dtype's range, float images taken as they are."""
+def as_unit_float(image: np.ndarray) -> np.ndarray:
+    """An image as floats: integer images divided by their dtype's largest value (so uint8 255 → 1),
+    booleans as 0 and 1, float images taken as they are (not clipped); any other dtype is an
+    :class:`~dolfdens.errors.InputError`."""
     image = np.asarray(image)
     if image.dtype == bool:
         return image.astype(float)
@@ -75,7 +78,7 @@ def channel_separation(image: np.ndarray) -> dict[str, float]:
         raise InputError("channel_separation needs a colour image (H, W, 3|4)")
     result = {}
     for name, index in CHANNELS.items():
-        channel = _as_unit_float(image[..., index]).ravel()
+        channel = as_unit_float(image[..., index]).ravel()
         if channel.max() <= channel.min():
             result[name] = 0.0
             continue
@@ -103,11 +106,11 @@ def color_channel(image: np.ndarray, channel: str = "auto") -> tuple[np.ndarray,
     if channel not in (*CHANNELS, "auto"):
         raise InputError(f"colour channel must be one of {', '.join(CHANNELS)} or auto, got {channel!r}")
     if image.ndim == 2:
-        return _as_unit_float(image), "grey"
+        return as_unit_float(image), "grey"
     if channel == "auto":
         separation = channel_separation(image)
         channel = max(separation, key=separation.get)
-    return _as_unit_float(image[..., CHANNELS[channel]]), channel
+    return as_unit_float(image[..., CHANNELS[channel]]), channel
 
 
 def red_channel(image: np.ndarray) -> np.ndarray:
@@ -311,8 +314,12 @@ def close_lumens(walls: np.ndarray, radius_px: float) -> np.ndarray:
     return ~_closing(~np.asarray(walls, dtype=bool), radius_px)
 
 
-def _neighbour_labels(labels: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """Labels of the 3×3 neighbourhood of each pixel ``(rows[k], cols[k])``: array (k, 9); 0 outside."""
+def neighbour_labels(labels: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """Labels of the 3×3 neighbourhood of each pixel ``(rows[k], cols[k])`` of a label image.
+
+    Returns an integer array ``(k, 9)``, row-major over the offsets (−1, −1) … (+1, +1), the pixel
+    itself in column 4; neighbours outside the image count as label 0 (the skeleton's label).
+    """
     padded = np.pad(labels, 1)
     offsets = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1)]
     return np.stack([padded[rows + 1 + dr, cols + 1 + dc] for dr, dc in offsets], axis=1)
@@ -353,7 +360,7 @@ def wall_skeleton(walls: np.ndarray, max_spur_px: float = 10.0) -> np.ndarray:
     regions = measure.label(~skeleton, connectivity=1)
     rows, cols = np.nonzero(skeleton & ~frame)
     one_sided = np.zeros_like(skeleton)
-    one_sided[rows, cols] = _distinct_nonzero(_neighbour_labels(regions, rows, cols)) == 1
+    one_sided[rows, cols] = _distinct_nonzero(neighbour_labels(regions, rows, cols)) == 1
     pieces, n = ndimage.label(one_sided, structure=np.ones((3, 3)))
     size = np.bincount(pieces.ravel(), minlength=n + 1)
     spur = (size <= max_spur_px) & (np.arange(n + 1) > 0)
@@ -507,7 +514,7 @@ def detect_rays(labels: np.ndarray, max_width_ratio: float = 0.6, min_aspect: fl
     lo, hi = boxes[c, 2], boxes[c, 3]
     overlap = np.minimum(hi[:, None], hi[None, :]) - np.maximum(lo[:, None], lo[None, :])
     linked = overlap >= min_column_overlap * np.minimum(span[c][:, None], span[c][None, :])
-    n_chains, chain = _components(linked)
+    n_chains, chain = connected_components(linked)
     ray = np.zeros(len(ids), dtype=bool)
     for k in range(n_chains):
         members = c[chain == k]
@@ -520,7 +527,12 @@ def detect_rays(labels: np.ndarray, max_width_ratio: float = 0.6, min_aspect: fl
     return ids[ray]
 
 
-def _components(adjacency: np.ndarray) -> tuple[int, np.ndarray]:
+def connected_components(adjacency: np.ndarray) -> tuple[int, np.ndarray]:
+    """Connected components of the undirected graph with the (n, n) boolean ``adjacency`` matrix.
+
+    Returns the number of components and, for each of the n nodes, the index of its component
+    (0 … count − 1), as :func:`scipy.sparse.csgraph.connected_components` numbers them.
+    """
     from scipy.sparse import csgraph, csr_matrix
 
     return csgraph.connected_components(csr_matrix(adjacency), directed=False)
@@ -553,7 +565,7 @@ def skeleton_shares(skeleton: np.ndarray, labels: np.ndarray) -> np.ndarray:
     """Area (px) of the skeleton that belongs to each region: every skeleton pixel is shared equally
     among the distinct regions in its 3×3 neighbourhood. Indexed by label (entry 0 unused)."""
     rows, cols = np.nonzero(skeleton)
-    neighbours = _neighbour_labels(labels, rows, cols)
+    neighbours = neighbour_labels(labels, rows, cols)
     s = np.sort(neighbours, axis=1)
     first = np.ones_like(s, dtype=bool)
     first[:, 1:] = s[:, 1:] != s[:, :-1]
@@ -595,12 +607,8 @@ def _largest_closed_contour(field: np.ndarray, level: float) -> np.ndarray | Non
     contours = [c for c in measure.find_contours(field, level) if len(c) >= 4 and np.allclose(c[0], c[-1])]
     if not contours:
         return None
-    areas = [abs(_shoelace(c)) for c in contours]
+    areas = [polygons.area(c) for c in contours]
     return contours[int(np.argmax(areas))][:-1]
-
-
-def _shoelace(p: np.ndarray) -> float:
-    return 0.5 * float(np.dot(p[:, 0], np.roll(p[:, 1], -1)) - np.dot(np.roll(p[:, 0], -1), p[:, 1]))
 
 
 def cell_contour(distance: np.ndarray, labels: np.ndarray, label: int, level_px: float,

@@ -271,7 +271,7 @@ def read_image(image: np.ndarray | str | pathlib.Path) -> tuple[np.ndarray, dict
 def read_mask(mask: np.ndarray | str | pathlib.Path, shape: tuple[int, int]) -> tuple[np.ndarray, dict[str, Any]]:
     """A user mask as booleans (white = exclude: above half the intensity range), checked against ``shape``."""
     array, source = read_image(mask)
-    grey = im._as_unit_float(array)
+    grey = im.as_unit_float(array)
     if grey.ndim == 3:
         grey = grey[..., :3].mean(axis=2)
     if grey.shape != tuple(shape):
@@ -283,7 +283,7 @@ def read_mask(mask: np.ndarray | str | pathlib.Path, shape: tuple[int, int]) -> 
 def _pair_counts(skeleton: np.ndarray, labels: np.ndarray) -> dict[tuple[int, int], int]:
     """Number of skeleton pixels between each pair of regions (a, b), a < b (their shared wall, px)."""
     rows, cols = np.nonzero(skeleton)
-    s = np.sort(im._neighbour_labels(labels, rows, cols), axis=1)
+    s = np.sort(im.neighbour_labels(labels, rows, cols), axis=1)
     n = int(labels.max()) + 1
     codes = []
     for i in range(9):
@@ -303,7 +303,7 @@ def _groups(kept: np.ndarray, pairs: dict[tuple[int, int], int], min_shared_px: 
     for (a, b), count in pairs.items():
         if a in index and b in index and count >= min_shared_px:
             adjacency[index[a], index[b]] = adjacency[index[b], index[a]] = True
-    n, group = im._components(adjacency)
+    n, group = im.connected_components(adjacency)
     return [kept[group == g] for g in range(n)]
 
 
@@ -318,7 +318,7 @@ def _group_contours(labels: np.ndarray, skeleton: np.ndarray, members: np.ndarra
     half a pixel (0.1 µm at 0.22 µm/px). Points are (row, col) pixel index coordinates.
     """
     rows, cols = np.nonzero(skeleton)
-    neighbours = im._neighbour_labels(labels, rows, cols)
+    neighbours = im.neighbour_labels(labels, rows, cols)
     member = np.zeros(int(labels.max()) + 1, dtype=bool)
     member[members] = True
     in_group = member[neighbours] & (neighbours > 0)
@@ -328,7 +328,7 @@ def _group_contours(labels: np.ndarray, skeleton: np.ndarray, members: np.ndarra
     field[rows[touches], cols[touches]] = np.where(outside[touches].any(axis=1), 0.0, 1.0)
     contours = [c[:-1] - 1 for c in measure.find_contours(np.pad(field, 1, constant_values=-1.0), -0.5)
                 if len(c) > 4 and np.allclose(c[0], c[-1])]
-    contours.sort(key=lambda c: -abs(im._shoelace(c)))
+    contours.sort(key=lambda c: -polygons.area(c))
     return contours
 
 
@@ -472,7 +472,7 @@ def segment_image(image: np.ndarray | str | pathlib.Path, pixel_size_um: float, 
         outline = _smooth_curve(contours[0], up_shape, px, params)
         outlines.append(outline)
         for contour in contours[1:]:
-            if abs(im._shoelace(contour)) * px ** 2 >= params.min_region_area_um2:
+            if polygons.area(contour) * px ** 2 >= params.min_region_area_um2:
                 holes.append(_smooth_curve(contour, up_shape, px, params))
 
     from dolfdens import __version__
