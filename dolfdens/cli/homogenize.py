@@ -94,10 +94,10 @@ def run(args: argparse.Namespace) -> int:
 
     from dolfdens import homogenize as hz
     from dolfdens import units
-    from dolfdens.cli.cellwall import load_parameters
     from dolfdens.errors import InputError
     from dolfdens.log import Progress, get_logger
     from dolfdens.meshing.load import load_tissue_mesh
+    from dolfdens.micromechanics import load_parameters
     from dolfdens.model.materials import MaterialModel
     from dolfdens.solvers.implicit import LinearSolverSettings
 

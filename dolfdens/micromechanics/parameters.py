@@ -1,14 +1,17 @@
 """Every number of the cell-wall model (SPEC §2) in one dataclass, with SPEC's values as defaults.
 
 A configuration (a JSON/TOML table, or a dict) overrides any of them; unknown keys, wrong types,
-negative thicknesses and fractions that do not add up to 100 % are refused by name. Constituent
+negative thicknesses and fractions that do not add up to 100 % are refused by name;
+:func:`load_parameters` reads one from a file. Constituent
 stiffnesses are written in GPa, as in SPEC §2 and the literature; the library converts them once to
 MPa (:meth:`CellWallParameters.constituent_stiffness_mpa`).
 """
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import pathlib
 from typing import Any
 
 import numpy as np
@@ -218,6 +221,45 @@ class CellWallParameters:
                 _check_number(key, value)
                 values[key] = float(value)
         return cls(**values)
+
+
+def load_parameters(path: str | pathlib.Path | None, moisture_model: str | None = None) -> CellWallParameters:
+    """:class:`CellWallParameters` from a JSON or TOML file (SPEC defaults without one).
+
+    Parameters
+    ----------
+    path
+        A file whose table :meth:`CellWallParameters.from_dict` reads: TOML when its suffix is
+        ``.toml``, JSON otherwise; its table may sit in a ``[cellwall]`` section (when that is all
+        the file holds). None: the defaults.
+    moisture_model
+        Overrides ``moisture_model`` of the file (one of :data:`MOISTURE_MODELS`); None keeps it.
+
+    Raises
+    ------
+    FileNotFoundError
+        The file is not there.
+    InputError
+        The file cannot be parsed, or its table is refused by :meth:`CellWallParameters.from_dict`.
+    """
+    table = {}
+    if path is not None:
+        path = pathlib.Path(path)
+        text = path.read_text()
+        try:
+            if path.suffix.lower() == ".toml":
+                import tomllib
+
+                table = tomllib.loads(text)
+            else:
+                table = json.loads(text)
+        except ValueError as error:
+            raise InputError(f"cannot read cell-wall configuration {path}: {error}") from None
+        if isinstance(table, dict) and "cellwall" in table and len(table) == 1:
+            table = table["cellwall"]  # allow a [cellwall] section
+    if moisture_model is not None:
+        table = {**table, "moisture_model": moisture_model}
+    return CellWallParameters.from_dict(table)
 
 
 def _check_number(name: str, value) -> None:
