@@ -1,0 +1,1 @@
+from dolfdens.solvers.explicit import PrescribedMotion  # noqa
