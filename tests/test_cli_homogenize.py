@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from dolfdens import homogenize as hz
+from dolfdens import homogenization as hz
 from dolfdens.cli import main
 
 REQUIRED = ("C11", "C22", "C12", "C66", "E_T", "E_R", "G_RT", "nu_TR", "nu_RT", "porosity")

@@ -10,7 +10,7 @@ from mpi4py import MPI
 
 import dolfinx
 from dolfdens import _compat
-from dolfdens import homogenize as hz
+from dolfdens import homogenization as hz
 from dolfdens.errors import InputError
 from dolfdens.micromechanics import rotate_plane_strain
 from dolfdens.model import materials

@@ -267,7 +267,7 @@ def test_slow_explicit_compression_matches_implicit_static_solve(repo_root):
     held for half a period, elements below 3 × the critical increment mass-scaled — gives the same
     plate-like reaction (force on the upper half of the boundary, i.e. σ_R · width) as the SVK
     static solve with Newton, within 2 % (the issue's tolerance). Measured: a few 1e-4."""
-    from dolfdens.homogenize import outline_facets
+    from dolfdens.homogenization import outline_facets
     from dolfdens.meshing.load import load_tissue_mesh
     from dolfdens.model.tissue import tissue_stiffness, wall_density
 

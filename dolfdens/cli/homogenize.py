@@ -4,7 +4,7 @@
 C12, C66, E_T, E_R, G_RT (GPa), nu_TR, nu_RT and the porosity (a fraction), plus C16, C26 and the
 details of the computation; ``--sweep`` does the same over the study's grid of moisture contents
 and lignin factors, normalised by the dry intact values, and ``--plot FILE.png`` draws it. Tissue
-axes: 1 = T (x), 2 = R (y). The method: :mod:`dolfdens.homogenize` and ``docs/homogenization.md``.
+axes: 1 = T (x), 2 = R (y). The method: :mod:`dolfdens.homogenization` and ``docs/homogenization.md``.
 """
 from __future__ import annotations
 
@@ -92,7 +92,7 @@ def format_report(result, mesh: pathlib.Path, moisture: float, red: float) -> st
 def run(args: argparse.Namespace) -> int:
     from mpi4py import MPI
 
-    from dolfdens import homogenize as hz
+    from dolfdens import homogenization as hz
     from dolfdens import units
     from dolfdens.errors import InputError
     from dolfdens.log import Progress, get_logger

@@ -1,4 +1,4 @@
-"""Homogenisation of a tissue section: its effective plane-strain stiffness in tissue axes (1 = T, 2 = R).
+"""The homogeniser of a section: its effective plane-strain stiffness in tissue axes (1 = T, 2 = R).
 
 Four elementary strain cases are imposed on the section's outer boundary — uniaxial T, uniaxial R,
 biaxial and T–R shear, each of amplitude ``strain`` (Voigt ``[ε11, ε22, γ12]``, engineering
@@ -37,19 +37,10 @@ gives. ``"section"``: A = A_Γ, the area enclosed by the outer boundary (lumens 
 average. They differ by the fraction of the bounding box that the section's irregular outline
 leaves empty (5–6 % for the grown sections, 34 % for the segmented micrograph).
 
-Engineering constants from the compliance S = C⁻¹ of the symmetrised C, as SPEC §2 does for the
-wall: E_T = 1/S11, E_R = 1/S22, G_RT = 1/S66, ν_TR = −S12 E_T, ν_RT = −S12 E_R. They are
-*plane-strain* apparent constants (the L direction held, ε_L = 0): for an isotropic solid
-E_T = E/(1 − ν²) and ν_TR = ν/(1 − ν).
-
-Units: µm, MPa inside (GPa only in :meth:`EffectiveStiffness.summary`), strain dimensionless,
-moisture a mass fraction.
+Engineering constants of the result: :mod:`dolfdens.homogenization.results`. Units: µm, MPa,
+strain dimensionless.
 """
 from __future__ import annotations
-
-import dataclasses
-import pathlib
-from typing import Sequence
 
 import numpy as np
 import ufl
@@ -57,12 +48,14 @@ from mpi4py import MPI
 
 import dolfinx
 import dolfinx.fem
-from dolfdens import _compat, units
+from dolfdens import _compat
 from dolfdens.errors import InputError
+from dolfdens.homogenization.results import EffectiveStiffness, StrainCase
+from dolfdens.homogenization.section import boundary_measure, enclosed_area, integrate, mesh_extent
 from dolfdens.model import materials
-from dolfdens.solvers.explicit import PrescribedMotion
 from dolfdens.solvers.implicit import (LinearSolverSettings, LinearStaticSolver, NewtonSettings,
                                        QuasiStaticSolver)
+from dolfdens.solvers.problem import PrescribedMotion
 
 BOUNDARY_CONDITIONS = ("affine", "minimal")
 AREA_BASES = ("bounding_box", "section")
@@ -74,200 +67,6 @@ STRAIN_CASES = {
     "biaxial": np.array([1.0, 1.0, 0.0]),
     "shear_TR": np.array([0.0, 0.0, 1.0]),
 }
-
-#: Moisture contents and lignin factors of the study's table (SPEC §6), for :func:`sweep_tissue`.
-STUDY_MOISTURES = (0.0, 0.06, 0.12, 0.18, 0.24, 0.30)
-STUDY_REDS = (0.2, 0.4, 0.6, 0.8, 1.0)
-
-#: Keys of :meth:`EffectiveStiffness.summary` that are stiffnesses (GPa there).
-STIFFNESS_KEYS = ("C11", "C22", "C12", "C66", "E_T", "E_R", "G_RT")
-
-
-# ------------------------------------------------------------------------------------------
-# results
-
-
-@dataclasses.dataclass
-class StrainCase:
-    """One elementary case: imposed mean strain and measured effective stress (Voigt, MPa)."""
-
-    name: str
-    strain: np.ndarray
-    stress: np.ndarray
-
-
-def engineering_constants(C: np.ndarray) -> dict[str, float]:
-    """Plane-strain apparent constants of a 3 × 3 Voigt stiffness (MPa) in tissue axes (1 = T, 2 = R).
-
-    From S = C⁻¹ (SPEC §2's convention): E_T = 1/S11, E_R = 1/S22, G_RT = 1/S66 (MPa),
-    ν_TR = −S12 E_T (contraction along R under a T load), ν_RT = −S12 E_R, and the shear
-    couplings η_T6 = S16 G_RT, η_R6 = S26 G_RT that rotated orthotropic walls bring.
-    """
-    C = np.asarray(C, dtype=float)
-    if C.shape != (3, 3):
-        raise InputError(f"expected a 3 × 3 Voigt stiffness, got shape {C.shape}")
-    S = np.linalg.inv(0.5 * (C + C.T))
-    E_T, E_R, G = 1.0 / S[0, 0], 1.0 / S[1, 1], 1.0 / S[2, 2]
-    return {"E_T": E_T, "E_R": E_R, "G_RT": G, "nu_TR": -S[0, 1] * E_T, "nu_RT": -S[0, 1] * E_R,
-            "eta_T6": S[0, 2] * G, "eta_R6": S[1, 2] * G}
-
-
-@dataclasses.dataclass
-class EffectiveStiffness:
-    """The effective plane-strain stiffness of a section and how it was obtained.
-
-    Attributes
-    ----------
-    stiffness
-        Raw 3 × 3 Voigt stiffness (MPa): column j is the stress of case j (T, R, shear) over its
-        strain, not symmetrised.
-    cases
-        The four :class:`StrainCase` results.
-    boundary, area_basis, model_kind
-        The choices made (see the module docstring).
-    strain
-        Amplitude of the strain cases.
-    area
-        The area the stress is normalised by (µm²).
-    width, height
-        Bounding box of the section (µm).
-    enclosed_area
-        Area enclosed by the loaded outer boundary, lumens and holes included (µm²).
-    solid_area
-        Area of the mesh (cell walls and CML), µm².
-    section_area
-        Area of the section with holes left out, lumens included (µm²; SPEC §6).
-    solver
-        Details of the solves (method, dofs, iterations).
-    """
-
-    stiffness: np.ndarray
-    cases: list[StrainCase]
-    boundary: str
-    area_basis: str
-    model_kind: str
-    strain: float
-    area: float
-    width: float
-    height: float
-    enclosed_area: float
-    solid_area: float
-    section_area: float
-    solver: dict = dataclasses.field(default_factory=dict)
-
-    @property
-    def porosity(self) -> float:
-        """Σ lumen areas / section area = 1 − solid area / section area (SPEC §6)."""
-        return 1.0 - self.solid_area / self.section_area
-
-    @property
-    def symmetric(self) -> np.ndarray:
-        """(C + Cᵀ)/2, MPa."""
-        return 0.5 * (self.stiffness + self.stiffness.T)
-
-    @property
-    def symmetry_error(self) -> float:
-        """|C12 − C21| / max(|C12|, |C21|): C12 from the R case against C21 from the T case."""
-        C = self.stiffness
-        return float(abs(C[0, 1] - C[1, 0]) / max(abs(C[0, 1]), abs(C[1, 0]), 1e-300))
-
-    @property
-    def asymmetry(self) -> float:
-        """‖C − Cᵀ‖ / ‖C‖ (Frobenius), all off-diagonal pairs at once."""
-        C = self.stiffness
-        return float(np.linalg.norm(C - C.T) / np.linalg.norm(C))
-
-    @property
-    def superposition_error(self) -> float:
-        """‖σ(biaxial) − σ(T) − σ(R)‖ / ‖σ(biaxial)‖: zero for the linear law."""
-        s = {c.name: c.stress for c in self.cases}
-        return float(np.linalg.norm(s["biaxial"] - s["uniaxial_T"] - s["uniaxial_R"]) / np.linalg.norm(s["biaxial"]))
-
-    def engineering_constants(self) -> dict[str, float]:
-        """E_T, E_R, G_RT (MPa), ν_TR, ν_RT, η_T6, η_R6 of the symmetrised C (:func:`engineering_constants`)."""
-        return engineering_constants(self.stiffness)
-
-    def summary(self) -> dict:
-        """Everything as plain numbers, stiffnesses in **GPa** (the CLI's JSON).
-
-        Required keys: C11, C22, C12, C66, E_T, E_R, G_RT, nu_TR, nu_RT, porosity; C12 and the
-        shear couplings C16, C26 are taken from the symmetrised C; the raw C21 is also given.
-        """
-        C = self.symmetric
-        gpa = units.mpa_to_gpa
-        engineering = self.engineering_constants()
-        return {
-            "C11": float(gpa(C[0, 0])), "C22": float(gpa(C[1, 1])), "C12": float(gpa(C[0, 1])),
-            "C66": float(gpa(C[2, 2])),
-            "E_T": float(gpa(engineering["E_T"])), "E_R": float(gpa(engineering["E_R"])),
-            "G_RT": float(gpa(engineering["G_RT"])),
-            "nu_TR": float(engineering["nu_TR"]), "nu_RT": float(engineering["nu_RT"]),
-            "porosity": float(self.porosity),
-            "C16": float(gpa(C[0, 2])), "C26": float(gpa(C[1, 2])),
-            "C12_from_R_case": float(gpa(self.stiffness[0, 1])), "C21_from_T_case": float(gpa(self.stiffness[1, 0])),
-            "symmetry_error": self.symmetry_error, "superposition_error": self.superposition_error,
-            "boundary": self.boundary, "area_basis": self.area_basis, "model": self.model_kind,
-            "strain": self.strain, "area_um2": self.area, "width_um": self.width, "height_um": self.height,
-            "section_area_um2": self.section_area, "unit": "GPa",
-        }
-
-
-# ------------------------------------------------------------------------------------------
-# geometry of a section
-
-
-def _allreduce_extent(mesh) -> tuple[np.ndarray, np.ndarray]:
-    x = mesh.geometry.x[:, :2]
-    low, high = np.empty(2), np.empty(2)
-    mesh.comm.Allreduce(x.min(axis=0) if len(x) else np.full(2, np.inf), low, op=MPI.MIN)
-    mesh.comm.Allreduce(x.max(axis=0) if len(x) else np.full(2, -np.inf), high, op=MPI.MAX)
-    return low, high
-
-
-def _boundary_measure(mesh, facets: np.ndarray, model: materials.MaterialModel):
-    tags = _compat.meshtags(mesh, mesh.topology.dim - 1, facets, 1)
-    return ufl.Measure("ds", domain=mesh, subdomain_data=tags,
-                       metadata={"quadrature_degree": max(model.quadrature_degree, 3)})(1)
-
-
-def _integrate(mesh, integrand) -> float:
-    return mesh.comm.allreduce(dolfinx.fem.assemble_scalar(dolfinx.fem.form(integrand)), op=MPI.SUM)
-
-
-def enclosed_area(mesh, facets: np.ndarray) -> float:
-    """½ ∮ x · n ds over ``facets`` (µm²): the area enclosed by a closed boundary, holes subtracted.
-
-    n is the outward normal of the mesh, so the facets of an inner hole count negatively.
-    """
-    x = ufl.SpatialCoordinate(mesh)
-    ds = _boundary_measure(mesh, facets, materials.MaterialModel())
-    return 0.5 * _integrate(mesh, ufl.dot(x, ufl.FacetNormal(mesh)) * ds)
-
-
-def outline_facets(tissue) -> np.ndarray:
-    """Local facets of a tissue mesh's outer outline(s): tag-1 facets that do not lie on a masked hole.
-
-    The mesher tags outlines and holes alike as outer boundary (SPEC §3); a hole is an internal
-    free surface like a lumen, so the homogenisation loads the outlines only. A facet belongs to
-    the curve (outline or hole polygon of the geometry) whose points lie nearest its midpoint.
-    """
-    from scipy.spatial import cKDTree
-
-    from dolfdens.meshing import tags as tagging
-
-    mesh = tissue.mesh
-    facets = _compat.tag_indices(tissue.facet_tags, tagging.OUTER_BOUNDARY_TAG)
-    holes = tissue.geometry.holes
-    if not holes or not len(facets):
-        return facets
-    midpoints = dolfinx.mesh.compute_midpoints(mesh, mesh.topology.dim - 1, facets)[:, :2]
-    to_outline = cKDTree(np.vstack(tissue.geometry.outlines)).query(midpoints)[0]
-    to_hole = cKDTree(np.vstack(holes)).query(midpoints)[0]
-    return facets[to_outline <= to_hole]
-
-
-# ------------------------------------------------------------------------------------------
-# the homogenisation
 
 
 def _voigt_strain_tensor(voigt: np.ndarray) -> np.ndarray:
@@ -330,13 +129,13 @@ class SectionHomogenizer:
         self.facets = np.asarray(boundary_facets, dtype=np.int32)
         if self.comm.allreduce(len(self.facets), op=MPI.SUM) == 0:
             raise InputError("the section has no outer-boundary facets to impose the strain on")
-        low, high = _allreduce_extent(mesh)
+        low, high = mesh_extent(mesh)
         self.centre = 0.5 * (low + high)
         self.width, self.height = float(high[0] - low[0]), float(high[1] - low[1])
         self.enclosed_area = enclosed_area(mesh, self.facets)
         self.section_area = (self.enclosed_area if section_facets is None
                              else enclosed_area(mesh, np.asarray(section_facets, dtype=np.int32)))
-        self.solid_area = _integrate(mesh, dolfinx.fem.Constant(mesh, _compat.ScalarType(1.0)) * ufl.dx(domain=mesh))
+        self.solid_area = integrate(mesh, dolfinx.fem.Constant(mesh, _compat.ScalarType(1.0)) * ufl.dx(domain=mesh))
         self.area = self.width * self.height if area_basis == "bounding_box" else self.enclosed_area
         blocks = dolfinx.fem.locate_dofs_topological(self.V, mesh.topology.dim - 1, self.facets)
         self.boundary_dofs = np.sort(np.concatenate([2 * blocks, 2 * blocks + 1])).astype(np.int32)
@@ -434,7 +233,7 @@ class SectionHomogenizer:
             self._linear_solver.update_stiffness()
         solver = self._linear_solver
         n = ufl.FacetNormal(mesh)
-        ds = _boundary_measure(mesh, self.facets, self.model)
+        ds = boundary_measure(mesh, self.facets, self.model)
         w = ufl.TestFunction(self.V)
         u = dolfinx.fem.Function(self.V)
         # mean-strain functionals (1/A_Γ) ∫_Γ sym(u ⊗ n) ds, Voigt with engineering shear
@@ -486,140 +285,3 @@ def homogenize(stiffness: dolfinx.fem.Function, boundary_facets: np.ndarray, **o
     are those of :class:`SectionHomogenizer` (boundary, area_basis, strain, model, solvers).
     """
     return SectionHomogenizer(stiffness, boundary_facets, **options).compute()
-
-
-# ------------------------------------------------------------------------------------------
-# tissue meshes
-
-
-def tissue_homogenizer(tissue, moisture: float, red: float, params=None, **options) -> SectionHomogenizer:
-    """A :class:`SectionHomogenizer` for a :class:`~dolfdens.meshing.load.TissueMesh` at ω and ``red``.
-
-    ``moisture`` ω is a mass fraction (0–0.30), ``red`` the lignin factor (0 < red ≤ 1); walls get
-    the micromechanics stiffness of their own thickness rotated by the wall orientation, the CML
-    its isotropic stiffness (:func:`dolfdens.model.tissue.tissue_stiffness`). The strain is imposed
-    on the outlines; masked holes stay free and are left out of the section area.
-    """
-    from dolfdens.meshing import tags as tagging
-    from dolfdens.model.tissue import tissue_stiffness
-
-    units.check_moisture(moisture)
-    units.check_red(red)
-    stiffness = tissue_stiffness(tissue, moisture, red, params)
-    all_outer = _compat.tag_indices(tissue.facet_tags, tagging.OUTER_BOUNDARY_TAG)
-    if options.get("boundary") == "minimal" and len(tissue.geometry.outlines) > 1:
-        raise InputError(f"{tissue.path}: the section has {len(tissue.geometry.outlines)} separate outlines; "
-                         "the minimal-kinematic condition needs one connected section (use 'affine')")
-    return SectionHomogenizer(stiffness, outline_facets(tissue), all_outer, **options)
-
-
-def homogenize_tissue(tissue, moisture: float, red: float, params=None, **options) -> EffectiveStiffness:
-    """Effective stiffness (MPa) of a tissue mesh at moisture ω (mass fraction) and lignin factor ``red``."""
-    return tissue_homogenizer(tissue, moisture, red, params, **options).compute()
-
-
-@dataclasses.dataclass
-class Sweep:
-    """Effective stiffness over a grid of moisture contents and lignin factors.
-
-    ``results[i][j]`` is at ``reds[i]``, ``moistures[j]``; ``reference`` is the dry intact state
-    (ω = 0, red = 1) every value is normalised by.
-    """
-
-    moistures: tuple[float, ...]
-    reds: tuple[float, ...]
-    results: list[list[EffectiveStiffness]]
-    reference: EffectiveStiffness
-    name: str = ""
-
-    def values(self, key: str) -> np.ndarray:
-        """(n_red, n_moisture) values of a :meth:`EffectiveStiffness.summary` key (GPa for stiffnesses)."""
-        return np.array([[r.summary()[key] for r in row] for row in self.results])
-
-    def normalised(self, key: str) -> np.ndarray:
-        """:meth:`values` divided by the dry intact value."""
-        return self.values(key) / self.reference.summary()[key]
-
-    def summary(self) -> dict:
-        keys = (*STIFFNESS_KEYS, "nu_TR", "nu_RT")
-        return {"mesh": self.name, "moisture": list(self.moistures), "red": list(self.reds),
-                "reference": self.reference.summary(), "unit": "GPa",
-                "normalised": {k: self.normalised(k).tolist() for k in keys},
-                "values": {k: self.values(k).tolist() for k in keys},
-                "porosity": self.reference.porosity}
-
-
-def sweep_tissue(tissue, moistures: Sequence[float] = STUDY_MOISTURES, reds: Sequence[float] = STUDY_REDS,
-                 params=None, progress=None, **options) -> Sweep:
-    """Effective stiffness on the grid ``reds`` × ``moistures`` (mass fractions), normalised by dry intact.
-
-    One homogenizer is reused: only the stiffness values change between grid points, so the forms
-    are compiled once.
-    """
-    from dolfdens.model.tissue import cell_stiffness
-
-    moistures, reds = tuple(float(m) for m in moistures), tuple(float(r) for r in reds)
-    for m in moistures:
-        units.check_moisture(m)
-    for r in reds:
-        units.check_red(r)
-    homogenizer = tissue_homogenizer(tissue, 0.0, 1.0, params, **options)
-    stiffness = homogenizer.stiffness
-
-    def at(moisture: float, red: float) -> EffectiveStiffness:
-        materials.assign_stiffness(stiffness, cell_stiffness(tissue, moisture, red, params))
-        return homogenizer.compute()
-
-    reference = at(0.0, 1.0)
-    results = []
-    done = 0
-    for red in reds:
-        row = []
-        for moisture in moistures:
-            row.append(reference if (moisture == 0.0 and red == 1.0) else at(moisture, red))
-            done += 1
-            if progress is not None:
-                progress.update(done)
-        results.append(row)
-    return Sweep(moistures, reds, results, reference, name=pathlib.Path(str(tissue.path)).name)
-
-
-def plot_sweep(sweep: Sweep, path: str | pathlib.Path, title: str | None = None) -> pathlib.Path:
-    """One figure per tissue: C11, C22, C66, E_T, E_R, G_RT normalised by dry intact, vs ω, one line per red.
-
-    Written to ``path`` (PNG) with matplotlib's Agg backend; the y axes of all panels and all
-    tissues share the range 0–1.05 so that figures of different tissues compare at a glance.
-    """
-    from dolfdens.plotting import pyplot
-
-    plt = pyplot()
-
-    path = pathlib.Path(path)
-    keys = ("C11", "C22", "C66", "E_T", "E_R", "G_RT")
-    labels = {"C11": "C11 (T)", "C22": "C22 (R)", "C66": "C66 (RT shear)", "E_T": "E_T", "E_R": "E_R",
-              "G_RT": "G_RT"}
-    reference = sweep.reference.summary()
-    fig, axes = plt.subplots(2, 3, figsize=(11, 6.5), sharex=True, sharey=True)
-    colours = plt.cm.viridis(np.linspace(0.0, 0.9, len(sweep.reds)))
-    omega = 100 * np.asarray(sweep.moistures)
-    for ax, key in zip(axes.ravel(), keys):
-        values = sweep.normalised(key)
-        for i, red in enumerate(sweep.reds):
-            ax.plot(omega, values[i], "o-", color=colours[i], ms=3.5, lw=1.3, label=f"red = {red:g}")
-        ax.set_title(f"{labels[key]}   (dry intact {reference[key]:.3g} GPa)", fontsize=9.5)
-        ax.grid(alpha=0.3)
-        ax.set_ylim(0.0, 1.05)
-    for ax in axes[1]:
-        ax.set_xlabel("moisture content ω (%)")
-    for ax in axes[:, 0]:
-        ax.set_ylabel("normalised by dry intact")
-    axes[0, 0].legend(fontsize=8, loc="lower left")
-    name = title or sweep.name
-    fig.suptitle(f"{name}: effective plane-strain stiffness vs moisture and lignin factor "
-                 f"(porosity {sweep.reference.porosity:.3f}; {sweep.reference.boundary} boundary, "
-                 f"area {sweep.reference.area_basis.replace('_', ' ')})", fontsize=10.5)
-    fig.tight_layout(rect=(0, 0, 1, 0.96))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path

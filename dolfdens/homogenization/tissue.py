@@ -1,0 +1,34 @@
+"""Homogenisation of a tissue mesh: the wall and CML stiffness at a moisture and lignin factor, loaded on its outlines."""
+from __future__ import annotations
+
+from dolfdens import _compat, units
+from dolfdens.errors import InputError
+from dolfdens.homogenization.homogenizer import SectionHomogenizer
+from dolfdens.homogenization.results import EffectiveStiffness
+from dolfdens.homogenization.section import outline_facets
+
+
+def tissue_homogenizer(tissue, moisture: float, red: float, params=None, **options) -> SectionHomogenizer:
+    """A :class:`SectionHomogenizer` for a :class:`~dolfdens.meshing.load.TissueMesh` at ω and ``red``.
+
+    ``moisture`` ω is a mass fraction (0–0.30), ``red`` the lignin factor (0 < red ≤ 1); walls get
+    the micromechanics stiffness of their own thickness rotated by the wall orientation, the CML
+    its isotropic stiffness (:func:`dolfdens.model.tissue.tissue_stiffness`). The strain is imposed
+    on the outlines; masked holes stay free and are left out of the section area.
+    """
+    from dolfdens.meshing import tags as tagging
+    from dolfdens.model.tissue import tissue_stiffness
+
+    units.check_moisture(moisture)
+    units.check_red(red)
+    stiffness = tissue_stiffness(tissue, moisture, red, params)
+    all_outer = _compat.tag_indices(tissue.facet_tags, tagging.OUTER_BOUNDARY_TAG)
+    if options.get("boundary") == "minimal" and len(tissue.geometry.outlines) > 1:
+        raise InputError(f"{tissue.path}: the section has {len(tissue.geometry.outlines)} separate outlines; "
+                         "the minimal-kinematic condition needs one connected section (use 'affine')")
+    return SectionHomogenizer(stiffness, outline_facets(tissue), all_outer, **options)
+
+
+def homogenize_tissue(tissue, moisture: float, red: float, params=None, **options) -> EffectiveStiffness:
+    """Effective stiffness (MPa) of a tissue mesh at moisture ω (mass fraction) and lignin factor ``red``."""
+    return tissue_homogenizer(tissue, moisture, red, params, **options).compute()
