@@ -1,0 +1,107 @@
+"""The cost of contact: time per explicit step with and without the contact hooks on a densified section.
+
+The section is densified either by an affine radial squash of the default P1 set-up, which flattens
+the lumens towards their walls meeting (the steps are then taken from that one frozen state,
+:func:`~dolfdens.benchmarks.timing.timed_frozen_steps`), or by the last checkpoint of a real P1
+run, which is stepped on.
+"""
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+from mpi4py import MPI
+
+from dolfdens.benchmarks.timing import timed_frozen_steps, timed_steps
+
+#: In the squash mode the pair search is forced every so many steps: a moving state searches again
+#: once a surface node has moved half the search margin, which at the P1 demos' plate speeds is far
+#: rarer than this; 20 is a deliberately pessimistic stand-in.
+SEARCH_EVERY = 20
+
+_NO_DOFS = np.zeros(0, dtype=np.int32)
+_NO_VALUES = np.zeros(0)
+
+
+class NoForce:
+    """A force hook that adds nothing: it stands in for a hook to time the step without that hook's
+    work, while the solver keeps the number of hooks it was built with."""
+
+    def __init__(self, name: str):
+        self.name = name
+
+    def compute(self, state) -> tuple[np.ndarray, np.ndarray]:
+        return _NO_DOFS, _NO_VALUES
+
+    def stored_energy(self) -> float:
+        return 0.0
+
+    def omega2_bound(self, mass, omega2_material: float) -> float:
+        return 0.0
+
+    def state_dict(self) -> dict:
+        return {}
+
+    def load_state_dict(self, state: dict) -> None:
+        pass
+
+    def report(self) -> dict:
+        return {}
+
+
+def contact_benchmark(mesh: str | pathlib.Path = "meshes/ew", run: str | pathlib.Path | None = None,
+                      squash: float = 0.6, steps: int = 100, comm=MPI.COMM_WORLD,
+                      out: str | pathlib.Path = "results/bench/contact") -> dict:
+    """Time ``steps`` explicit steps with the contact hooks and with every hook made a :class:`NoForce`.
+
+    ``run`` is a P1 run folder whose last checkpoint gives the state (same number of ranks; then
+    ``mesh`` and ``squash`` are not used); without it the default P1 set-up of the tissue mesh
+    ``mesh`` is squashed radially by the strain ``squash``. The set-up writes to ``out``. Returns
+    the mesh, the state, ranks, steps, elements, the step time without and with contact (s), the
+    overhead (a fraction), candidate pairs, active lumen contacts, lumen surface nodes and searches.
+    """
+    from dolfdens.protocols import setup
+    from dolfdens.protocols.config import config_from_dict
+
+    out = pathlib.Path(out)
+    if run is not None:
+        from dolfdens.protocols.config import load_config
+
+        run = pathlib.Path(run)
+        dens = setup.build(load_config(run / "config.toml"), out, comm)
+        dens.solver.load_checkpoint(run / "checkpoint")
+        source = f"state of {run}/checkpoint (t = {dens.solver.time:.4g} s, strain {dens.strain(dens.solver.time):.3f})"
+    else:
+        config = config_from_dict({"tissue": {"mesh": str(mesh)}, "numerics": {"target_time_increment": "6e-5 s"}})
+        dens = setup.build(config, out, comm)
+        # an affine radial squash about the mid-height: lumens flatten towards their walls meeting
+        y = dens.solver.reference_positions[:, 1]
+        middle = 0.5 * (dens.tissue.bounding_box[0, 1] + dens.tissue.bounding_box[1, 1])
+        dens.solver.u.x.array.reshape(-1, 2)[:, 1] = -squash * (y - middle)
+        for plate, sign in ((dens.plates["top"], -1), (dens.plates["bottom"], 1)):
+            plate.position += sign * squash * 0.5 * dens.tissue.height
+        source = f"affine squash of {squash:.0%}"
+    solver = dens.solver
+    solver.settings.energy_balance_tolerance = None
+    solver.settings.reestimate_interval = None  # no re-estimate of the increment while timing
+
+    def timed(contacts) -> float:
+        if run is not None:  # a real state: step on from it
+            return timed_steps(solver, steps)
+        return timed_frozen_steps(solver, steps, contacts, SEARCH_EVERY)
+
+    with_contact = timed([dens.lumen_contact, dens.outer_contact])
+    report = dens.lumen_contact.report()
+    outer = dens.outer_contact.report()
+    searches = dens.lumen_contact.searches
+    hooks = list(solver.hooks)
+    solver.hooks = [NoForce(hook.name) for hook in hooks]
+    without = timed([])
+    solver.hooks = hooks
+    return {"mesh": str(dens.tissue.path), "state": source, "ranks": comm.size, "steps": steps,
+            "elements": comm.allreduce(solver.n_cells, op=MPI.SUM),
+            "step_s_without_contact": without / steps, "step_s_with_contact": with_contact / steps,
+            "overhead": with_contact / without - 1.0,
+            "candidate_pairs": report["candidate_pairs"] + outer["candidate_pairs"],
+            "active_lumen_contacts": report["active"], "lumen_surface_nodes": dens.lumens.n_nodes,
+            "searches": searches}
