@@ -1,19 +1,12 @@
 """``dolfdens segment``: a micrograph of a transverse section → tissue geometry (SPEC §3).
 
-Writes into ``--out``:
-
-* ``geometry.json`` — the tissue geometry (:mod:`dolfdens.tissue.geometry`), ready to mesh;
-* ``cells.csv`` — one row per tracheid: ``id, centroid_x, centroid_y, lumen_area_um2,
-  wall_thickness_um`` (centroid of the lumen in µm, x tangential, y radial up the image);
-* ``lumens.png`` — the tracheids' lumens, white, on the input image's pixel grid;
-* ``overlay.png`` — the segmentation drawn over the micrograph, dropped cells marked with why.
+Writes ``geometry.json``, ``cells.csv``, ``lumens.png`` and ``overlay.png`` into ``--out``
+(:mod:`dolfdens.tissue.segment_files` says what each holds).
 """
 from __future__ import annotations
 
 import argparse
 import pathlib
-
-CSV_COLUMNS = ("id", "centroid_x", "centroid_y", "lumen_area_um2", "wall_thickness_um")
 
 
 def register(subparsers) -> None:
@@ -36,28 +29,14 @@ def register(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
-def write_cells_csv(path: pathlib.Path, cells: dict) -> pathlib.Path:
-    """``cells.csv`` with the columns of :data:`CSV_COLUMNS` (µm, µm²)."""
-    import csv
-
-    keys = ("id", "centroid_x_um", "centroid_y_um", "lumen_area_um2", "wall_thickness_um")
-    with open(path, "w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(CSV_COLUMNS)
-        for row in zip(*(cells[k] for k in keys)):
-            writer.writerow([int(row[0])] + [f"{float(v):.6g}" for v in row[1:]])
-    return path
-
-
 def run(args: argparse.Namespace) -> int:
     import numpy as np
     from mpi4py import MPI
-    from skimage import io
 
     from dolfdens.errors import InputError
     from dolfdens.log import get_logger
-    from dolfdens.tissue.overlay import save_overlay
-    from dolfdens.tissue.segment import SegmentationParameters, lumen_mask, read_image, segment_image
+    from dolfdens.tissue.segment import SegmentationParameters, read_image, segment_image
+    from dolfdens.tissue.segment_files import save_segmentation
 
     logger = get_logger("segment")
     if not args.pixel_size > 0 or not np.isfinite(args.pixel_size):
@@ -68,12 +47,7 @@ def run(args: argparse.Namespace) -> int:
     result = segment_image(args.image, args.pixel_size, mask=args.mask, params=params)
     geometry = result.geometry
     if MPI.COMM_WORLD.rank == 0:
-        args.out.mkdir(parents=True, exist_ok=True)
-        geometry.save(args.out / "geometry.json")
-        write_cells_csv(args.out / "cells.csv", result.cells)
-        lumens = lumen_mask(geometry, result.image_shape, result.pixel_size_um)
-        io.imsave(str(args.out / "lumens.png"), (lumens * 255).astype(np.uint8), check_contrast=False)
-        save_overlay(result, image, args.out / "overlay.png")
+        save_segmentation(result, image, args.out)
     dropped = ", ".join(f"{n} {why}" for why, n in result.dropped_counts.items() if n) or "none"
     logger.info(f"{args.image}: {result.kept} tracheids kept; dropped: {dropped}")
     logger.info(f"porosity {geometry.porosity:.4f} (lumen area / section area), "
