@@ -73,15 +73,29 @@ def _imports(tree: ast.AST, module: str, is_package: bool) -> list[tuple[str, in
     return found
 
 
-def _private_attributes(tree: ast.AST) -> list[tuple[str, int]]:
-    """``obj._name`` uses where obj is not ``self``, ``cls`` or ``super()``: reaching into another
-    object's or module's private state."""
+def _foreign_names(tree: ast.AST, package: str) -> set[str]:
+    """Names a module binds to other libraries' modules (``import akantu as aka``): their
+    underscored names are those libraries' own API, not this package's private state."""
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names |= {alias.asname or alias.name.split(".")[0] for alias in node.names
+                      if alias.name.split(".")[0] != package}
+        elif isinstance(node, ast.ImportFrom) and not node.level and (node.module or "").split(".")[0] != package:
+            names |= {alias.asname or alias.name for alias in node.names}
+    return names
+
+
+def _private_attributes(tree: ast.AST, package: str) -> list[tuple[str, int]]:
+    """``obj._name`` uses where obj is not ``self``, ``cls``, ``super()`` or another library's
+    module: reaching into another object's or module's private state."""
     used = []
+    foreign = _foreign_names(tree, package)
     for node in ast.walk(tree):
         if not (isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__")):
             continue
         owner = node.value
-        if isinstance(owner, ast.Name) and owner.id in ("self", "cls"):
+        if isinstance(owner, ast.Name) and (owner.id in ("self", "cls") or owner.id in foreign):
             continue
         if isinstance(owner, ast.Call) and isinstance(owner.func, ast.Name) and owner.func.id == "super":
             continue
@@ -122,7 +136,7 @@ def layer_violations(root: pathlib.Path, layers: list[list[str]] = LAYERS) -> li
                 if n.startswith("_") and not n.startswith("__") and f"{target}.{n}" not in modules:
                     problems.append(f"{path.relative_to(root.parent)}:{line}: imports the private name {n} of {target}")
         if unit not in PRIVATE_ALLOWED:
-            for attribute, line in _private_attributes(tree):
+            for attribute, line in _private_attributes(tree, root.name):
                 problems.append(f"{path.relative_to(root.parent)}:{line}: reaches into the private attribute {attribute}")
     problems += [f"import circle: {' → '.join(cycle)}" for cycle in _cycles(edges)]
     return problems
@@ -185,7 +199,7 @@ def test_the_checker_finds_every_kind_of_violation(tmp_path):
         "middle/a.py": "from pkg.middle import b\n",                      # a ↔ b in one folder
         "middle/b.py": "def f():\n    from pkg.middle import a\n",         # (lazy import counts)
         "high.py": "from pkg import side\nfrom pkg.low import _secret\n",  # beside; private name
-        "side.py": "import pkg.middle.a as a\nx = a._hidden\n",            # private attribute
+        "side.py": "import numpy as np\nimport pkg.middle.a as a\nx = a._hidden\ny = np._NoValue\n",  # private attribute
         "stray.py": "",                                                   # not in any layer
     })
     problems = "\n".join(layer_violations(root, layers))
@@ -193,6 +207,7 @@ def test_the_checker_finds_every_kind_of_violation(tmp_path):
     assert "pkg.high imports pkg.side from another unit of its own layer" in problems
     assert "imports the private name _secret of pkg.low" in problems
     assert "reaches into the private attribute a._hidden" in problems
+    assert "np._NoValue" not in problems  # another library's names are its own business
     assert "import circle: pkg.middle.a → pkg.middle.b → pkg.middle.a" in problems
     assert "the unit 'stray' has no place in the layers" in problems
 
