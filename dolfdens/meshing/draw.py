@@ -15,7 +15,7 @@ def draw_mesh(mesh, cell_tags, path: str | pathlib.Path, dpi: int = 150, title: 
     import matplotlib
     import matplotlib.tri as mtri
 
-    from dolfdens.plotting import pyplot
+    from dolfdens.plotting import label_section_axes, pyplot, save_figure
 
     plt = pyplot()
 
@@ -35,14 +35,5 @@ def draw_mesh(mesh, cell_tags, path: str | pathlib.Path, dpi: int = 150, title: 
     cmap.set_bad("0.6")
     ax.tripcolor(triangulation, facecolors=np.ma.masked_invalid(shade), cmap=cmap, vmin=0, vmax=1,
                  edgecolors="0.15", linewidth=0.05)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x = T (µm)")
-    ax.set_ylabel("y = R (µm)")
-    if title:
-        ax.set_title(title, fontsize=9)
-    fig.tight_layout()
-    path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return path
+    label_section_axes(ax, title)
+    return save_figure(fig, path, dpi)

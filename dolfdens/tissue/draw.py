@@ -17,7 +17,7 @@ def draw_tissue(geometry: TissueGeometry, path: str | pathlib.Path, ids: bool = 
 
     Axes are tissue axes in µm (x = T, y = R). Returns the path of the PNG.
     """
-    from dolfdens.plotting import pyplot
+    from dolfdens.plotting import label_section_axes, pyplot, save_figure
 
     plt = pyplot()
 
@@ -35,16 +35,7 @@ def draw_tissue(geometry: TissueGeometry, path: str | pathlib.Path, ids: bool = 
         ax.fill(*t.lumen.T, color="white", lw=0)
         if ids:
             ax.text(*t.centroid, str(t.id), ha="center", va="center", fontsize=font, color="0.25")
-    ax.set_aspect("equal")
     ax.set_xlim(box[0, 0] - 0.02 * size[0], box[1, 0] + 0.02 * size[0])
     ax.set_ylim(box[0, 1] - 0.02 * size[1], box[1, 1] + 0.02 * size[1])
-    ax.set_xlabel("x = T (µm)")
-    ax.set_ylabel("y = R (µm)")
-    if title:
-        ax.set_title(title, fontsize=9)
-    fig.tight_layout()
-    path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-    return path
+    label_section_axes(ax, title)
+    return save_figure(fig, path, dpi)
