@@ -1,1 +1,2 @@
-"""Outputs of a run (SPEC §7): history tables, ParaView fields, plots and snapshots."""
+"""Outputs of a run (docs/running.md): the run folder's files and tables, ParaView fields, plots and
+snapshots."""
