@@ -208,7 +208,7 @@ def _toml_value(value) -> str:
 def to_toml(config: RunConfig) -> str:
     """The configuration as a TOML run file, with absolute paths and every value in the key's unit."""
     fields = {table: {f.name: f for f in dataclasses.fields(_CLASSES[table])} for table in _CLASSES}
-    reverse = {table: {field: key for key, (field, _) in keys.items()} for table, keys in _schema(pathlib.Path(".")).items()}
+    reverse = {table: {field: key for key, (field, _) in keys.items()} for table, keys in schema(pathlib.Path(".")).items()}
     lines = [f"# written by dolfdens {__import__('dolfdens').__version__} from {config.source}"]
     for table in _CLASSES:
         section = getattr(config, table)
@@ -300,7 +300,21 @@ def _strain(value, key):
     return strain
 
 
-def _strains(value, key):
+def parse_strains(value: Any, key: str) -> tuple[float, ...]:
+    """A list of radial strains (fractions in (0, 1); each a number or a string such as ``"30%"``).
+
+    Parameters
+    ----------
+    value
+        The list as written in a run or study file.
+    key
+        How to name it in an error message (``"[output] snapshot_strains"``).
+
+    Raises
+    ------
+    InputError
+        When ``value`` is not a list, or a strain is not one or lies outside (0, 1).
+    """
     if not isinstance(value, (list, tuple)):
         raise InputError(f"{key} = {value!r}: expected a list of strains such as [0.1, 0.3, 0.5]")
     return tuple(_strain(v, f"{key}[{i}]") for i, v in enumerate(value))
@@ -318,7 +332,13 @@ def _table(value, key):
     return value
 
 
-def _schema(base: pathlib.Path) -> dict[str, dict[str, tuple[str, Any]]]:
+def schema(base: pathlib.Path) -> dict[str, dict[str, tuple[str, Any]]]:
+    """The keys a run file may have: table → key in the file → (dataclass field, parser).
+
+    A parser takes ``(value, key)`` — the value as written and its name for error messages — and
+    returns the value in the field's unit (the unit the field's name ends in), or raises
+    :class:`InputError`. Paths are read relative to ``base`` (the folder of the file).
+    """
     return {
         "tissue": {"mesh": ("mesh", _path(base)), "geometry": ("geometry", _path(base)),
                    "image": ("image", _path(base)), "pixel_size": ("pixel_size_um", _positive("length")),
@@ -348,7 +368,7 @@ def _schema(base: pathlib.Path) -> dict[str, dict[str, tuple[str, Any]]]:
                      "energy_tolerance": ("energy_tolerance", _number(0.0, 10.0)),
                      "checkpoint_outputs": ("checkpoint_outputs", _number(1, 10 ** 6, integer=True))},
         "output": {"field_frames": ("field_frames", _number(0, 10 ** 5, integer=True)),
-                   "snapshot_strains": ("snapshot_strains", _strains), "plots": ("plots", _boolean)},
+                   "snapshot_strains": ("snapshot_strains", parse_strains), "plots": ("plots", _boolean)},
     }
 
 
@@ -363,12 +383,12 @@ _CLASSES = {"tissue": TissueConfig, "material": MaterialConfig, "protocol": Prot
 
 def config_from_dict(data: dict, base: pathlib.Path = pathlib.Path("."), source: str = "config") -> RunConfig:
     """Validate a parsed run file; every refusal names the table, the key, the value and what is allowed."""
-    schema = _schema(pathlib.Path(base))
-    unknown = sorted(set(data) - set(schema))
+    tables = schema(pathlib.Path(base))
+    unknown = sorted(set(data) - set(tables))
     if unknown:
-        raise InputError(f"{source}: unknown table [{unknown[0]}]; the tables are {', '.join(schema)}")
+        raise InputError(f"{source}: unknown table [{unknown[0]}]; the tables are {', '.join(tables)}")
     sections = {}
-    for table, keys in schema.items():
+    for table, keys in tables.items():
         given = data.get(table, {})
         if not isinstance(given, dict):
             raise InputError(f"{source}: [{table}] must be a table")

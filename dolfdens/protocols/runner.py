@@ -188,8 +188,21 @@ class Recorder:
                 "ie_integral": self.ie_integral, "last_after_ramp": self._last_after_ramp}
 
 
-class _InterruptFlag:
-    """SIGINT/SIGTERM set a flag instead of raising, so all ranks stop together at an output step."""
+class InterruptFlag:
+    """While it is installed, SIGINT and SIGTERM set a flag instead of raising.
+
+    A loop checks :attr:`raised` at its safe points (the run loop at an output step, after an
+    allreduce, so that all ranks stop together; a sweep between runs) and calls :meth:`restore`
+    when done. Installing it off the main thread (where Python refuses signal handlers) leaves
+    the handlers as they are and the flag never rises.
+
+    Attributes
+    ----------
+    raised : bool
+        Whether a signal came.
+    name : str or None
+        The signal's name (``"SIGINT"``, ``"SIGTERM"``), None while none came.
+    """
 
     def __init__(self):
         import signal
@@ -285,7 +298,7 @@ class Run:
         field_every = max(1, n_outputs // max(self.config.output.field_frames, 1)) if self.config.output.field_frames else None
         progress = Progress(n_outputs, label=f"{self.config.protocol.name}", interval_s=10.0, comm=self.comm)
         status, reason = "finished", None
-        interrupted = _InterruptFlag()
+        interrupted = InterruptFlag()
         try:
             if self.output_index == 0 and not recorder.rows:
                 record = solver.energy()

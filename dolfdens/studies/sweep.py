@@ -132,7 +132,7 @@ class SweepResult:
 # ---------------------------------------------------------------------------- study files
 def _field_of(key: str) -> tuple[str, str]:
     """"table.key" → (table, dataclass field); refuses keys that are not run-config keys."""
-    schema = run_config._schema(pathlib.Path("."))
+    schema = run_config.schema(pathlib.Path("."))
     if not isinstance(key, str) or key.count(".") != 1:
         raise InputError(f"parameter {key!r}: write a run-config key as \"table.key\", e.g. \"material.moisture\"")
     table, name = key.split(".")
@@ -255,7 +255,7 @@ def study_from_dict(data: dict, directory: pathlib.Path = pathlib.Path("."), sou
     name = meta.get("name", default_name)
     if not isinstance(name, str) or not name.strip():
         raise InputError(f"{source}: [study] name = {name!r}: expected a non-empty string")
-    strains = tuple(run_config._strains(meta.get("strains", list(DEFAULT_STRAINS)), "[study] strains"))
+    strains = tuple(run_config.parse_strains(meta.get("strains", list(DEFAULT_STRAINS)), "[study] strains"))
     folding = meta.get("folding", {})
     if not isinstance(folding, dict):
         raise InputError(f"{source}: [study] folding must be a table")
@@ -486,7 +486,7 @@ def run_sweep(study: Study, comm: MPI.Comm = MPI.COMM_WORLD, ranks_per_run: int 
     stop_after_outputs
         Each run stops after this many output steps, with a checkpoint (see ``runner.run``).
     """
-    from dolfdens.protocols.runner import _InterruptFlag
+    from dolfdens.protocols.runner import InterruptFlag
 
     if not isinstance(ranks_per_run, int) or ranks_per_run < 1:
         raise InputError(f"--ranks-per-run {ranks_per_run!r}: must be a whole number ≥ 1")
@@ -515,7 +515,7 @@ def run_sweep(study: Study, comm: MPI.Comm = MPI.COMM_WORLD, ranks_per_run: int 
     group = comm.Split(color, comm.rank)
     mine = pending_idx[color::n_groups]
     ran: list[str] = []
-    interrupted = _InterruptFlag()
+    interrupted = InterruptFlag()
     outcomes: dict[str, str] = {}
     try:
         for count, index in enumerate(mine):
