@@ -22,6 +22,7 @@ def run(args: argparse.Namespace) -> int:
 
     from dolfdens.errors import InputError
     from dolfdens.log import get_logger
+    from dolfdens.outputs import run_folder
     from dolfdens.protocols import runner
     from dolfdens.protocols.config import load_config
 
@@ -40,8 +41,9 @@ def run(args: argparse.Namespace) -> int:
     summary = result.summary
     logger.info(f"{summary['status']}: {summary['steps']} steps, Δt = {summary['time_increment_s']:.3g} s, "
                 f"wall time {summary['wall_time_s']:.1f} s" + (f" — {summary['reason']}" if summary["reason"] else ""))
-    logger.info(f"results in {result.out}/: history.csv, lumens.csv, fields.xdmf (ParaView), summary.json, "
-                "stress_strain.png, porosity.png, energies.png, snapshot_*.png")
+    logger.info(f"results in {result.out}/: {run_folder.HISTORY}, {run_folder.LUMENS}, {run_folder.FIELDS} (ParaView), "
+                f"{run_folder.SUMMARY}, {run_folder.STRESS_STRAIN_PLOT}, {run_folder.POROSITY_PLOT}, "
+                f"{run_folder.ENERGIES_PLOT}, snapshot_*.png")
     if "resume" in summary:
         logger.info(f"to continue: {summary['resume']}")
-    return {"finished": 0, "interrupted": 130, "aborted": 3}[summary["status"]]
+    return {run_folder.FINISHED: 0, run_folder.INTERRUPTED: 130, run_folder.ABORTED: 3}[summary["status"]]

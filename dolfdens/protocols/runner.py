@@ -1,21 +1,12 @@
-"""Run a densification: step, record, write, checkpoint, resume (SPEC §7).
+"""Run a densification: step, record, write, checkpoint, resume (docs/running.md).
 
-A run folder holds::
-
-    config.toml        the configuration as given (a resumed run reads it back)
-    history.csv        one row per output step (SPEC §7 columns)
-    lumens.csv         the area of every lumen (µm²) at every output step (folding analytics)
-    fields.xdmf/.h5    deformed shapes with displacement, horizontal displacement, stress, tracheid
-    stress_strain.png, porosity.png, energies.png, snapshot_*.png
-    summary.json       inputs, versions, mesh figures, steps, increment, mass scaling, wall time,
-                       how the run ended (and how to resume it)
-    checkpoint/        the state at the last checkpoint (``dolfdens run --resume DIR``)
+What a run writes into its folder, and the formats of its tables, are
+:mod:`dolfdens.outputs.run_folder`'s.
 
 Units: µm, s, MPa, µN, pJ (per µm of depth).
 """
 from __future__ import annotations
 
-import csv
 import dataclasses
 import json
 import math
@@ -30,7 +21,7 @@ from dolfdens import _compat
 from dolfdens.errors import SimulationAborted
 from dolfdens.log import Progress, get_logger
 from dolfdens.model import materials
-from dolfdens.outputs import pictures
+from dolfdens.outputs import pictures, run_folder
 from dolfdens.outputs.xdmf import DeformedSeries
 from dolfdens.protocols import setup
 from dolfdens.protocols.config import RunConfig, load_config, reaches_strain, to_toml
@@ -65,13 +56,14 @@ class Recorder:
     def __init__(self, dens: setup.Densification, out: pathlib.Path, resume_time: float | None = None):
         self.dens = dens
         self.out = out
+        self.files = run_folder.RunFolder(out)
         self.comm = dens.solver.comm
         self.rows: list[dict] = []
         self.lumen_rows: list[list[float]] = []
         self.snapshots_done: list[float] = []
         self.frames_written = 0
         self._stress = _stress_expression(dens)
-        self.series = DeformedSeries(out / "fields.xdmf", dens.body.V,
+        self.series = DeformedSeries(self.files.fields, dens.body.V,
                                      {"tracheid": dens.tissue.cell_tracheid_ids}, resume_time)
         self.max_ke_ie_after_ramp = 0.0
         self.ke_integral = self.ie_integral = 0.0
@@ -138,7 +130,7 @@ class Recorder:
     def snapshot(self, strain: float, time: float) -> None:
         positions, u = self.series.gather(self.dens.solver.u.x.array)
         if self.comm.rank == 0:
-            name = self.out / f"snapshot_strain_{100 * strain:04.1f}.png"
+            name = self.files.snapshot(strain)
             pictures.snapshot(name, positions, self.series.topology, u[:, 0],
                               f"{self.dens.config.protocol.name}, radial strain {strain:.0%} (t = {time:.3g} s)")
         self.snapshots_done.append(strain)
@@ -146,17 +138,8 @@ class Recorder:
     def write_tables(self) -> None:
         if self.comm.rank != 0 or not self.rows:
             return
-        columns = list(self.rows[0])
-        for row in self.rows[1:]:
-            columns += [c for c in row if c not in columns]
-        with open(self.out / "history.csv", "w", newline="") as handle:
-            writer = csv.DictWriter(handle, fieldnames=columns, extrasaction="ignore")
-            writer.writeheader()
-            writer.writerows(self.rows)
-        with open(self.out / "lumens.csv", "w", newline="") as handle:
-            writer = csv.writer(handle)
-            writer.writerow(["time_s", "strain"] + [f"lumen_{i}_area_um2" for i in self.dens.lumen_ids])
-            writer.writerows(self.lumen_rows)
+        run_folder.write_history(self.files.history, self.rows)
+        run_folder.write_lumens(self.files.lumens, self.dens.lumen_ids, self.lumen_rows)
 
     def plots(self) -> None:
         if self.comm.rank != 0 or len(self.rows) < 2:
@@ -164,15 +147,16 @@ class Recorder:
         column = {key: np.array([r.get(key, np.nan) for r in self.rows]) for key in self.rows[-1]}
         name = self.dens.config.protocol.name
         if self.dens.plates:
-            pictures.stress_strain(self.out / "stress_strain.png", column["strain"], column["stress_MPa"],
+            pictures.stress_strain(self.out / run_folder.STRESS_STRAIN_PLOT, column["strain"], column["stress_MPa"],
                                    f"{name}: engineering stress against radial strain")
-            pictures.porosity(self.out / "porosity.png", column["strain"], column["porosity"], title=f"{name}: porosity")
+            pictures.porosity(self.out / run_folder.POROSITY_PLOT, column["strain"], column["porosity"],
+                              title=f"{name}: porosity")
         else:
-            pictures.porosity(self.out / "porosity.png", column["temperature_C"], column["porosity"],
+            pictures.porosity(self.out / run_folder.POROSITY_PLOT, column["temperature_C"], column["porosity"],
                               xlabel="temperature (°C)", title=f"{name}: porosity against temperature")
-            pictures.stress_strain(self.out / "stress_strain.png", column["strain"],
+            pictures.stress_strain(self.out / run_folder.STRESS_STRAIN_PLOT, column["strain"],
                                    column["cavity_pressure_mean_MPa"], f"{name}: mean cavity pressure (MPa) against strain")
-        pictures.energies(self.out / "energies.png", column["time_s"],
+        pictures.energies(self.out / run_folder.ENERGIES_PLOT, column["time_s"],
                           {"kinetic": column["kinetic_pJ"], "internal": column["internal_pJ"],
                            "external work": column["work_pJ"], "contact (penalty)": column["contact_pJ"],
                            "dissipated": column["dissipated_pJ"], "balance error": column["balance_error_pJ"]})
@@ -183,9 +167,23 @@ class Recorder:
         return self.ke_integral / self.ie_integral if self.ie_integral > 0 else 0.0
 
     def state(self) -> dict:
+        """What a checkpoint keeps of the recorder (plain data; :meth:`restore` takes it back)."""
         return {"snapshots_done": self.snapshots_done, "frames_written": self.frames_written,
                 "max_ke_ie_after_ramp": self.max_ke_ie_after_ramp, "ke_integral": self.ke_integral,
                 "ie_integral": self.ie_integral, "last_after_ramp": self._last_after_ramp}
+
+    def restore(self, state: dict) -> None:
+        """Continue from a checkpoint: :meth:`state` as it was, and the tables up to the checkpoint's
+        ``step`` read back from the run folder."""
+        self.snapshots_done = list(state["snapshots_done"])
+        self.max_ke_ie_after_ramp = state["max_ke_ie_after_ramp"]
+        self.ke_integral = state["ke_integral"]
+        self.ie_integral = state["ie_integral"]
+        self._last_after_ramp = tuple(state["last_after_ramp"]) if state["last_after_ramp"] else None
+        self.rows = run_folder.read_history_rows(self.files.history, state["step"])
+        time, strain, areas, _ = run_folder.read_lumens(self.files.lumens)
+        self.lumen_rows = np.column_stack([time, strain, areas]).tolist()[: len(self.rows)]
+        self.frames_written = state["frames_written"]
 
 
 class InterruptFlag:
@@ -229,20 +227,6 @@ class InterruptFlag:
             signal.signal(sig, handler)
 
 
-def _read_history(out: pathlib.Path, last_step: int) -> tuple[list[dict], list[list[float]]]:
-    rows, lumen_rows = [], []
-    with open(out / "history.csv") as handle:
-        for row in csv.DictReader(handle):
-            parsed = {k: (int(v) if k == "step" else float(v)) for k, v in row.items() if v != ""}
-            if parsed["step"] <= last_step:
-                rows.append(parsed)
-    with open(out / "lumens.csv") as handle:
-        reader = csv.reader(handle)
-        next(reader)
-        lumen_rows = [list(map(float, r)) for r in reader][: len(rows)]
-    return rows, lumen_rows
-
-
 class Run:
     """One densification run in ``out`` (collective on ``comm``)."""
 
@@ -250,11 +234,12 @@ class Run:
                  resume_time: float | None = None):
         self.config = config
         self.out = pathlib.Path(out)
+        self.files = run_folder.RunFolder(self.out)
         self.comm = comm
         if comm.rank == 0:
             self.out.mkdir(parents=True, exist_ok=True)
             if resume_time is None:
-                (self.out / "config.toml").write_text(to_toml(config))
+                self.files.config.write_text(to_toml(config))
         comm.barrier()
         self.started = _time.perf_counter()
         self.dens = setup.build(config, self.out, comm)
@@ -263,27 +248,18 @@ class Run:
 
     # ---------------------------------------------------------------- checkpoints
     def save_checkpoint(self) -> None:
-        self.dens.solver.save_checkpoint(self.out / "checkpoint")
+        self.dens.solver.save_checkpoint(self.files.checkpoint)
         self.recorder.write_tables()
         if self.comm.rank == 0:
             state = {"output_index": self.output_index, "step": self.dens.solver.step, **self.recorder.state()}
-            (self.out / "checkpoint" / "run.json").write_text(json.dumps(state))
+            run_folder.write_checkpoint_state(self.out, state)
         self.comm.barrier()
 
     def load_checkpoint(self) -> None:
-        directory = self.out / "checkpoint"
-        run_state = json.loads((directory / "run.json").read_text())
-        self.dens.solver.load_checkpoint(directory)
+        run_state = run_folder.read_checkpoint_state(self.out)
+        self.dens.solver.load_checkpoint(self.files.checkpoint)
         self.output_index = run_state["output_index"]
-        self.recorder.snapshots_done = list(run_state["snapshots_done"])
-        self.recorder.max_ke_ie_after_ramp = run_state["max_ke_ie_after_ramp"]
-        self.recorder.ke_integral = run_state["ke_integral"]
-        self.recorder.ie_integral = run_state["ie_integral"]
-        self.recorder._last_after_ramp = (tuple(run_state["last_after_ramp"]) if run_state["last_after_ramp"]
-                                          else None)
-        rows, lumen_rows = _read_history(self.out, run_state["step"])
-        self.recorder.rows, self.recorder.lumen_rows = rows, lumen_rows
-        self.recorder.frames_written = run_state["frames_written"]
+        self.recorder.restore(run_state)
         logger.info(f"resumed from step {self.dens.solver.step}, t = {self.dens.solver.time:.6g} s "
                     f"(output {self.output_index} of {self.config.numerics.outputs})")
 
@@ -297,7 +273,7 @@ class Run:
         interval = numerics.step_time_s / n_outputs
         field_every = max(1, n_outputs // max(self.config.output.field_frames, 1)) if self.config.output.field_frames else None
         progress = Progress(n_outputs, label=f"{self.config.protocol.name}", interval_s=10.0, comm=self.comm)
-        status, reason = "finished", None
+        status, reason = run_folder.FINISHED, None
         interrupted = InterruptFlag()
         try:
             if self.output_index == 0 and not recorder.rows:
@@ -307,7 +283,7 @@ class Run:
             while self.output_index < n_outputs:
                 if stop_after_outputs is not None and self.output_index >= stop_after_outputs:
                     self.save_checkpoint()
-                    status, reason = "interrupted", f"stopped after output {self.output_index} on request"
+                    status, reason = run_folder.INTERRUPTED, f"stopped after output {self.output_index} on request"
                     break
                 target = (self.output_index + 1) * interval
                 steps = max(1, int(math.ceil((target - solver.time) / solver.dt - 1e-9)))
@@ -324,7 +300,7 @@ class Run:
                 if self.comm.allreduce(interrupted.raised, op=MPI.LOR):
                     # every rank stops at the same output step, so the checkpoint is consistent
                     self.save_checkpoint()
-                    status, reason = "interrupted", f"interrupted ({interrupted.name}) at t = {solver.time:.6g} s"
+                    status, reason = run_folder.INTERRUPTED, f"interrupted ({interrupted.name}) at t = {solver.time:.6g} s"
                     break
                 ratio = row["kinetic_pJ"] / row["internal_pJ"] if row["internal_pJ"] > 0 else 0.0
                 extra = (f"ε = {row['strain']:.3f}  σ = {row['stress_MPa']:.3g} MPa  φ = {row['porosity']:.3f}  "
@@ -333,14 +309,14 @@ class Run:
                     extra += f"  T = {row['temperature_C']:.1f} °C  p = {row['cavity_pressure_mean_MPa']:.3g} MPa"
                 progress.update(self.output_index, extra)
         except SimulationAborted as error:
-            status, reason = "aborted", error.reason
+            status, reason = run_folder.ABORTED, error.reason
             logger.info(f"run aborted: {error.reason}")
         finally:
             interrupted.restore()
         recorder.write_tables()
         if self.config.output.plots:
             recorder.plots()
-        if status == "finished" and self.config.output.field_frames and recorder.frames_written == 0:
+        if status == run_folder.FINISHED and self.config.output.field_frames and recorder.frames_written == 0:
             recorder.frame(solver.time)
         summary = self.summary(status, reason)
         return RunResult(status, self.out, summary, recorder.rows)
@@ -371,13 +347,13 @@ class Run:
             "ranks": comm.size, "kinetic_to_internal_after_ramp": {"time_average": ke_ie, "peak": peak},
             "warnings": warnings,
         }
-        if status != "finished":
-            summary["resume"] = (f"dolfdens run --resume {self.out}" if (self.out / "checkpoint" / "run.json").exists()
+        if status != run_folder.FINISHED:
+            summary["resume"] = (f"dolfdens run --resume {self.out}" if run_folder.resumable(self.out)
                                  else "no checkpoint was written before the run stopped; start it again")
-            if status == "aborted" and (self.out / "checkpoint_failed").exists():
-                summary["last_good_state"] = str(self.out / "checkpoint_failed")
+            if status == run_folder.ABORTED and self.files.checkpoint_failed.exists():
+                summary["last_good_state"] = str(self.files.checkpoint_failed)
         if comm.rank == 0:
-            (self.out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+            run_folder.write_summary(self.files.summary, summary)
             for warning in warnings:
                 logger.warning(f"warning: {warning}")
         return summary
@@ -392,11 +368,13 @@ def run(config: RunConfig, out: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WO
 def resume(out: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,
            stop_after_outputs: int | None = None) -> RunResult:
     """Continue the run in ``out`` from its checkpoint (same number of ranks)."""
-    out = pathlib.Path(out)
-    if not (out / "checkpoint" / "run.json").is_file():
-        raise FileNotFoundError(f"no checkpoint to resume in {str(out)!r} (checkpoint/run.json missing)")
-    config = load_config(out / "config.toml")
-    checkpoint_time = json.loads((out / "checkpoint" / "state.json").read_text())["time_s"]
+    files = run_folder.RunFolder(out)
+    if not run_folder.resumable(out):
+        raise FileNotFoundError(f"no checkpoint to resume in {str(files.path)!r} "
+                                f"({run_folder.CHECKPOINT}/{run_folder.CHECKPOINT_STATE} missing)")
+    config = load_config(files.config)
+    # the solver's own checkpoint file (dolfdens.solvers.checkpoint) says when it was taken
+    checkpoint_time = json.loads((files.checkpoint / "state.json").read_text())["time_s"]
     job = Run(config, out, comm, resume_time=checkpoint_time)
     job.load_checkpoint()
     return job.execute(stop_after_outputs)

@@ -27,6 +27,7 @@ from dolfdens.meshing.load import TissueMesh, load_tissue_mesh
 from dolfdens.micromechanics import CellWallParameters
 from dolfdens.model import materials
 from dolfdens.model.tissue import tissue_stiffness, wall_density
+from dolfdens.outputs import run_folder
 from dolfdens.protocols.config import RunConfig
 from dolfdens.solvers import amplitudes
 from dolfdens.solvers.explicit import Body, ExplicitSettings, ExplicitSolver
@@ -90,7 +91,7 @@ def resolve_tissue(config: RunConfig, out: pathlib.Path, comm: MPI.Comm) -> Tiss
     from dolfdens.meshing.gmsh_tissue import mesh_tissue
     from dolfdens.tissue.geometry import TissueGeometry
 
-    stem = out / "mesh" / "tissue"
+    stem = run_folder.RunFolder(out).mesh_stem
     if tissue.geometry is not None:
         geometry = TissueGeometry.load(tissue.geometry)
     else:
@@ -167,7 +168,7 @@ def build(config: RunConfig, out: pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,
                                 mass_damping=numerics.mass_damping_per_s, bulk_viscosity=numerics.bulk_viscosity,
                                 health_interval=numerics.health_interval,
                                 energy_balance_tolerance=numerics.energy_tolerance or None)
-    solver = ExplicitSolver(body, [], hooks, settings, failure_dir=out / "checkpoint_failed")
+    solver = ExplicitSolver(body, [], hooks, settings, failure_dir=run_folder.RunFolder(out).checkpoint_failed)
     initial_areas = lumens.enclosed_areas(lumens.reference_positions)
     return Densification(config, tissue, body, outer, lumens, plates, lumen_contact, outer_contact, cavities,
                          solver, lumen_ids, initial_areas)
