@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from dolfdens.cli import main
-from dolfdens.studies import figures
+from dolfdens.studies import figures, runs
 from dolfdens.tissue.geometry import TissueGeometry, Tracheid
 
 
@@ -73,7 +73,7 @@ def test_study_figures_from_rows(tmp_path):
                          "work_density_MJ_m3@0.5": np.nan if omega == 0.24 else 2 + omega})
     assert figures.p1_work(tmp_path / "w.png", rows, (0.3, 0.5)).stat().st_size > 10_000
     assert figures.stress_strain_overlay(tmp_path / "s.png", rows, ["material.moisture", "material.red"]).is_file()
-    assert figures.run_tissue(rows[0]["folder"]) == "EW"
+    assert runs.run_tissue(rows[0]["folder"]) == "EW"
 
 
 def test_p2_map_and_p3_porosity_figures(tmp_path):

@@ -19,6 +19,7 @@ from mpi4py import MPI
 from dolfdens.errors import InputError
 from dolfdens.protocols import runner
 from dolfdens.studies import sweep
+from dolfdens.studies.study_table import read_table
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 
@@ -169,7 +170,7 @@ def test_sweep_resumes_skips_finished_and_records_aborted_runs(tiny_mesh, tmp_pa
         for key in ("time_s", "strain", "stress_MPa", "porosity", "work_pJ"):
             assert a[key] == pytest.approx(b[key], rel=1e-12, abs=0), key
     # study.csv: parameters, status, metrics
-    table = {r["name"]: r for r in sweep.read_table(study.out / "study.csv")}
+    table = {r["name"]: r for r in read_table(study.out / "study.csv")}
     assert set(table) == set(names)
     assert table["red-1"]["material.red"] == 1.0 and table["red-1"]["status"] == "finished"
     work = np.interp(0.015, [r["strain"] for r in reference.history], [r["work_pJ"] for r in reference.history])
@@ -253,8 +254,8 @@ def test_mpirun_four_ranks_in_pairs_matches_the_runs_one_by_one(tiny_mesh, tmp_p
     assert "4 finished" in pairs.stdout
     one = mpirun(2, [str(study), "--ranks-per-run", "2", "--out", "one", "--no-figures"], tmp_path)
     assert one.returncode == 0, one.stdout[-2000:] + one.stderr[-2000:]
-    a = sweep.read_table(tmp_path / "pairs" / "study.csv")
-    b = sweep.read_table(tmp_path / "one" / "study.csv")
+    a = read_table(tmp_path / "pairs" / "study.csv")
+    b = read_table(tmp_path / "one" / "study.csv")
     assert [r["name"] for r in a] == [r["name"] for r in b] and len(a) == 4
     for ra, rb in zip(a, b):
         assert ra["status"] == rb["status"] == "finished" and ra["ranks"] == rb["ranks"] == 2

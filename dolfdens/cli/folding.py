@@ -26,6 +26,7 @@ def run(args: argparse.Namespace) -> int:
 
     from dolfdens.log import get_logger
     from dolfdens.studies import figures, folding
+    from dolfdens.studies.runs import run_geometry_path
     from dolfdens.tissue.geometry import TissueGeometry
 
     logger = get_logger("folding")
@@ -36,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
         analysis = folding.analyse_run(folder, settings)
         out = args.out / folder.name if args.out and len(args.runs) > 1 else (args.out or folder)
         folding.write_tables(analysis, out)
-        geometry = TissueGeometry.load(folding.run_geometry_path(folder))
+        geometry = TissueGeometry.load(run_geometry_path(folder))
         path = figures.collapse_map(out / "collapse_map.png", analysis, geometry, folder.name)
         done = folding.summary_figures(analysis)
         logger.info(f"{folder}: {done['collapsed_cells']}/{len(analysis.ids)} lumens collapsed (ratio < "

@@ -83,20 +83,17 @@ def _pairs(text: str, what: str) -> dict[str, str]:
 def load_curves(specs: list[str], porosities: dict[str, float]):
     """Curves by tissue name from NAME=PATH specs, or from one study folder."""
     from dolfdens.errors import InputError
+    from dolfdens.outputs import run_folder
     from dolfdens.studies import ring
-    from dolfdens.studies.sweep import run_status
 
     curves = {}
     if len(specs) == 1 and "=" not in specs[0]:
         folder = pathlib.Path(specs[0])
         if not folder.is_dir():
             raise FileNotFoundError(f"--curves {specs[0]!r}: not a folder (give NAME=PATH per tissue or a study folder)")
-        runs = sorted(p.parent for p in folder.glob("*/history.csv"))
-        if (folder / "history.csv").is_file():
-            runs = [folder]
         found: dict[str, list] = {}
-        for run in runs:
-            if run_status(run)[0] != "finished":
+        for run in run_folder.find_runs(folder):
+            if run_folder.run_status(run)[0] != run_folder.FINISHED:
                 continue
             try:
                 curve = ring.curve_from_run(run)

@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
     from mpi4py import MPI
 
     from dolfdens.log import get_logger
-    from dolfdens.studies import sweep
+    from dolfdens.studies import study_table, sweep
 
     logger = get_logger("sweep")
     comm = MPI.COMM_WORLD
@@ -56,8 +56,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     result = sweep.run_sweep(study, comm, args.ranks_per_run, args.retry_aborted, not args.no_figures,
                              args.stop_after_runs, args.stop_after_outputs)
-    counts = comm.bcast({s: sum(r["status"] == s for r in result.rows) for s in sweep.STATUSES}
-                        if comm.rank == 0 else None, root=0)
+    counts = comm.bcast(study_table.status_counts(result.rows) if comm.rank == 0 else None, root=0)
     logger.info(f"study {study.name}: " + ", ".join(f"{n} {s}" for s, n in counts.items() if n) +
-                f"; table {study.out / 'study.csv'}")
+                f"; table {study.out / study_table.STUDY_TABLE}")
     return 0 if counts["interrupted"] == 0 and counts["pending"] == 0 else 130

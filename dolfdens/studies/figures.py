@@ -14,7 +14,6 @@ temperature °C, lengths µm.
 """
 from __future__ import annotations
 
-import json
 import math
 import pathlib
 
@@ -22,7 +21,13 @@ import numpy as np
 
 from dolfdens.errors import InputError
 from dolfdens.log import get_logger
+from dolfdens.outputs import run_folder
 from dolfdens.plotting import pyplot
+from dolfdens.studies import folding
+from dolfdens.studies.metrics import interpolate_missing
+from dolfdens.studies.runs import run_geometry_path, run_tissue
+from dolfdens.studies.study_table import run_folder_row
+from dolfdens.tissue.geometry import TissueGeometry
 
 plt = pyplot()
 
@@ -42,32 +47,6 @@ def _save(fig, path) -> pathlib.Path:
     fig.savefig(path, dpi=130)
     plt.close(fig)
     return path
-
-
-# ---------------------------------------------------------------------------- run folders
-def run_tissue(folder: str | pathlib.Path) -> str:
-    """Tissue type of a run: the grown geometry's provenance (EW, TW, LW), else the mesh's name."""
-    from dolfdens.studies.folding import run_geometry_path
-
-    try:
-        path = run_geometry_path(folder)
-    except (FileNotFoundError, InputError):
-        return "?"
-    try:
-        provenance = json.loads(path.read_text()).get("provenance", {})
-    except (OSError, ValueError):
-        provenance = {}
-    tissue = provenance.get("tissue")
-    if isinstance(tissue, str) and tissue:
-        return tissue.upper()
-    return path.name[: -len(".geometry.json")]
-
-
-def run_history(folder: str | pathlib.Path) -> dict[str, np.ndarray]:
-    from dolfdens.studies.metrics import read_history
-
-    path = pathlib.Path(folder) / "history.csv"
-    return read_history(path) if path.is_file() else {}
 
 
 # ---------------------------------------------------------------------------- P1
@@ -116,8 +95,6 @@ def p2_increase_grid(rows: list[dict], baseline_work: float | None, strain: floa
     which are P1. Grid cells without a finished run that reached ``strain`` are filled by
     :func:`~dolfdens.studies.metrics.interpolate_missing` and flagged.
     """
-    from dolfdens.studies.metrics import interpolate_missing
-
     column = f"work_pJ@{strain:g}"
     freqs = sorted({r[frequency_key] for r in rows if _finite(r.get(frequency_key))})
     amps = sorted({r[amplitude_key] for r in rows if _finite(r.get(amplitude_key))})
@@ -189,7 +166,7 @@ def p3_porosity(path, rows: list[dict], keys=()) -> pathlib.Path:
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     drawn = 0
     for row in rows:
-        history = run_history(row["folder"])
+        history = run_folder.run_history(row["folder"])
         if "temperature_C" not in history:
             continue
         tissue = run_tissue(row["folder"])
@@ -218,7 +195,7 @@ def stress_strain_overlay(path, rows: list[dict], keys=(), title: str = "stress�
     """All runs' σ_R(ε_R), one panel per tissue; aborted runs dashed, ending where they stopped."""
     groups: dict[str, list] = {}
     for row in rows:
-        history = run_history(row["folder"])
+        history = run_folder.run_history(row["folder"])
         if len(history.get("strain", [])) < 2 or not np.any(history.get("stress_MPa", np.zeros(1)) != 0):
             continue
         groups.setdefault(run_tissue(row["folder"]), []).append((row, history))
@@ -301,7 +278,7 @@ def select_frames(folder: str | pathlib.Path, strains) -> list[tuple[str, float]
     import h5py
 
     folder = pathlib.Path(folder)
-    path = folder / "fields.h5"
+    path = run_folder.RunFolder(folder).fields_data
     if not path.is_file():
         raise FileNotFoundError(f"{folder} has no fields.h5 (the run wrote no deformed frames)")
     with h5py.File(path, "r") as h5:
@@ -309,7 +286,7 @@ def select_frames(folder: str | pathlib.Path, strains) -> list[tuple[str, float]
         times = np.array([float(h5[n].attrs["time"]) for n in names])
     if not names:
         raise InputError(f"{path} holds no frames")
-    history = run_history(folder)
+    history = run_folder.run_history(folder)
     if len(history.get("time_s", [])) < 2:
         return [(names[-1], float("nan")) for _ in strains]
     frame_strain = np.interp(times, history["time_s"], history["strain"])
@@ -332,7 +309,7 @@ def snapshot_grid(path, folders, strains, labels=None, title: str | None = None)
     panels = []
     for folder in folders:
         frames = select_frames(folder, strains)
-        with h5py.File(folder / "fields.h5", "r") as h5:
+        with h5py.File(run_folder.RunFolder(folder).fields_data, "r") as h5:
             topology = linear_triangles(h5["topology"][()])
             row = [(h5[name]["geometry"][()][:, :2], h5[name]["horizontal_displacement"][()], actual)
                    for name, actual in frames]
@@ -416,9 +393,6 @@ def study_figures(study, rows: list[dict]) -> list[pathlib.Path]:
     P2 map when frequency and amplitude vary, P3 porosity, stress–strain overlays for plate protocols,
     a collapse map of every run that has lumens.csv. A figure that cannot be drawn is reported and
     skipped; the table is written either way."""
-    from dolfdens.studies import folding
-    from dolfdens.tissue.geometry import TissueGeometry
-
     out = study.out
     made: list[pathlib.Path] = []
     keys = list(study.keys)
@@ -432,8 +406,6 @@ def study_figures(study, rows: list[dict]) -> list[pathlib.Path]:
         def p2():
             baseline = None
             if study.baseline is not None:
-                from dolfdens.studies.sweep import run_folder_row
-
                 baseline = run_folder_row(study.baseline, (0.3,)).get("work_pJ@0.3")
                 if not _finite(baseline):
                     raise InputError(f"[study] baseline {study.baseline} did not reach 30 % strain")
@@ -447,11 +419,11 @@ def study_figures(study, rows: list[dict]) -> list[pathlib.Path]:
     settings = folding.FoldingSettings.from_dict(study.folding)
     for row in rows:
         folder = pathlib.Path(row["folder"])
-        if (folder / "lumens.csv").is_file():
+        if run_folder.RunFolder(folder).lumens.is_file():
             def draw(folder=folder):
                 analysis = folding.analyse_run(folder, settings)
                 folding.write_tables(analysis, folder)
-                geometry = TissueGeometry.load(folding.run_geometry_path(folder))
+                geometry = TissueGeometry.load(run_geometry_path(folder))
                 return collapse_map(folder / "collapse_map.png", analysis, geometry, f"{study.name}: {folder.name}")
             jobs.append((f"collapse map of {folder.name}", draw))
     for name, job in jobs:

@@ -29,16 +29,16 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import json
 import math
 import pathlib
 
 import numpy as np
 
 from dolfdens.errors import InputError
+from dolfdens.outputs import run_folder
+from dolfdens.studies.metrics import value_at_strain
+from dolfdens.studies.runs import run_geometry_path
 from dolfdens.tissue.geometry import TissueGeometry
-
-GEOMETRY_SUFFIX = ".geometry.json"  # as dolfdens.meshing.load: a mesh stem travels with its geometry
 
 
 @dataclasses.dataclass(frozen=True)
@@ -254,53 +254,9 @@ def analyse(strain: np.ndarray, areas: np.ndarray, ids: np.ndarray, geometry: Ti
 
 
 # ---------------------------------------------------------------------------- run folders
-def read_lumens(path: str | pathlib.Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(strain, areas (n_t, n) µm², tracheid ids) from a run's ``lumens.csv``."""
-    path = pathlib.Path(path)
-    with open(path, newline="") as handle:
-        reader = csv.reader(handle)
-        header = next(reader, None)
-        rows = [list(map(float, r)) for r in reader if r]
-    if not header or header[:2] != ["time_s", "strain"]:
-        raise InputError(f"{path}: expected the columns time_s, strain, lumen_<id>_area_um2, …")
-    ids = []
-    for name in header[2:]:
-        match = name.startswith("lumen_") and name.endswith("_area_um2")
-        if not match:
-            raise InputError(f"{path}: column {name!r} is not lumen_<id>_area_um2")
-        ids.append(int(name[len("lumen_"): -len("_area_um2")]))
-    data = np.array(rows, dtype=float).reshape(-1, len(header))
-    return data[:, 1], data[:, 2:], np.array(ids, dtype=int)
-
-
-def run_geometry_path(folder: str | pathlib.Path) -> pathlib.Path:
-    """The ``STEM.geometry.json`` of the mesh a run used (from its summary, else its config.toml)."""
-    folder = pathlib.Path(folder)
-    stem = None
-    try:
-        stem = json.loads((folder / "summary.json").read_text())["mesh"]["path"]
-    except (OSError, ValueError, KeyError, TypeError):
-        from dolfdens.protocols.config import load_config
-
-        if (folder / "config.toml").is_file():
-            tissue = load_config(folder / "config.toml").tissue
-            stem = str(tissue.mesh) if tissue.mesh is not None else str(folder / "mesh" / "tissue")
-    if stem is None:
-        raise FileNotFoundError(f"{folder}: neither summary.json nor config.toml says which mesh the run used")
-    stem = pathlib.Path(stem)
-    for suffix in (".xdmf", ".msh", ".h5"):
-        if stem.name.endswith(suffix):
-            stem = stem.with_suffix("")
-    path = stem.with_name(stem.name + GEOMETRY_SUFFIX)
-    if not path.is_file():
-        raise FileNotFoundError(f"the geometry of the run in {folder} is missing: {path}")
-    return path
-
-
 def analyse_run(folder: str | pathlib.Path, settings: FoldingSettings = FoldingSettings()) -> FoldingAnalysis:
     """:func:`analyse` of a run folder (its ``lumens.csv`` and its mesh's geometry)."""
-    folder = pathlib.Path(folder)
-    strain, areas, ids = read_lumens(folder / "lumens.csv")
+    _, strain, areas, ids = run_folder.read_lumens(run_folder.RunFolder(folder).lumens)
     return analyse(strain, areas, ids, TissueGeometry.load(run_geometry_path(folder)), settings)
 
 
@@ -316,8 +272,6 @@ def summary_figures(analysis: FoldingAnalysis, strains=()) -> dict[str, float]:
            "first_band_y_um": analysis.bands[0].position_y_um if analysis.bands else float("nan"),
            "localisation_max": float(np.nanmax(analysis.localisation)) if np.isfinite(analysis.localisation).any()
            else float("nan")}
-    from dolfdens.studies.metrics import value_at_strain
-
     for s in strains:
         out[f"localisation@{s:g}"] = value_at_strain(analysis.strain, analysis.localisation, s)
     return out

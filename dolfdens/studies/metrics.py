@@ -249,21 +249,6 @@ def run_metrics(history: dict[str, np.ndarray], strains, section_area_um2: float
     return out
 
 
-def read_history(path) -> dict[str, np.ndarray]:
-    """Columns of a ``history.csv`` as float arrays (empty cells → NaN)."""
-    import csv
-
-    with open(path, newline="") as handle:
-        reader = csv.reader(handle)
-        try:
-            header = next(reader)
-        except StopIteration:
-            return {}
-        rows = [[float(v) if v != "" else np.nan for v in row] for row in reader if row]
-    data = np.array(rows, dtype=float).reshape(-1, len(header))
-    return {name: data[:, k] for k, name in enumerate(header)}
-
-
 def interpolate_missing(x: np.ndarray, y: np.ndarray, values: np.ndarray, known: np.ndarray) -> np.ndarray:
     """Fill ``values`` where ``known`` is False from the known points of the (x, y) plane.
 

@@ -25,12 +25,13 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import json
 import pathlib
 
 import numpy as np
 
 from dolfdens.errors import InputError
+from dolfdens.outputs import run_folder
+from dolfdens.studies.runs import run_tissue
 
 #: Wall density when a curve does not say (SPEC §4), kg/m³.
 WALL_DENSITY_KG_M3 = 1500.0
@@ -90,23 +91,19 @@ class TissueCurve:
 def curve_from_run(folder: str | pathlib.Path, name: str | None = None) -> TissueCurve:
     """The loading curve of a P1/P2 run folder (history.csv), its initial porosity and wall density
     (summary.json). ``name`` defaults to the tissue of the run's geometry."""
-    from dolfdens.studies.metrics import read_history
-
-    folder = pathlib.Path(folder)
-    if not (folder / "history.csv").is_file():
+    files = run_folder.RunFolder(folder)
+    folder = files.path
+    if not files.history.is_file():
         raise FileNotFoundError(f"{folder} has no history.csv (not a run folder?)")
-    history = read_history(folder / "history.csv")
+    history = run_folder.read_history(files.history)
     if "stress_MPa" not in history or not np.any(history["stress_MPa"] != 0):
         raise InputError(f"{folder}: the run has no plate stress (a P3 run cannot give a loading curve)")
-    try:
-        summary = json.loads((folder / "summary.json").read_text())
-    except (OSError, ValueError):
-        raise FileNotFoundError(f"{folder} has no readable summary.json (the initial porosity comes from it)") from None
+    summary = run_folder.read_summary(files.summary)
+    if summary is None:
+        raise FileNotFoundError(f"{folder} has no readable summary.json (the initial porosity comes from it)")
     porosity = float(summary["mesh"]["initial_porosity"])
     density = float(summary.get("inputs", {}).get("material", {}).get("density_kg_m3", WALL_DENSITY_KG_M3))
     if name is None:
-        from dolfdens.studies.figures import run_tissue
-
         name = run_tissue(folder)
     return TissueCurve(name, history["strain"], history["stress_MPa"], porosity, density, str(folder))
 
@@ -114,9 +111,7 @@ def curve_from_run(folder: str | pathlib.Path, name: str | None = None) -> Tissu
 def curve_from_csv(path: str | pathlib.Path, name: str, initial_porosity: float,
                    wall_density_kg_m3: float = WALL_DENSITY_KG_M3) -> TissueCurve:
     """A curve from a CSV with the columns ``strain`` and ``stress_MPa`` (a history.csv will do)."""
-    from dolfdens.studies.metrics import read_history
-
-    data = read_history(path)
+    data = run_folder.read_history(path)
     if "strain" not in data or "stress_MPa" not in data:
         raise InputError(f"{path}: a curve file needs the columns strain and stress_MPa, has {', '.join(data)}")
     return TissueCurve(name, data["strain"], data["stress_MPa"], initial_porosity, wall_density_kg_m3, str(path))

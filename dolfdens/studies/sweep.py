@@ -41,19 +41,16 @@ MPI: the world communicator is split into groups of ``ranks_per_run`` ranks
 unless ``retry_aborted``; an *interrupted* one with a checkpoint is resumed. A Python exception
 inside one run is caught, recorded as an aborted run with its message (``summary.json``), and
 the group goes on with its next run. After all groups are done, world rank 0 writes
-``study.csv`` (:func:`collect`) and the figures.
+``study.csv`` (:func:`dolfdens.studies.study_table.collect`) and the figures.
 """
 from __future__ import annotations
 
 import copy
-import csv
 import dataclasses
 import itertools
 import json
-import math
 import pathlib
 import re
-import shutil
 import time as _time
 import tomllib
 import traceback
@@ -63,8 +60,11 @@ from mpi4py import MPI
 
 from dolfdens.errors import InputError
 from dolfdens.log import get_logger
+from dolfdens.outputs import run_folder
 from dolfdens.protocols import config as run_config
 from dolfdens.protocols.config import RunConfig
+from dolfdens.studies import study_table
+from dolfdens.studies.folding import FoldingSettings
 
 logger = get_logger("sweep")
 
@@ -76,7 +76,6 @@ _PATH_KEYS = {("tissue", "mesh"), ("tissue", "geometry"), ("tissue", "image")}
 #: Keys that exclude each other in a run file: a grid value for one drops the other from the base.
 _EXCLUSIVE = {("numerics", "time_increment"): ("numerics", "target_time_increment"),
               ("numerics", "target_time_increment"): ("numerics", "time_increment")}
-STATUSES = ("finished", "aborted", "interrupted", "pending")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -259,8 +258,6 @@ def study_from_dict(data: dict, directory: pathlib.Path = pathlib.Path("."), sou
     folding = meta.get("folding", {})
     if not isinstance(folding, dict):
         raise InputError(f"{source}: [study] folding must be a table")
-    from dolfdens.studies.folding import FoldingSettings
-
     FoldingSettings.from_dict(folding)  # validate now, not after the runs
     if out is not None:
         out_dir = pathlib.Path(out)
@@ -336,28 +333,6 @@ def load_study(path: str | pathlib.Path, out: str | pathlib.Path | None = None) 
 
 
 # ---------------------------------------------------------------------------- run folders
-def read_summary(folder: pathlib.Path) -> dict | None:
-    """The run's ``summary.json`` (None when there is none or it is unreadable)."""
-    try:
-        return json.loads((pathlib.Path(folder) / "summary.json").read_text())
-    except (OSError, ValueError):
-        return None
-
-
-def run_status(folder: pathlib.Path) -> tuple[str, str | None]:
-    """(status, reason) of a run folder: finished, aborted, interrupted, or pending (nothing to show yet).
-
-    A folder whose run was killed without a summary but left a checkpoint counts as interrupted.
-    """
-    folder = pathlib.Path(folder)
-    summary = read_summary(folder)
-    if summary is not None and summary.get("status") in ("finished", "aborted", "interrupted"):
-        return summary["status"], summary.get("reason")
-    if (folder / "checkpoint" / "run.json").is_file():
-        return "interrupted", "stopped without a summary; resumable from its checkpoint"
-    return "pending", None
-
-
 def _normalised(config: RunConfig) -> dict:
     data = config.to_dict()
     for key in _TISSUE_SOURCES:
@@ -368,7 +343,7 @@ def _normalised(config: RunConfig) -> dict:
 
 def check_folder_config(point: StudyPoint, folder: pathlib.Path) -> None:
     """Refuse to reuse a run folder that holds a run of another configuration (names the first key)."""
-    stored = folder / "config.toml"
+    stored = run_folder.RunFolder(folder).config
     if not stored.is_file():
         return
     try:
@@ -390,11 +365,11 @@ def plan(study: Study, retry_aborted: bool = False) -> tuple[list[StudyPoint], l
     pending, skipped, statuses = [], [], {}
     for point in study.points:
         folder = study.folder(point)
-        status, _ = run_status(folder)
+        status, _ = run_folder.run_status(folder)
         statuses[point.name] = status
-        if status != "pending":
+        if status != run_folder.PENDING:
             check_folder_config(point, folder)
-        if status == "finished" or (status == "aborted" and not retry_aborted):
+        if status == run_folder.FINISHED or (status == run_folder.ABORTED and not retry_aborted):
             skipped.append(point)
         else:
             pending.append(point)
@@ -404,9 +379,9 @@ def plan(study: Study, retry_aborted: bool = False) -> tuple[list[StudyPoint], l
 def _write_failure(folder: pathlib.Path, point: StudyPoint, reason: str, details: str, wall: float, ranks: int) -> None:
     """The summary.json of a run that raised: status aborted, the message and the traceback."""
     folder.mkdir(parents=True, exist_ok=True)
-    summary = {"status": "aborted", "reason": reason, "exception": details, "inputs": point.config.to_dict(),
-               "wall_time_s": wall, "ranks": ranks, "steps": 0}
-    (folder / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
+    summary = {"status": run_folder.ABORTED, "reason": reason, "exception": details,
+               "inputs": point.config.to_dict(), "wall_time_s": wall, "ranks": ranks, "steps": 0}
+    run_folder.write_summary(run_folder.RunFolder(folder).summary, summary)
 
 
 def execute_point(study: Study, point: StudyPoint, comm: MPI.Comm,
@@ -417,14 +392,11 @@ def execute_point(study: Study, point: StudyPoint, comm: MPI.Comm,
 
     folder = study.folder(point)
     started = _time.perf_counter()
-    status, reason, details = "aborted", None, ""
-    resume = (folder / "checkpoint" / "run.json").is_file() and run_status(folder)[0] == "interrupted"
+    status, reason, details = run_folder.ABORTED, None, ""
+    resume = run_folder.resumable(folder) and run_folder.run_status(folder)[0] == run_folder.INTERRUPTED
     if not resume and comm.rank == 0 and folder.is_dir():
-        # a fresh start (a retried abort, a run killed before its first checkpoint): no stale summary
-        # or checkpoint may outlive it and mislead a later resume
-        (folder / "summary.json").unlink(missing_ok=True)
-        for stale in ("checkpoint", "checkpoint_failed"):
-            shutil.rmtree(folder / stale, ignore_errors=True)
+        # a fresh start (a retried abort, a run killed before its first checkpoint)
+        run_folder.discard_stopped_state(folder)
     comm.barrier()
     try:
         if resume:
@@ -442,7 +414,7 @@ def execute_point(study: Study, point: StudyPoint, comm: MPI.Comm,
     wall = _time.perf_counter() - started
     if any(r is not None for r in reasons):
         reason = next(r for r in reasons if r is not None)
-        status = "aborted"
+        status = run_folder.ABORTED
         if comm.rank == 0:
             _write_failure(folder, point, f"exception in the run: {reason}", details, wall, comm.size)
     comm.barrier()
@@ -532,7 +504,7 @@ def run_sweep(study: Study, comm: MPI.Comm = MPI.COMM_WORLD, ranks_per_run: int 
             if group.rank == 0:
                 _log_line(study, f"group {color}: {point.name} {status} in {wall:.1f} s" + (f" — {reason}" if reason else ""))
             logger.info(f"[group {color}] {point.name}: {status}" + (f" ({reason})" if reason and status != "finished" else ""))
-            if status == "interrupted":
+            if status == run_folder.INTERRUPTED:
                 break
     finally:
         interrupted.restore()
@@ -557,10 +529,10 @@ def write_results(study: Study, comm: MPI.Comm = MPI.COMM_WORLD,
     rows, table, failure = None, None, None
     if comm.rank == 0:
         try:
-            rows = collect(study)
-            table = write_table(rows, study.out / "study.csv", study)
-            _log_line(study, "study.csv written: " + ", ".join(f"{s} {sum(r['status'] == s for r in rows)}"
-                                                               for s in STATUSES))
+            rows = study_table.collect(study)
+            table = study_table.write_table(rows, study.out / study_table.STUDY_TABLE)
+            _log_line(study, f"{study_table.STUDY_TABLE} written: "
+                      + ", ".join(f"{s} {n}" for s, n in study_table.status_counts(rows).items()))
             if figures:
                 from dolfdens.studies import figures as study_figures
 
@@ -573,70 +545,3 @@ def write_results(study: Study, comm: MPI.Comm = MPI.COMM_WORLD,
     if failure is not None:
         raise (InputError if failure[0] else RuntimeError)(f"writing the study's results failed: {failure[1]}")
     return rows, table
-
-
-# ---------------------------------------------------------------------------- the study table
-def run_folder_row(folder: pathlib.Path, strains, folding_settings: dict | None = None) -> dict:
-    """Status, metrics (:func:`dolfdens.studies.metrics.run_metrics`) and folding figures of one run."""
-    from dolfdens.studies import folding, metrics
-
-    folder = pathlib.Path(folder)
-    status, reason = run_status(folder)
-    summary = read_summary(folder) or {}
-    row: dict[str, Any] = {"status": status, "reason": reason or ""}
-    mesh = summary.get("mesh", {})
-    row.update(steps=summary.get("steps", float("nan")), wall_time_s=summary.get("wall_time_s", float("nan")),
-               ranks=summary.get("ranks", float("nan")), initial_porosity=mesh.get("initial_porosity", float("nan")))
-    history_path = folder / "history.csv"
-    if history_path.is_file():
-        history = metrics.read_history(history_path)
-        if history and len(history.get("strain", [])):
-            row.update(metrics.run_metrics(history, strains, mesh.get("section_area_um2")))
-    if (folder / "lumens.csv").is_file() and mesh.get("path"):
-        try:
-            analysis = folding.analyse_run(folder, folding.FoldingSettings.from_dict(folding_settings or {}))
-        except (InputError, FileNotFoundError, KeyError, ValueError) as error:
-            logger.warning(f"{folder}: no folding analytics ({error})")
-        else:
-            row.update(folding.summary_figures(analysis, strains))
-    return row
-
-
-def collect(study: Study) -> list[dict]:
-    """One row per point: parameters (internal units), status, metrics, folding figures."""
-    rows = []
-    for point in study.points:
-        folder = study.folder(point)
-        row: dict[str, Any] = {"name": point.name, "folder": str(folder)}
-        row.update({key: point.value(key) for key in study.keys if key in point.parameters})
-        row.update(run_folder_row(folder, study.strains, study.folding))
-        rows.append(row)
-    return rows
-
-
-def write_table(rows: list[dict], path: pathlib.Path, study: Study | None = None) -> pathlib.Path:
-    """Write ``study.csv``: the union of the rows' columns, in first-seen order; NaN as empty."""
-    columns: list[str] = []
-    for row in rows:
-        columns += [c for c in row if c not in columns]
-    path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=columns)
-        writer.writeheader()
-        for row in rows:
-            writer.writerow({k: ("" if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()})
-    return path
-
-
-def read_table(path: str | pathlib.Path) -> list[dict]:
-    """Rows of a ``study.csv`` with numbers parsed (empty cells → NaN)."""
-    def parse(text: str):
-        if text == "":
-            return float("nan")
-        try:
-            return float(text)
-        except ValueError:
-            return text
-    with open(path, newline="") as handle:
-        return [{k: parse(v) for k, v in row.items()} for row in csv.DictReader(handle)]
