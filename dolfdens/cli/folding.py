@@ -26,19 +26,14 @@ def run(args: argparse.Namespace) -> int:
 
     from dolfdens.log import get_logger
     from dolfdens.studies import figures, folding
-    from dolfdens.studies.runs import run_geometry_path
-    from dolfdens.tissue.geometry import TissueGeometry
 
     logger = get_logger("folding")
     if MPI.COMM_WORLD.rank != 0:
         return 0
     settings = folding.FoldingSettings(args.threshold, args.window, args.fraction)
     for folder in args.runs:
-        analysis = folding.analyse_run(folder, settings)
         out = args.out / folder.name if args.out and len(args.runs) > 1 else (args.out or folder)
-        folding.write_tables(analysis, out)
-        geometry = TissueGeometry.load(run_geometry_path(folder))
-        path = figures.collapse_map(out / "collapse_map.png", analysis, geometry, folder.name)
+        analysis, path = figures.folding_report(folder, settings, out)
         done = folding.summary_figures(analysis)
         logger.info(f"{folder}: {done['collapsed_cells']}/{len(analysis.ids)} lumens collapsed (ratio < "
                     f"{settings.threshold:g}), first at ε = {done['first_collapse_strain']:.3f} (tracheid "

@@ -83,31 +83,14 @@ def _pairs(text: str, what: str) -> dict[str, str]:
 def load_curves(specs: list[str], porosities: dict[str, float]):
     """Curves by tissue name from NAME=PATH specs, or from one study folder."""
     from dolfdens.errors import InputError
-    from dolfdens.outputs import run_folder
     from dolfdens.studies import ring
 
-    curves = {}
     if len(specs) == 1 and "=" not in specs[0]:
         folder = pathlib.Path(specs[0])
         if not folder.is_dir():
             raise FileNotFoundError(f"--curves {specs[0]!r}: not a folder (give NAME=PATH per tissue or a study folder)")
-        found: dict[str, list] = {}
-        for run in run_folder.find_runs(folder):
-            if run_folder.run_status(run)[0] != run_folder.FINISHED:
-                continue
-            try:
-                curve = ring.curve_from_run(run)
-            except InputError:
-                continue
-            found.setdefault(curve.name, []).append(curve)
-        for name, options in found.items():
-            if len(options) > 1:
-                raise InputError(f"{folder} has {len(options)} finished {name} runs ({', '.join(c.source for c in options)}): "
-                                 f"name one per tissue with --curves {name}=RUN_DIR")
-            curves[name] = options[0]
-        if not curves:
-            raise InputError(f"{folder}: no finished run with a stress–strain curve")
-        return curves
+        return ring.curves_from_folder(folder)
+    curves = {}
     for spec in specs:
         if "=" not in spec:
             raise InputError(f"--curves {spec!r}: write NAME=RUN_DIR or NAME=CURVE.csv")

@@ -8,7 +8,8 @@ temperature °C, lengths µm.
 * :func:`p3_porosity` — porosity against temperature and against the mean cavity pressure per tissue.
 * :func:`stress_strain_overlay` — stress–strain curves of all runs, one panel per tissue.
 * :func:`collapse_map` — the undeformed section, lumens coloured by their collapse strain, numbered
-  by collapse order, compaction bands drawn.
+  by collapse order, compaction bands drawn; :func:`folding_report` writes it with the folding
+  tables of a run folder.
 * :func:`snapshot_grid` — deformed sections at chosen strains side by side, runs as rows.
 * :func:`ring_profile` — strain and density across a growth ring (:mod:`dolfdens.studies.ring`).
 """
@@ -34,6 +35,8 @@ plt = pyplot()
 logger = get_logger("figures")
 
 TISSUE_COLOURS = {"EW": "tab:green", "TW": "tab:orange", "LW": "tab:brown"}
+#: The collapse map a study (or ``dolfdens folding``) draws into each run folder.
+COLLAPSE_MAP = "collapse_map.png"
 
 
 def _finite(value) -> bool:
@@ -268,6 +271,39 @@ def collapse_map(path, analysis, geometry, title: str = "collapse map") -> pathl
     return _save(fig, path)
 
 
+def folding_report(folder: str | pathlib.Path, settings: folding.FoldingSettings = folding.FoldingSettings(),
+                   out: str | pathlib.Path | None = None,
+                   title: str | None = None) -> tuple[folding.FoldingAnalysis, pathlib.Path]:
+    """The folding analytics of a run folder, written out.
+
+    Parameters
+    ----------
+    folder
+        The run folder (its ``lumens.csv`` and its mesh's geometry are read).
+    settings
+        Thresholds of the analytics.
+    out
+        Folder for the ``folding_*.csv`` tables (:func:`dolfdens.studies.folding.write_tables`) and
+        ``collapse_map.png``; default the run folder.
+    title
+        Of the collapse map; default the run folder's name.
+
+    Returns
+    -------
+    analysis : FoldingAnalysis
+        What :func:`dolfdens.studies.folding.analyse_run` found.
+    picture : pathlib.Path
+        The collapse map.
+    """
+    folder = pathlib.Path(folder)
+    out = folder if out is None else pathlib.Path(out)
+    analysis = folding.analyse_run(folder, settings)
+    folding.write_tables(analysis, out)
+    geometry = TissueGeometry.load(run_geometry_path(folder))
+    picture = collapse_map(out / COLLAPSE_MAP, analysis, geometry, folder.name if title is None else title)
+    return analysis, picture
+
+
 # ---------------------------------------------------------------------------- snapshots
 def select_frames(folder: str | pathlib.Path, strains) -> list[tuple[str, float]]:
     """(frame name, its radial strain) in a run's fields.h5 nearest to each of ``strains``.
@@ -421,10 +457,7 @@ def study_figures(study, rows: list[dict]) -> list[pathlib.Path]:
         folder = pathlib.Path(row["folder"])
         if run_folder.RunFolder(folder).lumens.is_file():
             def draw(folder=folder):
-                analysis = folding.analyse_run(folder, settings)
-                folding.write_tables(analysis, folder)
-                geometry = TissueGeometry.load(run_geometry_path(folder))
-                return collapse_map(folder / "collapse_map.png", analysis, geometry, f"{study.name}: {folder.name}")
+                return folding_report(folder, settings, title=f"{study.name}: {folder.name}")[1]
             jobs.append((f"collapse map of {folder.name}", draw))
     for name, job in jobs:
         try:

@@ -108,6 +108,38 @@ def curve_from_run(folder: str | pathlib.Path, name: str | None = None) -> Tissu
     return TissueCurve(name, history["strain"], history["stress_MPa"], porosity, density, str(folder))
 
 
+def curves_from_folder(folder: str | pathlib.Path) -> dict[str, TissueCurve]:
+    """The loading curves of the finished runs in a study folder (or of the run folder itself), by
+    tissue type (:func:`dolfdens.studies.runs.run_tissue`).
+
+    Runs that cannot give a curve (P3 runs without plate stress) are passed over.
+
+    Raises
+    ------
+    InputError
+        When two finished runs have the same tissue type, or no finished run gives a curve.
+    """
+    folder = pathlib.Path(folder)
+    found: dict[str, list] = {}
+    for run in run_folder.find_runs(folder):
+        if run_folder.run_status(run)[0] != run_folder.FINISHED:
+            continue
+        try:
+            curve = curve_from_run(run)
+        except InputError:
+            continue
+        found.setdefault(curve.name, []).append(curve)
+    curves = {}
+    for name, options in found.items():
+        if len(options) > 1:
+            raise InputError(f"{folder} has {len(options)} finished {name} runs ({', '.join(c.source for c in options)}): "
+                             f"name one per tissue with --curves {name}=RUN_DIR")
+        curves[name] = options[0]
+    if not curves:
+        raise InputError(f"{folder}: no finished run with a stress–strain curve")
+    return curves
+
+
 def curve_from_csv(path: str | pathlib.Path, name: str, initial_porosity: float,
                    wall_density_kg_m3: float = WALL_DENSITY_KG_M3) -> TissueCurve:
     """A curve from a CSV with the columns ``strain`` and ``stress_MPa`` (a history.csv will do)."""
