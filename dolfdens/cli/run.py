@@ -1,4 +1,4 @@
-"""``dolfdens run CONFIG.toml [--out DIR]`` and ``dolfdens run --resume DIR``: the main job (SPEC §6, §7)."""
+"""``dolfdens run CONFIG.toml [--out DIR]`` and ``dolfdens run --resume DIR``: the main job (docs/running.md)."""
 from __future__ import annotations
 
 import argparse

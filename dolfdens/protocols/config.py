@@ -1,9 +1,9 @@
-"""Run configuration (TOML), validated before anything heavy starts (SPEC §6, §7).
+"""Run configuration (TOML), validated before anything heavy starts (docs/running.md).
 
 A run file has five tables; every key is optional except the tissue. Values that are physical
 quantities can be plain numbers, in the unit the key names (``step_time = 1.0`` is seconds), or
 strings with a unit (``"2 s"``, ``"500 ms"``, ``"1500 kg/m3"``, ``"24%"``); a unit that does not
-fit the key is refused. Defaults reproduce the study's set-up (SPEC §6)::
+fit the key is refused. Defaults reproduce the study's set-up (docs/running.md)::
 
     [tissue]
     mesh = "meshes/ew"            # a tissue mesh (stem) — or:
@@ -24,7 +24,7 @@ fit the key is refused. Defaults reproduce the study's set-up (SPEC §6)::
     amplitude = "0 um"            # P2 only
     frequency = "0 Hz"            # P2 only
     temperature_start = "0 C"     # P3 only
-    temperature_end = "15 C"      # P3 only (SPEC: 15 EW, 35 TW, 85 LW)
+    temperature_end = "15 C"      # P3 only (the study: 15 EW, 35 TW, 85 LW)
 
     [numerics]
     step_time = "1 s"
@@ -133,7 +133,7 @@ class MaterialConfig:
 
 @dataclasses.dataclass(frozen=True)
 class ProtocolConfig:
-    """The densification protocol and its loading (SPEC §6)."""
+    """The densification protocol and its loading (docs/running.md)."""
 
     name: str = "P1"
     strain: float = 0.5

@@ -29,7 +29,7 @@ from dolfdens.versions import stack_versions
 
 logger = get_logger("run")
 
-#: KE/IE above this after the initial ramp means the run is not quasi-static (SPEC §4).
+#: KE/IE above this after the initial ramp means the run is not quasi-static (docs/running.md).
 QUASI_STATIC_LIMIT = 0.05
 #: Fraction of the step after which the kinetic-to-internal energy ratio is judged (the start of a
 #: smooth step, where the internal energy is still tiny, is the "initial ramp").

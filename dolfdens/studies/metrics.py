@@ -1,6 +1,6 @@
 """What a study reads off one run's history: work, stress and porosity at a strain, the plateau.
 
-All functions take plain arrays of the run's history (``history.csv``, SPEC §7): radial strain ε_R
+All functions take plain arrays of the run's history (``history.csv``, docs/running.md): radial strain ε_R
 (fraction), engineering stress σ_R (MPa), external work (pJ per µm of depth), porosity (fraction).
 
 Plateau (the definition written down in docs/studies.md)
@@ -255,7 +255,7 @@ def interpolate_missing(x: np.ndarray, y: np.ndarray, values: np.ndarray, known:
     Linear interpolation on the Delaunay triangulation of the known points
     (``scipy.interpolate.griddata``), nearest known value outside their convex hull. Both axes are
     scaled to [0, 1] first, so that a grid of Hz against µm is not triangulated by its units. Used
-    for the aborted points of the P2 (frequency, amplitude) map (SPEC §7); the caller marks them.
+    for the aborted points of the P2 (frequency, amplitude) map (docs/studies.md); the caller marks them.
     """
     from scipy.interpolate import griddata
 

@@ -1,4 +1,4 @@
-"""Growth-ring densification: EW, TW and LW zones in series under one uniform pressure (SPEC §7).
+"""Growth-ring densification: EW, TW and LW zones in series under one uniform pressure (docs/studies.md).
 
 A growth ring pressed radially is a stack of tissue zones along R; in series every zone carries the
 same radial stress, so under a press pressure P each zone i takes the strain ε_i at which its own
@@ -15,7 +15,7 @@ next rising branch, as a crushed foam does.) A pressure the curve never reaches 
 stopped before that tissue could carry it.
 
 **Density.** A zone of porosity φ₀ (lumen area over section area, the run's initial porosity) has
-the density ρ₀ = ρ_wall (1 − φ₀) with ρ_wall the wall density (1500 kg/m³, SPEC §4); compressed
+the density ρ₀ = ρ_wall (1 − φ₀) with ρ_wall the wall density (1500 kg/m³, docs/running.md); compressed
 radially at constant tangential width its mass stays and its thickness falls by (1 − ε), so
 ρ = ρ₀ / (1 − ε). The ring's mean density is Σ h_i ρ₀,i / Σ h_i (1 − ε_i).
 
@@ -33,7 +33,7 @@ from dolfdens.errors import InputError
 from dolfdens.outputs import run_folder
 from dolfdens.studies.runs import run_tissue
 
-#: Wall density when a curve does not say (SPEC §4), kg/m³.
+#: Wall density when a curve does not say (the run files' default, docs/running.md), kg/m³.
 WALL_DENSITY_KG_M3 = 1500.0
 #: Ring width used when the composition is given as fractions only, µm.
 DEFAULT_RING_WIDTH_UM = 1000.0

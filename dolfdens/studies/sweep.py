@@ -68,7 +68,7 @@ from dolfdens.studies.folding import FoldingSettings
 
 logger = get_logger("sweep")
 
-#: Strains at which the study table reads work, stress and porosity off each run (SPEC §7).
+#: Strains at which the study table reads work, stress and porosity off each run (docs/studies.md).
 DEFAULT_STRAINS = (0.3, 0.35, 0.5)
 #: Tissue keys that name where the tissue comes from: a grid value for one replaces the others.
 _TISSUE_SOURCES = ("mesh", "geometry", "image")
