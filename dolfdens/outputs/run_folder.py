@@ -78,6 +78,12 @@ def snapshot_name(strain: float) -> str:
     return f"snapshot_strain_{100 * strain:04.1f}.png"
 
 
+def _inside(*parts: str | pathlib.PurePath) -> property:
+    """A property of :class:`RunFolder`: the path ``parts`` inside the run folder."""
+    name = "/".join(str(p) for p in parts)
+    return property(lambda self: self.path.joinpath(*parts), doc=f"``{name}`` in the run folder.")
+
+
 @dataclasses.dataclass(frozen=True)
 class RunFolder:
     """The paths of a run folder's files (nothing is read or checked).
@@ -93,45 +99,16 @@ class RunFolder:
     def __post_init__(self):
         object.__setattr__(self, "path", pathlib.Path(self.path))
 
-    @property
-    def config(self) -> pathlib.Path:
-        return self.path / CONFIG
-
-    @property
-    def history(self) -> pathlib.Path:
-        return self.path / HISTORY
-
-    @property
-    def lumens(self) -> pathlib.Path:
-        return self.path / LUMENS
-
-    @property
-    def summary(self) -> pathlib.Path:
-        return self.path / SUMMARY
-
-    @property
-    def fields(self) -> pathlib.Path:
-        return self.path / FIELDS
-
-    @property
-    def fields_data(self) -> pathlib.Path:
-        return self.path / FIELDS_DATA
-
-    @property
-    def checkpoint(self) -> pathlib.Path:
-        return self.path / CHECKPOINT
-
-    @property
-    def checkpoint_state(self) -> pathlib.Path:
-        return self.path / CHECKPOINT / CHECKPOINT_STATE
-
-    @property
-    def checkpoint_failed(self) -> pathlib.Path:
-        return self.path / CHECKPOINT_FAILED
-
-    @property
-    def mesh_stem(self) -> pathlib.Path:
-        return self.path / MESH_STEM
+    config = _inside(CONFIG)
+    history = _inside(HISTORY)
+    lumens = _inside(LUMENS)
+    summary = _inside(SUMMARY)
+    fields = _inside(FIELDS)
+    fields_data = _inside(FIELDS_DATA)
+    checkpoint = _inside(CHECKPOINT)
+    checkpoint_state = _inside(CHECKPOINT, CHECKPOINT_STATE)
+    checkpoint_failed = _inside(CHECKPOINT_FAILED)
+    mesh_stem = _inside(MESH_STEM)
 
     def snapshot(self, strain: float) -> pathlib.Path:
         """The snapshot picture at radial strain ``strain`` (fraction)."""
