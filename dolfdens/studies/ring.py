@@ -1,4 +1,4 @@
-"""Growth-ring densification: EW, TW and LW zones in series under one uniform pressure (SPEC §7).
+"""Growth-ring densification: EW, TW and LW zones in series under one uniform pressure (docs/studies.md).
 
 A growth ring pressed radially is a stack of tissue zones along R; in series every zone carries the
 same radial stress, so under a press pressure P each zone i takes the strain ε_i at which its own
@@ -15,7 +15,7 @@ next rising branch, as a crushed foam does.) A pressure the curve never reaches 
 stopped before that tissue could carry it.
 
 **Density.** A zone of porosity φ₀ (lumen area over section area, the run's initial porosity) has
-the density ρ₀ = ρ_wall (1 − φ₀) with ρ_wall the wall density (1500 kg/m³, SPEC §4); compressed
+the density ρ₀ = ρ_wall (1 − φ₀) with ρ_wall the wall density (1500 kg/m³, docs/running.md); compressed
 radially at constant tangential width its mass stays and its thickness falls by (1 − ε), so
 ρ = ρ₀ / (1 − ε). The ring's mean density is Σ h_i ρ₀,i / Σ h_i (1 − ε_i).
 
@@ -25,14 +25,15 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import json
 import pathlib
 
 import numpy as np
 
 from dolfdens.errors import InputError
+from dolfdens.outputs import run_folder
+from dolfdens.studies.runs import run_tissue
 
-#: Wall density when a curve does not say (SPEC §4), kg/m³.
+#: Wall density when a curve does not say (the run files' default, docs/running.md), kg/m³.
 WALL_DENSITY_KG_M3 = 1500.0
 #: Ring width used when the composition is given as fractions only, µm.
 DEFAULT_RING_WIDTH_UM = 1000.0
@@ -90,33 +91,59 @@ class TissueCurve:
 def curve_from_run(folder: str | pathlib.Path, name: str | None = None) -> TissueCurve:
     """The loading curve of a P1/P2 run folder (history.csv), its initial porosity and wall density
     (summary.json). ``name`` defaults to the tissue of the run's geometry."""
-    from dolfdens.studies.metrics import read_history
-
-    folder = pathlib.Path(folder)
-    if not (folder / "history.csv").is_file():
+    files = run_folder.RunFolder(folder)
+    folder = files.path
+    if not files.history.is_file():
         raise FileNotFoundError(f"{folder} has no history.csv (not a run folder?)")
-    history = read_history(folder / "history.csv")
+    history = run_folder.read_history(files.history)
     if "stress_MPa" not in history or not np.any(history["stress_MPa"] != 0):
         raise InputError(f"{folder}: the run has no plate stress (a P3 run cannot give a loading curve)")
-    try:
-        summary = json.loads((folder / "summary.json").read_text())
-    except (OSError, ValueError):
-        raise FileNotFoundError(f"{folder} has no readable summary.json (the initial porosity comes from it)") from None
+    summary = run_folder.read_summary(files.summary)
+    if summary is None:
+        raise FileNotFoundError(f"{folder} has no readable summary.json (the initial porosity comes from it)")
     porosity = float(summary["mesh"]["initial_porosity"])
     density = float(summary.get("inputs", {}).get("material", {}).get("density_kg_m3", WALL_DENSITY_KG_M3))
     if name is None:
-        from dolfdens.studies.figures import run_tissue
-
         name = run_tissue(folder)
     return TissueCurve(name, history["strain"], history["stress_MPa"], porosity, density, str(folder))
+
+
+def curves_from_folder(folder: str | pathlib.Path) -> dict[str, TissueCurve]:
+    """The loading curves of the finished runs in a study folder (or of the run folder itself), by
+    tissue type (:func:`dolfdens.studies.runs.run_tissue`).
+
+    Runs that cannot give a curve (P3 runs without plate stress) are passed over.
+
+    Raises
+    ------
+    InputError
+        When two finished runs have the same tissue type, or no finished run gives a curve.
+    """
+    folder = pathlib.Path(folder)
+    found: dict[str, list] = {}
+    for run in run_folder.find_runs(folder):
+        if run_folder.run_status(run)[0] != run_folder.FINISHED:
+            continue
+        try:
+            curve = curve_from_run(run)
+        except InputError:
+            continue
+        found.setdefault(curve.name, []).append(curve)
+    curves = {}
+    for name, options in found.items():
+        if len(options) > 1:
+            raise InputError(f"{folder} has {len(options)} finished {name} runs ({', '.join(c.source for c in options)}): "
+                             f"name one per tissue with --curves {name}=RUN_DIR")
+        curves[name] = options[0]
+    if not curves:
+        raise InputError(f"{folder}: no finished run with a stress–strain curve")
+    return curves
 
 
 def curve_from_csv(path: str | pathlib.Path, name: str, initial_porosity: float,
                    wall_density_kg_m3: float = WALL_DENSITY_KG_M3) -> TissueCurve:
     """A curve from a CSV with the columns ``strain`` and ``stress_MPa`` (a history.csv will do)."""
-    from dolfdens.studies.metrics import read_history
-
-    data = read_history(path)
+    data = run_folder.read_history(path)
     if "strain" not in data or "stress_MPa" not in data:
         raise InputError(f"{path}: a curve file needs the columns strain and stress_MPa, has {', '.join(data)}")
     return TissueCurve(name, data["strain"], data["stress_MPa"], initial_porosity, wall_density_kg_m3, str(path))
