@@ -13,6 +13,7 @@ import numpy as np
 from mpi4py import MPI
 
 from dolfdens.benchmarks.timing import timed_frozen_steps, timed_steps
+from dolfdens.outputs import run_folder
 
 #: In the squash mode the pair search is forced every so many steps: a moving state searches again
 #: once a surface node has moved half the search margin, which at the P1 demos' plate speeds is far
@@ -37,9 +38,9 @@ def contact_benchmark(mesh: str | pathlib.Path = "meshes/ew", run: str | pathlib
     if run is not None:
         from dolfdens.protocols.config import load_config
 
-        run = pathlib.Path(run)
-        dens = setup.build(load_config(run / "config.toml"), out, comm)
-        dens.solver.load_checkpoint(run / "checkpoint")
+        files = run_folder.RunFolder(run)
+        dens = setup.build(load_config(files.config), out, comm)
+        dens.solver.load_checkpoint(files.checkpoint)
         source = f"state of {run}/checkpoint (t = {dens.solver.time:.4g} s, strain {dens.strain(dens.solver.time):.3f})"
     else:
         config = config_from_dict({"tissue": {"mesh": str(mesh)}, "numerics": {"target_time_increment": "6e-5 s"}})

@@ -8,7 +8,6 @@ Units: µm, s, MPa, µN, pJ (per µm of depth).
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import pathlib
 import time as _time
@@ -25,6 +24,7 @@ from dolfdens.outputs import pictures, run_folder
 from dolfdens.outputs.xdmf import DeformedSeries
 from dolfdens.protocols import setup
 from dolfdens.protocols.config import RunConfig, load_config, reaches_strain, to_toml
+from dolfdens.solvers import checkpoint
 from dolfdens.versions import stack_versions
 
 logger = get_logger("run")
@@ -374,7 +374,7 @@ def resume(out: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,
                                 f"({run_folder.CHECKPOINT}/{run_folder.CHECKPOINT_STATE} missing)")
     config = load_config(files.config)
     # the solver's own checkpoint file (dolfdens.solvers.checkpoint) says when it was taken
-    checkpoint_time = json.loads((files.checkpoint / "state.json").read_text())["time_s"]
+    checkpoint_time = checkpoint.saved_time(files.checkpoint)
     job = Run(config, out, comm, resume_time=checkpoint_time)
     job.load_checkpoint()
     return job.execute(stop_after_outputs)

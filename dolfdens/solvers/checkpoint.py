@@ -68,6 +68,14 @@ def write(directory: str | pathlib.Path, comm: MPI.Comm, state: dict) -> pathlib
     return directory
 
 
+def saved_time(directory: str | pathlib.Path) -> float:
+    """The time (s) of the state a checkpoint holds, from its ``state.json`` (no rank files read)."""
+    meta_path = pathlib.Path(directory) / "state.json"
+    if not meta_path.is_file():
+        raise FileNotFoundError(f"no checkpoint in {str(directory)!r} (state.json missing)")
+    return float.fromhex(json.loads(meta_path.read_text())["time"])
+
+
 def read(directory: str | pathlib.Path, comm: MPI.Comm, n_hooks: int) -> dict:
     """Read a checkpoint written by :func:`write` on the same number of ranks; collective."""
     directory = pathlib.Path(directory)
