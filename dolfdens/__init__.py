@@ -3,9 +3,11 @@
 Units everywhere (SPEC §1): length µm, time s, stress MPa, force µN, energy pJ;
 see :mod:`dolfdens.units`. Tissue axes: x = 1 = tangential (T), y = 2 = radial (R).
 
-The pipeline is laid out as sub-packages, in the order data flows through them:
-``micromechanics`` → ``tissue`` → ``meshing`` → ``model`` → ``solvers`` →
-``contact`` / ``cavities`` → ``protocols`` → ``outputs`` / ``studies``.
+The pipeline is laid out as sub-packages, in the order data flows through them (imports only
+point down it): ``micromechanics`` / ``tissue`` → ``meshing`` → ``model`` → ``solvers`` →
+``contact`` → ``cavities`` → ``outputs`` → ``protocols`` → ``homogenization`` / ``studies`` /
+``benchmarks`` → ``cli``, on a foundation of ``errors``, ``log``, ``units``, ``_compat``,
+``versions``, ``plotting``, ``p2_element`` and ``native``.
 """
 from __future__ import annotations
 

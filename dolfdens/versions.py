@@ -8,7 +8,6 @@ import platform
 def stack_versions() -> dict:
     """Versions of dolfdens, dolfinx, UFL, PETSc, MPI, gmsh, numpy, Python and Debian, and the
     number of MPI ranks of ``MPI.COMM_WORLD``."""
-    import dolfinx  # noqa: F401 - imported for its version through _compat
     import gmsh
     import numpy
     import ufl

@@ -5,7 +5,7 @@ import pathlib
 
 import pytest
 
-REPO = pathlib.Path(__file__).resolve().parents[1]
+from tests.paths import REPO
 SHARED_DATA = REPO.parent / "shared" / "data"
 
 

@@ -35,7 +35,7 @@ LAYERS = [
     ["__main__"],
 ]
 
-PACKAGE = pathlib.Path(__file__).resolve().parents[1] / "dolfdens"
+from tests.paths import PACKAGE
 
 #: Units that may touch private attributes of other objects: the compatibility module's job is to
 #: reach into dolfinx's objects where their public API differs between versions.

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import pathlib
 
-import numpy as np
 from mpi4py import MPI
 
 from dolfdens.benchmarks.timing import timed_frozen_steps, timed_steps

@@ -32,9 +32,13 @@ Units: stiffness MPa, stress MPa, strain energy density MPa = pJ/µm³.
 from __future__ import annotations
 
 import dataclasses
+from typing import TYPE_CHECKING
 
 import numpy as np
 import ufl
+
+if TYPE_CHECKING:
+    import dolfinx.fem
 
 #: Default quadrature degree: 3 points per triangle, as ABAQUS CPE6M.
 DEFAULT_QUADRATURE_DEGREE = 2

@@ -42,7 +42,7 @@ from dolfdens.model.mass import LumpedMass, cell_areas
 from dolfdens.native.update import CompiledUpdate, NativeKernelUnavailable
 from dolfdens.solvers import checkpoint, diagnostics, stable
 from dolfdens.solvers.energies import EnergyAccounts, EnergyRecord
-from dolfdens.solvers.increment import IncrementControl, ScaledMass, initial_density, round_increment, start_vector
+from dolfdens.solvers.increment import IncrementControl, ScaledMass, initial_density, start_vector
 from dolfdens.solvers.internal_force import damping, wall_forces
 from dolfdens.solvers.problem import Body, ForceHook, PrescribedMotion, StepState
 

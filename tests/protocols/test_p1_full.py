@@ -5,7 +5,6 @@ This is the suite's one full densification (about 35 000 increments on 7000 elem
 small CML elements mass-scaled to a 1e-4 s increment); everything shorter is in test_protocols.py."""
 from __future__ import annotations
 
-import pathlib
 
 import numpy as np
 import pytest
@@ -14,7 +13,9 @@ from mpi4py import MPI
 from dolfdens.protocols import runner
 from dolfdens.protocols.config import config_from_dict
 
-MESH = pathlib.Path(__file__).resolve().parents[1] / "meshes" / "ew_small"
+from tests.paths import MESHES
+
+MESH = MESHES / "ew_small"
 
 
 @pytest.mark.slow

@@ -1,14 +1,15 @@
 """Run configuration: defaults of the study, quantities with units, and one refusal per class of error."""
 from __future__ import annotations
 
-import pathlib
 
 import pytest
 
 from dolfdens.errors import InputError
 from dolfdens.protocols.config import config_from_dict, load_config, parse_quantity, to_toml
 
-MESH = pathlib.Path(__file__).resolve().parents[1] / "meshes" / "ew_small"
+from tests.paths import MESHES
+
+MESH = MESHES / "ew_small"
 
 
 def config(**tables):

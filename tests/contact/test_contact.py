@@ -15,7 +15,7 @@ from dolfdens.solvers.explicit import ExplicitSettings, ExplicitSolver
 from dolfdens.solvers.problem import Body, PrescribedMotion
 from dolfdens.tissue import polygons
 
-from mechanics_util import (E_TEST, NU_TEST, RHO_TEST, block_geometry, component_dofs, gmsh_mesh,
+from tests.mechanics_util import (E_TEST, NU_TEST, RHO_TEST, block_geometry, component_dofs, gmsh_mesh,
                             hollow_square_geometry, isotropic_stiffness, ring_geometry)
 
 RHO = RHO_TEST * 1e12

@@ -6,7 +6,6 @@ the committed meshes in meshes/ (loaded, and one regenerated).
 """
 from __future__ import annotations
 
-import pathlib
 import shutil
 
 import numpy as np
@@ -24,7 +23,7 @@ from dolfdens.meshing.orientation import orientation_function, wall_orientation
 from dolfdens.tissue.geometry import TissueGeometry, Tracheid
 from dolfdens.tissue.grow import grow_tissue
 
-REPO = pathlib.Path(__file__).resolve().parents[1]
+from tests.paths import REPO
 COMMITTED = ["ew_small", "tw_small", "lw_small", "ew", "tw", "lw"]
 
 

@@ -16,7 +16,7 @@ from dolfdens.solvers import stable
 from dolfdens.solvers.explicit import ExplicitSettings, ExplicitSolver
 from dolfdens.solvers.problem import Body
 
-from mechanics_util import RHO_TEST, curved_square, orthotropic_wall_stiffness, rectangle
+from tests.mechanics_util import RHO_TEST, curved_square, orthotropic_wall_stiffness, rectangle
 
 #: Round-off of two summation orders over ~10² terms of mixed sign, relative to the largest force.
 RTOL = 1e-10
@@ -229,7 +229,7 @@ def damped_compression(comm):
     from dolfdens.solvers import amplitudes
     from dolfdens.solvers.problem import PrescribedMotion
 
-    from mechanics_util import component_dofs
+    from tests.mechanics_util import component_dofs
 
     mesh = rectangle(comm, 8.0, 8.0, 4, 4, "crossed")
     body = body_with_rotated_walls(mesh)

@@ -23,7 +23,7 @@ from dolfdens.solvers import amplitudes, implicit
 from dolfdens.solvers.explicit import ExplicitSettings, ExplicitSolver
 from dolfdens.solvers.problem import Body, PrescribedMotion
 
-from mechanics_util import (RHO_TEST, block_geometry, component_dofs, gmsh_mesh,
+from tests.mechanics_util import (RHO_TEST, block_geometry, component_dofs, gmsh_mesh,
                             isotropic_stiffness, orthotropic_wall_stiffness, rectangle, ring_geometry)
 
 

@@ -15,8 +15,6 @@ from mpi4py import MPI
 from dolfdens.protocols import runner
 from dolfdens.protocols.config import config_from_dict
 
-MESHES = pathlib.Path(__file__).resolve().parents[1] / "meshes"
-
 
 @pytest.fixture(scope="session")
 def tiny_ew(tmp_path_factory):

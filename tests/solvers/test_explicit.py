@@ -16,7 +16,7 @@ from dolfdens.solvers import amplitudes
 from dolfdens.solvers.explicit import ExplicitSettings, ExplicitSolver
 from dolfdens.solvers.problem import Body, PrescribedMotion
 
-from mechanics_util import (E_TEST, NU_TEST, RHO_TEST, component_dofs, isotropic_stiffness,
+from tests.mechanics_util import (E_TEST, NU_TEST, RHO_TEST, component_dofs, isotropic_stiffness,
                             orthotropic_wall_stiffness, rectangle)
 
 #: mass-scaled density used by the dynamic tests, as in the study's set-up (factor 1e12)

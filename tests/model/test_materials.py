@@ -14,7 +14,7 @@ from dolfdens import _compat
 from dolfdens.micromechanics import rotate_plane_strain
 from dolfdens.model import materials
 
-from mechanics_util import curved_square, orthotropic_wall_stiffness, rectangle
+from tests.mechanics_util import curved_square, orthotropic_wall_stiffness, rectangle
 
 THETA = np.deg2rad(30.0)
 

@@ -15,7 +15,7 @@ from dolfdens.errors import InputError
 from dolfdens.micromechanics import rotate_plane_strain
 from dolfdens.model import materials
 
-from mechanics_util import (E_TEST, NU_TEST, block_geometry, gmsh_mesh, isotropic_stiffness,
+from tests.mechanics_util import (E_TEST, NU_TEST, block_geometry, gmsh_mesh, isotropic_stiffness,
                             orthotropic_wall_stiffness)
 
 

@@ -23,7 +23,7 @@ from dolfdens.model.mass import cell_areas, lumped_mass, scaled_density
 from dolfdens.p2_element import HRZ_CORNER, HRZ_MIDSIDE
 from dolfdens.solvers import stable
 
-from mechanics_util import RHO_TEST, curved_square, isotropic_stiffness, orthotropic_wall_stiffness, rectangle
+from tests.mechanics_util import RHO_TEST, curved_square, isotropic_stiffness, orthotropic_wall_stiffness, rectangle
 
 
 def total_area(mesh):

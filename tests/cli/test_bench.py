@@ -3,11 +3,10 @@ not tested: they belong to the benchmark, not the suite)."""
 from __future__ import annotations
 
 import json
-import pathlib
 
 from dolfdens.cli import main
 
-MESHES = pathlib.Path(__file__).resolve().parents[1] / "meshes"
+from tests.paths import MESHES
 
 
 def test_bench_step_reports_rates(capsys):

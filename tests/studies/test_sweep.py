@@ -21,7 +21,7 @@ from dolfdens.protocols import runner
 from dolfdens.studies import sweep
 from dolfdens.studies.study_table import read_table
 
-REPO = pathlib.Path(__file__).resolve().parents[1]
+from tests.paths import REPO
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,7 @@ from dolfdens.contact.surfaces import contact_surface
 from dolfdens.model import materials
 from dolfdens.solvers.problem import StepState
 
-from mechanics_util import gmsh_mesh, isotropic_stiffness, ring_geometry
+from tests.mechanics_util import gmsh_mesh, isotropic_stiffness, ring_geometry
 
 
 def test_fluid_law_values():

@@ -1,0 +1,1 @@
+"""The dolfdens test suite; its folders mirror the package's (README, "Layout")."""
