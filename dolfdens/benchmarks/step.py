@@ -1,6 +1,6 @@
-"""The explicit step against Akantu: element-steps per second per core, linear and SVK law.
+"""The explicit step against Akantu: element-steps per second per core, linear, SVK and Hencky law.
 
-dolfdens's explicit step (internal force + update) is timed with the linear and the SVK law on a
+dolfdens's explicit step (internal force + update) is timed with the linear, the SVK and the Hencky law on a
 tissue mesh; when Akantu is installed (the ``bench`` extra) its explicit lumped-mass solver is
 timed on the same gmsh mesh with the same isotropic linear material and the same number of
 steps, in the same invocation (on rank 0 only: Akantu's Python module runs serially here), and
@@ -101,7 +101,7 @@ def akantu_rate(msh: pathlib.Path, steps: int, dt: float, repeat: int = 1) -> tu
 
 def step_benchmark(mesh: str | pathlib.Path | None = None, steps: int = 200, repeat: int = 3, kernel: str = "native",
                    akantu: bool = True, comm=MPI.COMM_WORLD) -> dict:
-    """Time the explicit step, linear and SVK (and Akantu's unless ``akantu`` is False); collective.
+    """Time the explicit step, linear, SVK and Hencky (and Akantu's unless ``akantu`` is False); collective.
 
     ``mesh`` is a tissue mesh stem (None: :func:`default_mesh`); ``steps`` ≥ 1 steps are timed
     ``repeat`` ≥ 1 times. Returns mesh, elements, ranks, steps, repeat, force_kernel, per law the
@@ -117,9 +117,10 @@ def step_benchmark(mesh: str | pathlib.Path | None = None, steps: int = 200, rep
     svk = explicit_solver(tissue, "svk", None, kernel)
     dt = svk.dt
     linear = explicit_solver(tissue, "linear", dt, kernel)
+    hencky = explicit_solver(tissue, "hencky", dt, kernel)
     # what actually ran: "ufl" also when the kernel could not be compiled (the solver warned)
     result["force_kernel"] = svk.force_kernel
-    for name, solver in (("linear", linear), ("svk", svk)):
+    for name, solver in (("linear", linear), ("svk", svk), ("hencky", hencky)):
         elapsed = timed_steps(solver, steps, repeat)
         result[f"{name}_step_ms"] = 1e3 * elapsed / steps
         result[f"{name}_elem_steps_per_s"] = elements * steps / elapsed / comm.size
@@ -131,5 +132,6 @@ def step_benchmark(mesh: str | pathlib.Path | None = None, steps: int = 200, rep
     result.update(akantu_elem_steps_per_s=rate, akantu_elements=akantu_elements, akantu_note=note,
                   ratio_linear=(result["linear_elem_steps_per_s"] / rate) if rate else None,
                   ratio_svk=(result["svk_elem_steps_per_s"] / rate) if rate else None,
+                  ratio_hencky=(result["hencky_elem_steps_per_s"] / rate) if rate else None,
                   time_increment_s=dt)
     return result

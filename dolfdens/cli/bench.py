@@ -1,6 +1,6 @@
 """``dolfdens bench step|contact``: performance of the explicit step and of contact (benchmarks, not tests).
 
-``bench step`` times the explicit step (internal force + update) with the linear and the SVK law
+``bench step`` times the explicit step (internal force + update) with the linear, the SVK and the Hencky law
 on a tissue mesh and reports element-steps per second per core, with Akantu's explicit solver on
 the same mesh and the ratios when Akantu is installed (the ``bench`` extra); each code is timed
 ``--repeat`` times over ``--steps`` steps and its median reported; ``--kernel ufl`` times dolfinx
@@ -17,7 +17,7 @@ import pathlib
 def register(subparsers) -> None:
     parser = subparsers.add_parser("bench", help="benchmark the explicit step and contact")
     sub = parser.add_subparsers(dest="bench", metavar="WHAT", required=True)
-    step = sub.add_parser("step", help="element-steps per second per core, linear and SVK (and Akantu)")
+    step = sub.add_parser("step", help="element-steps per second per core, linear, SVK and Hencky (and Akantu)")
     step.add_argument("--mesh", type=pathlib.Path, default=None,
                       help="tissue mesh (stem); default: a generated ~50k-element EW section")
     step.add_argument("--steps", type=int, default=200, help="steps to time (default 200)")

@@ -29,10 +29,11 @@ def register(subparsers) -> None:
     parser.add_argument("--area", choices=("bounding-box", "section"), default="bounding-box",
                         help="normalise the stress by the bounding box W·H (default) or by the area the outer "
                              "boundary encloses")
-    parser.add_argument("--model", choices=("linear", "svk"), default="linear",
-                        help="small-strain stiffness (default) or the secant stiffness of the SVK law at --strain")
+    parser.add_argument("--law", choices=("linear", "hencky", "svk"), default="linear",
+                        help="small-strain stiffness (default) or the secant stiffness of the Hencky or SVK law "
+                             "at --strain")
     parser.add_argument("--strain", type=float, default=1e-3,
-                        help="amplitude of the strain cases (default 1e-3; matters for --model svk only)")
+                        help="amplitude of the strain cases (default 1e-3; matters for --law hencky/svk only)")
     parser.add_argument("--solver", choices=("auto", "direct", "cg"), default="auto",
                         help="linear solver: LU (MUMPS), CG + algebraic multigrid, or auto (direct up to 400k dofs)")
     parser.add_argument("--config", type=pathlib.Path, default=None, metavar="FILE",
@@ -110,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--plot draws the --sweep; add --sweep")
     params = load_parameters(args.config, args.moisture_model)
     options = {"boundary": args.boundary, "area_basis": args.area.replace("-", "_"), "strain": args.strain,
-               "model": MaterialModel(kind=args.model), "linear": LinearSolverSettings(method=args.solver)}
+               "model": MaterialModel(law=args.law), "linear": LinearSolverSettings(method=args.solver)}
     tissue = load_tissue_mesh(args.mesh, comm)
     rank0 = comm.rank == 0
     if not args.sweep:

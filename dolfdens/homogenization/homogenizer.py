@@ -17,7 +17,7 @@ Boundary conditions (choose with ``boundary``)
 
     — for the linear law Σ_n R_n ⊗ x_n = ∫ σ dA over the solid exactly (the P2 interpolation
     reproduces x), so σ̄ is the area average of the stress over the section, lumens counted with
-    zero stress. For SVK it is the mean first Piola (nominal) stress.
+    zero stress. For the large-strain laws it is the mean first Piola (nominal) stress.
 ``"minimal"`` (minimal kinematic; static, Hill's lower bound)
     Only the mean strain ε̄ = (1/A_Γ) ∫_Γ sym(u ⊗ n) ds is prescribed (Mesarovic & Padbidri,
     Phil. Mag. 85, 2005); its Lagrange multiplier is a uniform traction t = σ̄ n on the boundary.
@@ -92,10 +92,10 @@ class SectionHomogenizer:
         ``"bounding_box"`` or ``"section"`` (module docstring).
     strain
         Amplitude of the strain cases (dimensionless); irrelevant for the linear law, the secant
-        amplitude for SVK.
+        amplitude for the large-strain laws.
     model
-        Material model: ``kind="linear"`` (default; the small-strain stiffness) or ``"svk"`` (the
-        same SVK forms as the explicit solver, solved by Newton in ``n_steps`` load steps).
+        Material model: ``law="linear"`` (default; the small-strain stiffness), ``"hencky"`` or
+        ``"svk"`` (the same forms as the explicit solver, solved by Newton in ``n_steps`` load steps).
     linear, newton
         Solver settings.
     """
@@ -111,10 +111,10 @@ class SectionHomogenizer:
             raise InputError(f"area basis {area_basis!r} is not known; use 'bounding_box' or 'section'")
         if not 0 < abs(strain) < 0.2:
             raise InputError(f"strain amplitude {strain!r} must be non-zero and below 0.2 in magnitude")
-        self.model = model or materials.MaterialModel(kind="linear")
-        if boundary == "minimal" and self.model.kind != "linear":
+        self.model = model or materials.MaterialModel(law="linear")
+        if boundary == "minimal" and not self.model.linear:
             raise InputError("the minimal-kinematic boundary condition is implemented for the linear law only; "
-                             "use model kind 'linear' or the 'affine' boundary condition")
+                             "use the law 'linear' or the 'affine' boundary condition")
         self.stiffness = stiffness
         self.mesh = mesh = stiffness.function_space.mesh
         self.comm = mesh.comm
@@ -170,7 +170,7 @@ class SectionHomogenizer:
 
     def _affine_cases(self) -> tuple[list[StrainCase], dict]:
         cases, info = [], {}
-        if self.model.kind == "linear":
+        if self.model.linear:
             # one solver, one factorisation: the four cases differ only in the prescribed values
             if self._linear_solver is None:
                 motion = PrescribedMotion("outer boundary", self.boundary_dofs,
@@ -268,7 +268,7 @@ class SectionHomogenizer:
         by_name = {c.name: c for c in cases}
         C = np.column_stack([by_name[n].stress / self.strain for n in ("uniaxial_T", "uniaxial_R", "shear_TR")])
         info["dofs"] = self.V.dofmap.index_map.size_global * 2
-        return EffectiveStiffness(C, cases, self.boundary, self.area_basis, self.model.kind, self.strain, self.area,
+        return EffectiveStiffness(C, cases, self.boundary, self.area_basis, self.model.law, self.strain, self.area,
                                   self.width, self.height, self.enclosed_area, self.solid_area, self.section_area, info)
 
 

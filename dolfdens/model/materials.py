@@ -1,31 +1,44 @@
-"""Orthotropic plane-strain cell-wall material in UFL (SPEC §4).
+"""Orthotropic plane-strain cell-wall material in UFL (docs/mechanics.md, "Cell-wall material").
 
-The constitutive law is Saint Venant–Kirchhoff in the element's material axes,
-``S = C : E`` with ``E = ½(FᵀF − I)`` the Green–Lagrange strain, written in 2-D Voigt notation
-``[E11, E22, 2 E12]`` (engineering shear) with a per-cell stiffness ``C`` (3 × 3, MPa) that is
-already rotated into tissue axes (x = T, y = R): the micromechanics gives each tracheid its wall
-stiffness and each element its wall orientation (SPEC §2). The first Piola stress ``P = F S``
-drives the internal force ``∫ P : ∇w dX``.
+Every law works in the element's material axes with a per-cell stiffness ``C`` (3 × 3, MPa, 2-D
+Voigt notation ``[11, 22, 12]`` with engineering shear) already rotated into tissue axes
+(x = T, y = R): the micromechanics gives each tracheid its wall stiffness and each element its
+wall orientation. Three laws (``MaterialModel.law``):
 
-Robustness against inversion
-----------------------------
-SVK softens without bound in compression (its energy vanishes as J → 0) and lets an element
-turn inside out under heavy compaction. dolfdens adds a volumetric barrier that is *identically
-zero* for J ≥ J₀ and grows without bound as J → 0::
+``"hencky"`` (default)
+    Hyperelastic in the logarithmic strain: W = ½ H : C : H with H = ½ ln(FᵀF), S = ∂W/∂E,
+    P = F S. It equals the linear orthotropic law at first order in the strain and, like the
+    corotational elastic response of ABAQUS/Explicit with NLGEOM, it does not soften in
+    compression: in uniaxial strain P = C₂₂ ln λ / λ rises monotonically as λ → 0. In 2-D the
+    logarithm has an eigenvector-free closed form (:func:`log_right_stretch`); S is its exact
+    derivative, taken by UFL (``ufl.diff`` of W with FᵀF a variable: C and ln(FᵀF) are not
+    coaxial when C is anisotropic).
+``"svk"``
+    Saint Venant–Kirchhoff: S = C : E with E = ½(FᵀF − I). It softens without bound in compression
+    (the uniaxial stress peaks at the stretch 1/√3 and then falls), so it carries the inversion
+    barrier below by default.
+``"linear"``
+    Small strain, σ = C : ε (for comparison and benchmarks).
+
+The first Piola stress ``P = F S`` drives the internal force ``∫ P : ∇w dX``.
+
+Inversion barrier
+-----------------
+A volumetric barrier that is *identically zero* for J ≥ J₀ and grows without bound as J → 0::
 
     W_barrier(J) = ½ κ (ln(J / J₀))²   for J < J₀,   0 otherwise,
 
 with κ the element's plane-strain bulk modulus ``(C11 + C22 + 2 C12) / 4`` times a factor
-(default 3) and J₀ = 0.7 by default. The barrier is C¹ at J₀ (value and slope zero), so for every
-state with J ≥ J₀ — the whole small-strain range and most of a densification — the response is
-exactly SVK, whose linearisation is exactly the linear orthotropic law. Its stress is
-``P_barrier = κ ln(J/J₀) F⁻ᵀ`` (J < J₀).
-
-Why J₀ = 0.7: in uniaxial compression SVK's stress peaks at the stretch λ = 1/√3 ≈ 0.58 and then
-falls, so without help a compressed fold hinge localises and inverts. The barrier must take over
-before that stretch is reached, also when the material expands sideways (then J > λ); with
-J₀ = 0.7 the tangent stays positive down to J → 0 (checked in the ring-crush test, where the
-fold tips reach J ≈ 0.4). Cell-wall substance does not lose 30 % of its volume elastically anyway.
+(default 3). It is C¹ at J₀ (value and slope zero), so for every state with J ≥ J₀ the response is
+the bare law; its stress is ``P_barrier = κ ln(J/J₀) F⁻ᵀ`` (J < J₀). Both large-strain laws carry
+it by default (:data:`DEFAULT_BARRIER_J0`). For SVK (J₀ = 0.7) it must take over before SVK's
+compressive peak at λ = 1/√3 ≈ 0.58, also when the material expands sideways, so that the tangent
+stays positive down to J → 0. The Hencky law resists volume collapse by itself (its energy grows
+like (ln J)² as J → 0), but only where its quadrature points see it: a mid-side node pushed
+through its edge inverts the element next to that edge while the three points of the degree-2
+rule still see J ≈ 0.4. The barrier's six points lie close to the vertices and edges; with it
+such an element holds about twice the force (tests/solvers/test_explicit.py). For Hencky it
+starts at J₀ = 0.5, so that the law is the bare Hencky law down to half the wall's volume.
 
 Units: stiffness MPa, stress MPa, strain energy density MPa = pJ/µm³.
 """
@@ -44,17 +57,30 @@ if TYPE_CHECKING:
 DEFAULT_QUADRATURE_DEGREE = 2
 
 
+#: The wall laws, by name.
+LAWS = ("hencky", "svk", "linear")
+
+#: J₀ of the inversion barrier each large-strain law carries by default (see the module docstring).
+DEFAULT_BARRIER_J0 = {"hencky": 0.5, "svk": 0.7, "linear": None}
+
+#: Below this value of s (the squared relative spread of FᵀF's eigenvalues, see
+#: :func:`log_right_stretch`) the logarithm uses its series: its closed form divides by √s.
+LOG_SERIES_BELOW = 1e-3
+
+
 @dataclasses.dataclass(frozen=True)
 class MaterialModel:
     """Choices of the constitutive law (not the data: that is the stiffness field).
 
     Parameters
     ----------
-    kind
-        ``"svk"`` (geometrically non-linear, default) or ``"linear"`` (small strain, for comparison
-        and benchmarks).
+    law
+        ``"hencky"`` (logarithmic strain, default), ``"svk"`` (Saint Venant–Kirchhoff) or
+        ``"linear"`` (small strain, for comparison and benchmarks).
     barrier_j0
-        J₀ of the inversion barrier (0 < J₀ < 1); ``None`` switches the barrier off.
+        J₀ of the inversion barrier (0 < J₀ < 1) of the large-strain laws; ``None`` switches the
+        barrier off; ``"default"`` takes the law's :data:`DEFAULT_BARRIER_J0` (0.5 for Hencky,
+        0.7 for SVK).
     barrier_factor
         κ as a multiple of the element's plane-strain bulk modulus.
     quadrature_degree
@@ -63,8 +89,8 @@ class MaterialModel:
         Quadrature degree of the inversion barrier's term (4 = 6 points, near vertices and edges).
     """
 
-    kind: str = "svk"
-    barrier_j0: float | None = 0.7
+    law: str = "hencky"
+    barrier_j0: float | None | str = "default"
     barrier_factor: float = 3.0
     quadrature_degree: int = DEFAULT_QUADRATURE_DEGREE
     barrier_quadrature_degree: int = 4
@@ -72,14 +98,22 @@ class MaterialModel:
     def __post_init__(self):
         from dolfdens.errors import InputError
 
-        if self.kind not in ("svk", "linear"):
-            raise InputError(f"material kind {self.kind!r} is not known; use 'svk' or 'linear'")
-        if self.barrier_j0 is not None and not 0.0 < self.barrier_j0 < 1.0:
+        if self.law not in LAWS:
+            raise InputError(f"material law {self.law!r} is not known; use one of {', '.join(map(repr, LAWS))}")
+        if self.barrier_j0 == "default":
+            object.__setattr__(self, "barrier_j0", DEFAULT_BARRIER_J0[self.law])
+        if self.barrier_j0 is not None and not (isinstance(self.barrier_j0, (int, float))
+                                                and 0.0 < self.barrier_j0 < 1.0):
             raise InputError(f"barrier_j0 = {self.barrier_j0!r} must lie in (0, 1) (or be None)")
         if self.barrier_factor < 0:
             raise InputError(f"barrier_factor = {self.barrier_factor!r} must be ≥ 0")
         if self.quadrature_degree < 1:
             raise InputError(f"quadrature_degree = {self.quadrature_degree!r} must be ≥ 1")
+
+    @property
+    def linear(self) -> bool:
+        """Whether the law is the small-strain one."""
+        return self.law == "linear"
 
 
 def measure(mesh, model: MaterialModel, subdomain_data=None) -> ufl.Measure:
@@ -116,9 +150,69 @@ def bulk_modulus(stiffness):
     return (stiffness[0, 0] + stiffness[1, 1] + 2 * stiffness[0, 1]) / 4
 
 
-def second_piola(u, stiffness):
-    """S = C : E (MPa), SVK in the element's axes."""
+def log_right_stretch(C):
+    """ln U = ½ ln C of a symmetric 2 × 2 UFL tensor C = FᵀF, without eigenvectors.
+
+    With m = tr C / 2, r² = ((C11 − C22)/2)² + C12² and s = r²/m² the eigenvalues of C are m ± r,
+    and ln C = ½ ln(det C) I + g(s) (C − m I)/m with g(s) = atanh(√s)/√s, whose series
+    1 + s/3 + s²/5 + s³/7 + s⁴/9 is used for s < :data:`LOG_SERIES_BELOW` (√s itself must not
+    appear near C = I: its derivative is infinite there, and the tangent at u = 0 would be NaN).
+    The off-diagonal entry enters as (C12 + C21)/2, so that derivatives with respect to C come
+    out symmetric.
+    """
+    c12 = 0.5 * (C[0, 1] + C[1, 0])
+    m = 0.5 * (C[0, 0] + C[1, 1])
+    s = (0.25 * (C[0, 0] - C[1, 1]) ** 2 + c12 ** 2) / m ** 2
+    det = C[0, 0] * C[1, 1] - c12 ** 2
+    series = 1 + s / 3 + s ** 2 / 5 + s ** 3 / 7 + s ** 4 / 9
+    root = ufl.sqrt(ufl.max_value(s, LOG_SERIES_BELOW))  # finite, with a finite derivative, on both branches
+    exact = 0.5 * ufl.ln((1 + root) / (1 - root)) / root
+    g = ufl.conditional(ufl.lt(s, LOG_SERIES_BELOW), series, exact)
+    I = ufl.Identity(2)
+    symmetric = ufl.as_matrix([[C[0, 0], c12], [c12, C[1, 1]]])
+    return 0.25 * ufl.ln(det) * I + 0.5 * g * (symmetric - m * I) / m
+
+
+def hencky_strain(u):
+    """H = ½ ln(FᵀF), the logarithmic (Hencky) strain in the reference axes (ABAQUS's LE is the
+    same strain in the current axes, R H Rᵀ)."""
+    F = deformation_gradient(u)
+    return log_right_stretch(F.T * F)
+
+
+def _hencky_energy_and_stress(u, stiffness):
+    F = deformation_gradient(u)
+    C = ufl.variable(F.T * F)
+    h = to_voigt(log_right_stretch(C))
+    W = 0.5 * ufl.dot(h, ufl.dot(stiffness, h))
+    return W, 2 * ufl.diff(W, C)
+
+
+def second_piola(u, stiffness, law: str = "svk"):
+    """S = ∂W/∂E (MPa) of the law: C : E for SVK, the exact derivative of ½ H : C : H for Hencky."""
+    if law == "hencky":
+        return _hencky_energy_and_stress(u, stiffness)[1]
+    if law != "svk":
+        raise ValueError(f"second_piola is defined for 'svk' and 'hencky', not {law!r}")
     return from_voigt(ufl.dot(stiffness, to_voigt(green_lagrange(u))))
+
+
+def wall_energy_density(u, stiffness, law: str):
+    """W of the law alone, without the barrier (MPa = pJ/µm³)."""
+    if law == "linear":
+        eps = to_voigt(small_strain(u))
+        return 0.5 * ufl.dot(eps, ufl.dot(stiffness, eps))
+    if law == "hencky":
+        return _hencky_energy_and_stress(u, stiffness)[0]
+    E = to_voigt(green_lagrange(u))
+    return 0.5 * ufl.dot(E, ufl.dot(stiffness, E))
+
+
+def wall_stress(u, stiffness, law: str):
+    """The stress of the law alone that does work on ∇w (MPa): P = F S, or σ for the linear law."""
+    if law == "linear":
+        return linear_stress(u, stiffness)
+    return deformation_gradient(u) * second_piola(u, stiffness, law)
 
 
 def _barrier_active(J, model: MaterialModel):
@@ -126,8 +220,9 @@ def _barrier_active(J, model: MaterialModel):
 
 
 def has_barrier(model: MaterialModel) -> bool:
-    """Whether the model carries the inversion barrier (SVK with J₀ set and a positive factor)."""
-    return model.kind == "svk" and model.barrier_j0 is not None and model.barrier_factor > 0
+    """Whether the model carries the inversion barrier (a large-strain law with J₀ set and a
+    positive factor)."""
+    return not model.linear and model.barrier_j0 is not None and model.barrier_factor > 0
 
 
 def barrier_piola(u, stiffness, model: MaterialModel):
@@ -146,8 +241,8 @@ def barrier_energy_density(u, stiffness, model: MaterialModel):
 
 
 def first_piola(u, stiffness, model: MaterialModel):
-    """P = F S (+ the inversion barrier's κ ln(J/J₀) F⁻ᵀ below J₀), MPa."""
-    P = deformation_gradient(u) * second_piola(u, stiffness)
+    """P = F S of the law (+ the inversion barrier's κ ln(J/J₀) F⁻ᵀ below J₀), MPa."""
+    P = wall_stress(u, stiffness, model.law)
     if has_barrier(model):
         P = P + barrier_piola(u, stiffness, model)
     return P
@@ -159,12 +254,8 @@ def linear_stress(u, stiffness):
 
 
 def strain_energy_density(u, stiffness, model: MaterialModel):
-    """W (MPa = pJ/µm³): ½ E:C:E (+ barrier) for SVK, ½ ε:C:ε for the linear law."""
-    if model.kind == "linear":
-        eps = to_voigt(small_strain(u))
-        return 0.5 * ufl.dot(eps, ufl.dot(stiffness, eps))
-    E = to_voigt(green_lagrange(u))
-    W = 0.5 * ufl.dot(E, ufl.dot(stiffness, E))
+    """W (MPa = pJ/µm³) of the law, with the barrier where the model carries it."""
+    W = wall_energy_density(u, stiffness, model.law)
     if has_barrier(model):
         W = W + barrier_energy_density(u, stiffness, model)
     return W
@@ -182,14 +273,13 @@ def strain_energy(u, stiffness, model: MaterialModel, dx, barrier_dx=None):
     """
     if not has_barrier(model):
         return strain_energy_density(u, stiffness, model) * dx
-    E = to_voigt(green_lagrange(u))
-    return (0.5 * ufl.dot(E, ufl.dot(stiffness, E)) * dx
+    return (wall_energy_density(u, stiffness, model.law) * dx
             + barrier_energy_density(u, stiffness, model) * (barrier_dx or _barrier_measure(dx, model)))
 
 
 def stress(u, stiffness, model: MaterialModel):
-    """The stress that does work on ∇w: P for SVK, σ for the linear law (MPa)."""
-    return linear_stress(u, stiffness) if model.kind == "linear" else first_piola(u, stiffness, model)
+    """The stress that does work on ∇w: P for the large-strain laws, σ for the linear law (MPa)."""
+    return first_piola(u, stiffness, model)
 
 
 def barrier_measure(mesh, model: MaterialModel, cell_tags=None, tag: int = 1) -> ufl.Measure:
@@ -214,28 +304,59 @@ def internal_force_form(u, w, stiffness, model: MaterialModel, dx, barrier_dx=No
     """
     if not has_barrier(model):
         return ufl.inner(stress(u, stiffness, model), ufl.grad(w)) * dx
-    svk = deformation_gradient(u) * second_piola(u, stiffness)
-    return ufl.inner(svk, ufl.grad(w)) * dx + barrier_force_form(u, w, stiffness, model, barrier_dx or _barrier_measure(dx, model))
+    wall = ufl.inner(wall_stress(u, stiffness, model.law), ufl.grad(w)) * dx
+    return wall + barrier_force_form(u, w, stiffness, model, barrier_dx or _barrier_measure(dx, model))
 
 
 def barrier_force_form(u, w, stiffness, model: MaterialModel, barrier_dx):
     """The inversion barrier's part of the internal force, ∫ P_barrier : ∇w dX over ``barrier_dx``.
 
     ``None`` when the model has no barrier (linear law, ``barrier_j0=None`` or a zero factor).
-    The explicit solver's compiled kernel (:mod:`dolfdens.native.forces`) does the SVK part
-    and adds this one from UFL.
+    The explicit solver's compiled kernel (:mod:`dolfdens.native.forces`) has a kernel of its
+    own for it.
     """
     if not has_barrier(model):
         return None
     return ufl.inner(barrier_piola(u, stiffness, model), ufl.grad(w)) * barrier_dx
 
 
+def elasticity_tensor(u, stiffness, model: MaterialModel, barrier: bool = False):
+    """A = ∂P/∂F = ∂²W/∂F∂F of the law (or, with ``barrier``, of the inversion barrier alone) as a
+    UFL 16-vector [A_iJkL] in the order i, J, k, L (MPa): the material and geometric stiffness of
+    the current state together, for element tangents and the acoustic tensor A_iJkL n_J n_L."""
+    F = ufl.variable(ufl.Identity(2) + ufl.grad(u))
+    if barrier:
+        J = ufl.det(F)
+        kappa = model.barrier_factor * bulk_modulus(stiffness)
+        W = ufl.conditional(ufl.lt(J, model.barrier_j0), 0.5 * kappa * ufl.ln(J / model.barrier_j0) ** 2, 0.0)
+    elif model.law == "hencky":
+        h = to_voigt(log_right_stretch(F.T * F))
+        W = 0.5 * ufl.dot(h, ufl.dot(stiffness, h))
+    elif model.law == "svk":
+        E = to_voigt(0.5 * (F.T * F - ufl.Identity(2)))
+        W = 0.5 * ufl.dot(E, ufl.dot(stiffness, E))
+    else:
+        eps = to_voigt(ufl.sym(F - ufl.Identity(2)))
+        W = 0.5 * ufl.dot(eps, ufl.dot(stiffness, eps))
+    A = ufl.diff(ufl.diff(W, F), F)
+    return ufl.as_vector([A[i, j, k, m] for i in range(2) for j in range(2) for k in range(2) for m in range(2)])
+
+
 def cauchy_stress(u, stiffness, model: MaterialModel):
-    """σ = P Fᵀ / J (MPa) for output; the linear law's σ for ``kind='linear'``."""
-    if model.kind == "linear":
+    """σ = P Fᵀ / J (MPa) for output; the linear law's σ for ``law='linear'``."""
+    if model.linear:
         return linear_stress(u, stiffness)
     F = deformation_gradient(u)
     return first_piola(u, stiffness, model) * F.T / ufl.det(F)
+
+
+def logarithmic_strain(u, model: MaterialModel):
+    """The logarithmic strain in the current axes, LE = ½ ln(F Fᵀ) = R H Rᵀ, as ABAQUS/Explicit
+    reports it with NLGEOM (dimensionless); the small strain ε for the linear law."""
+    if model.linear:
+        return small_strain(u)
+    F = deformation_gradient(u)
+    return log_right_stretch(F * F.T)
 
 
 def von_mises_in_plane(sigma):

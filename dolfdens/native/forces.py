@@ -5,7 +5,7 @@ that costs a coefficient gather, a generated kernel that recomputes the referenc
 every element, and a scatter. In a total-Lagrangian law the geometry never changes, so this
 module computes once, per cell and quadrature point, the gradients G = ∂N/∂X of the six P2 shape
 functions and the weight w = weight · |det ∂X/∂ξ| (:func:`element_records`), and a small C loop
-(``internal_force.c``) does the rest per step: gather u, F = I + Σ u ⊗ G, the SVK (or linear)
+(``internal_force.c``) does the rest per step: gather u, F = I + Σ u ⊗ G, the wall law's (Hencky, SVK or linear)
 stress, and f −= Σ w P G. Same integrals, same quadrature rule (basix's, as FFCx uses), and no
 geometry recomputed per step; the stepper's bulk viscosity ∫ η div v div w dX rides along in the
 same pass. The inversion barrier has a kernel of its own over the watched cells, on its own
@@ -33,7 +33,7 @@ KERNEL = "internal_force"
 
 #: The laws of the kernel, by the name :class:`dolfdens.model.materials.MaterialModel` gives them
 #: (the values of ``enum internal_force_law`` in the header).
-LAWS = {"linear": 0, "svk": 1}
+LAWS = {"linear": 0, "svk": 1, "hencky": 2}
 
 __all__ = ["BarrierForce", "InternalForce", "LAWS", "NativeKernelUnavailable", "barrier_force", "element_records",
            "internal_force", "library", "point_records"]
@@ -138,7 +138,7 @@ class InternalForce(_BatchedCells):
     n_points
         Quadrature points per cell.
     law
-        The wall law: ``"svk"`` or ``"linear"`` (small strain), see :data:`LAWS`.
+        The wall law: ``"hencky"``, ``"svk"`` or ``"linear"`` (small strain), see :data:`LAWS`.
     """
 
     nodes: np.ndarray
@@ -230,7 +230,7 @@ def internal_force(nodes: np.ndarray, node_positions: np.ndarray, stiffness: np.
                    law: str, viscosity: np.ndarray | None = None) -> InternalForce:
     """The compiled internal force of cells with ``nodes`` (n, 6), reference ``node_positions``
     (n, 6, 2) in µm and Voigt ``stiffness`` (n, 3, 3) in MPa, on basix's rule of ``quadrature_degree``,
-    for the wall ``law`` (``"svk"`` or ``"linear"``); ``viscosity`` η per cell (µN·s/µm²) for the
+    for the wall ``law`` (``"hencky"``, ``"svk"`` or ``"linear"``); ``viscosity`` η per cell (µN·s/µm²) for the
     bulk viscosity (see :func:`element_records`)."""
     n_points = len(p2_element.quadrature(quadrature_degree)[1])
     return InternalForce(nodes, element_records(node_positions, stiffness, quadrature_degree, viscosity),

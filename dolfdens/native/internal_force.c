@@ -4,6 +4,7 @@
  *
  *   svk:     f_a,i = Σ_q w_q P_iJ(F_q) G_q,a,J,   F = I + Σ_a u_a ⊗ G_q,a,   P = F S,
  *            S = C : E (Voigt [11, 22, 12], engineering shear), E = ½ (FᵀF − I);
+ *   hencky:  the same with S = ∂W/∂E of W = ½ H : C : H, H = ½ ln(FᵀF) (see hencky_stress below);
  *   linear:  f_a,i = Σ_q w_q σ_iJ G_q,a,J,        σ = C : ε,  ε = sym(Σ_a u_a ⊗ G_q,a).
  *
  * G_q,a = ∂N_a/∂X at quadrature point q of the reference (undeformed) element and
@@ -42,6 +43,42 @@
 
 #define LANES 4 /* the gather below is written out for four lanes */
 typedef double vd __attribute__((vector_size(LANES * sizeof(double)), aligned(sizeof(double))));
+
+/* Below this s the logarithm's coefficients use their series (as LOG_SERIES_BELOW in materials.py). */
+#define LOG_SERIES_BELOW 1e-3
+
+/* The scalar coefficients of the Hencky law at one point, from the invariants of C = FᵀF:
+ * m = tr C / 2, r2 = ((C11 − C22)/2)² + C12², det = det C, s = r2/m² (eigenvalues m ± r).
+ *
+ *   ln C = ½ ln(det) I + g(s) (C − m I)/m,          g(s) = atanh(√s)/√s,
+ *
+ * and the derivative of the logarithm applied to a symmetric T (Daleckii–Krein, written without
+ * eigenvectors; D = C − m I, D² = r2 I, Q the part of T orthogonal to I and D):
+ *
+ *   D ln(C)[T] = (m/det) T − (tr T D + (T:D) I)/(2 det) + a (T − ½ tr T I) − ½ b (T:D) D,
+ *
+ * with a = g/m − m/det and b = a/r2. Both vanish as s → 0 and b stays finite: for s below
+ * LOG_SERIES_BELOW, g = Σ s^k/(2k+1) and b = −(1/m³) Σ_{k≥1} (2k/(2k+1)) s^(k−1) (four terms
+ * each; the next ones are below 1e-15 there), a = b r2. */
+static inline void hencky_coefficients(double m, double r2, double det, double *half_log_det, double *g,
+                                       double *a, double *b)
+{
+    const double s = r2 / (m * m);
+    *half_log_det = 0.5 * log(det);
+    if (s < LOG_SERIES_BELOW)
+    {
+        *g = 1.0 + s * (1.0 / 3.0 + s * (1.0 / 5.0 + s * (1.0 / 7.0 + s / 9.0)));
+        *b = -(2.0 / 3.0 + s * (4.0 / 5.0 + s * (6.0 / 7.0 + s * (8.0 / 9.0 + s * (10.0 / 11.0))))) / (m * m * m);
+        *a = *b * r2;
+    }
+    else
+    {
+        const double root = sqrt(s);
+        *g = atanh(root) / root;
+        *a = *g / m - m / det;
+        *b = *a / r2;
+    }
+}
 
 /* Cells per batch, for the Python side that lays out the records. */
 int native_lanes(void) { return LANES; }
@@ -102,7 +139,40 @@ void subtract_internal_forces(int64_t n_cells, int n_points, int law, const int3
                 P10 = s2;
                 P11 = s1;
             }
-            else
+            else if (law == LAW_HENCKY)
+            {
+                /* S = D ln(C)[T] with T = C : H (Voigt), H = ½ ln C (hencky_coefficients) */
+                const vd F00 = 1.0 + H00, F01 = H01, F10 = H10, F11 = 1.0 + H11;
+                const vd C00 = F00 * F00 + F10 * F10, C11 = F01 * F01 + F11 * F11, C01 = F00 * F01 + F10 * F11;
+                const vd m = 0.5 * (C00 + C11), d0 = 0.5 * (C00 - C11);
+                const vd r2 = d0 * d0 + C01 * C01, det = C00 * C11 - C01 * C01;
+                vd half_log_det, g, a, b;
+                for (int l = 0; l < LANES; ++l)
+                {
+                    double hl, gl, al, bl;
+                    hencky_coefficients(m[l], r2[l], det[l], &hl, &gl, &al, &bl);
+                    half_log_det[l] = hl;
+                    g[l] = gl;
+                    a[l] = al;
+                    b[l] = bl;
+                }
+                const vd shear = 0.5 * g / m; /* H = ½ ln C: H00 = ¼ ln det + shear d0, H01 = shear C01 */
+                const vd h0 = 0.5 * half_log_det + shear * d0, h1 = 0.5 * half_log_det - shear * d0;
+                const vd h2 = 2.0 * shear * C01;
+                const vd T00 = C[0] * h0 + C[1] * h1 + C[2] * h2;
+                const vd T11 = C[3] * h0 + C[4] * h1 + C[5] * h2;
+                const vd T01 = C[6] * h0 + C[7] * h1 + C[8] * h2;
+                const vd trace = T00 + T11, TD = (T00 - T11) * d0 + 2.0 * T01 * C01;
+                const vd q = m / det, half_inverse_det = 0.5 / det;
+                const vd S0 = q * T00 - (trace * d0 + TD) * half_inverse_det + a * (T00 - 0.5 * trace) - 0.5 * b * TD * d0;
+                const vd S1 = q * T11 - (TD - trace * d0) * half_inverse_det + a * (T11 - 0.5 * trace) + 0.5 * b * TD * d0;
+                const vd S2 = q * T01 - trace * C01 * half_inverse_det + a * T01 - 0.5 * b * TD * C01;
+                P00 = F00 * S0 + F01 * S2;
+                P01 = F00 * S2 + F01 * S1;
+                P10 = F10 * S0 + F11 * S2;
+                P11 = F10 * S2 + F11 * S1;
+            }
+            else /* LAW_SVK */
             {
                 const vd F00 = 1.0 + H00, F01 = H01, F10 = H10, F11 = 1.0 + H11;
                 const vd E0 = 0.5 * (F00 * F00 + F10 * F10 - 1.0);

@@ -2,7 +2,7 @@
  * cffi, which builds the Python binding from the same text — the one place they are written. */
 
 /* The laws of the internal-force kernel (the `law` argument). */
-enum internal_force_law { LAW_LINEAR = 0, LAW_SVK = 1 };
+enum internal_force_law { LAW_LINEAR = 0, LAW_SVK = 1, LAW_HENCKY = 2 };
 
 /* Cells per batch of the record layout. */
 int native_lanes(void);

@@ -98,10 +98,15 @@ class DeformedSeries:
         return self.reference_global + u, u
 
     def write(self, time: float, displacement: np.ndarray, cell_stress: np.ndarray | None = None,
-              extra_node_fields: dict[str, np.ndarray] | None = None) -> None:
-        """Add a frame at ``time`` (s): displacement (local nodes, 2) and an optional stress per cell."""
+              extra_node_fields: dict[str, np.ndarray] | None = None,
+              cell_tensors: dict[str, np.ndarray] | None = None) -> None:
+        """Add a frame at ``time`` (s): displacement (local nodes, 2), an optional stress per cell,
+        nodal scalars, and symmetric in-plane tensors per cell (name → (local cells, 3) as
+        [11, 22, 12]; written as ParaView's Tensor6 with the out-of-plane entries zero, as plane
+        strain has them for a strain)."""
         u = self._gather_nodes(np.asarray(displacement).reshape(-1, 2)[: self.n_owned_nodes])
         stress = self._gather_rows(np.asarray(cell_stress)[: self.n_cells]) if cell_stress is not None else None
+        tensors = {name: self._gather_rows(np.asarray(v)[: self.n_cells]) for name, v in (cell_tensors or {}).items()}
         extra = {name: self._gather_nodes(np.asarray(v)[: self.n_owned_nodes]) for name, v in (extra_node_fields or {}).items()}
         name = f"frame{len(self.frames):05d}"
         self.frames.append((float(time), name))
@@ -119,9 +124,13 @@ class DeformedSeries:
                     group.create_dataset("stress", data=stress)
                 for key, values in extra.items():
                     group.create_dataset(key, data=values)
-            self._write_xdmf(stress is not None, list(extra))
+                for key, values in tensors.items():
+                    full = np.zeros((len(values), 6))  # xx, yy, zz, xy, yz, xz
+                    full[:, [0, 1, 3]] = values
+                    group.create_dataset(key, data=full)
+            self._write_xdmf(stress is not None, list(extra), list(tensors))
 
-    def _write_xdmf(self, has_stress: bool, extra: list[str]) -> None:
+    def _write_xdmf(self, has_stress: bool, extra: list[str], tensors: list[str] = ()) -> None:
         h5 = self.h5_path.name
         n, m = self.n_nodes, self.n_cells_global
         grids = []
@@ -139,6 +148,10 @@ class DeformedSeries:
             for key in extra:
                 attributes.append(
                     f'<Attribute Name="{key}" AttributeType="Scalar" Center="Node"><DataItem Dimensions="{n}" '
+                    f'Format="HDF" NumberType="Float" Precision="8">{h5}:/{name}/{key}</DataItem></Attribute>')
+            for key in tensors:
+                attributes.append(
+                    f'<Attribute Name="{key}" AttributeType="Tensor6" Center="Cell"><DataItem Dimensions="{m} 6" '
                     f'Format="HDF" NumberType="Float" Precision="8">{h5}:/{name}/{key}</DataItem></Attribute>')
             for key in self.cell_field_names:
                 attributes.append(

@@ -14,8 +14,9 @@ fit the key is refused. Defaults reproduce the study's set-up (docs/running.md):
     moisture = "12%"              # ω, 0–30 %
     red = 1.0                     # lignin reduction factor, (0, 1]
     density = "1500 kg/m3"
-    model = "svk"                 # or "linear"
-    barrier_j0 = 0.7              # inversion barrier below this det F (docs: dolfdens.model.materials)
+    law = "hencky"                # the wall law: "hencky" (logarithmic strain), "svk" or "linear"
+    barrier_j0 = 0.5              # inversion barrier below this det F (default 0.5 for hencky, 0.7 for
+                                  # svk; docs: dolfdens.model.materials)
     barrier_factor = 3.0          # its stiffness, in units of the element's plane-strain bulk modulus
 
     [protocol]
@@ -54,6 +55,7 @@ from typing import Any
 
 from dolfdens import units
 from dolfdens.errors import InputError
+from dolfdens.model.materials import LAWS
 
 # unit → factor to the internal unit, per kind of quantity
 _UNITS: dict[str, dict[str, float]] = {
@@ -96,15 +98,13 @@ def _fraction(value: Any, key: str) -> float:
     return units.parse_fraction(value, key)
 
 
-#: A run ends within a fraction of an increment of its step time, where the smooth step is flat to
-#: ~1e-9: its last strain may fall short of the configured one by that trace. A strain this close
-#: (relative) to a target counts as reaching it (snapshots, study metrics).
-STRAIN_REACHED_RTOL = 1e-6
-
-
 def reaches_strain(strain: float, target: float) -> bool:
-    """Whether a radial strain (fraction) has reached ``target``, allowing :data:`STRAIN_REACHED_RTOL`."""
-    return strain >= target * (1.0 - STRAIN_REACHED_RTOL)
+    """Whether a radial strain (fraction) has reached ``target`` (snapshots, study metrics).
+
+    A run's last step lands exactly on its step time, where the smooth step is exactly 1, so a
+    finished run's last strain is its configured one.
+    """
+    return strain >= target
 
 
 @dataclasses.dataclass(frozen=True)
@@ -120,13 +120,14 @@ class TissueConfig:
 
 @dataclasses.dataclass(frozen=True)
 class MaterialConfig:
-    """Material state: moisture ω (fraction), red, wall density (kg/m³), constitutive model."""
+    """Material state: moisture ω (fraction), red, wall density (kg/m³), the wall law and its
+    inversion barrier (``barrier_j0`` None: the law's default; dolfdens.model.materials)."""
 
     moisture: float = 0.12
     red: float = 1.0
     density_kg_m3: float = 1500.0
-    model: str = "svk"
-    barrier_j0: float = 0.7
+    law: str = "hencky"
+    barrier_j0: float | None = None
     barrier_factor: float = 3.0
     cellwall: dict = dataclasses.field(default_factory=dict)
 
@@ -345,7 +346,7 @@ def schema(base: pathlib.Path) -> dict[str, dict[str, tuple[str, Any]]]:
                    "mesh_size": ("mesh_size_um", _positive("length"))},
         "material": {"moisture": ("moisture", _moisture), "red": ("red", _red),
                      "density": ("density_kg_m3", _positive("density")),
-                     "model": ("model", _choice(("svk", "linear"))),
+                     "law": ("law", _choice(LAWS)),
                      "barrier_j0": ("barrier_j0", _number(0.01, 0.99)),
                      "barrier_factor": ("barrier_factor", _number(0.0, 1e3)),
                      "cellwall": ("cellwall", _table)},
@@ -393,6 +394,9 @@ def config_from_dict(data: dict, base: pathlib.Path = pathlib.Path("."), source:
         if not isinstance(given, dict):
             raise InputError(f"{source}: [{table}] must be a table")
         unknown = sorted(set(given) - set(keys))
+        if table == "material" and "model" in unknown:
+            raise InputError(f"{source}: [material] model is now called law (one of {', '.join(map(repr, LAWS))}; "
+                             f"the default is 'hencky')")
         if unknown:
             raise InputError(f"{source}: unknown key {unknown[0]!r} in [{table}]; allowed: {', '.join(sorted(keys))}")
         values = {}

@@ -13,6 +13,7 @@ import pathlib
 import time as _time
 
 import numpy as np
+import ufl
 from mpi4py import MPI
 
 import dolfinx
@@ -50,6 +51,12 @@ def _stress_expression(dens: setup.Densification):
     return dolfinx.fem.Expression(materials.von_mises_in_plane(sigma), np.array([[1 / 3, 1 / 3]]))
 
 
+def _log_strain_expression(dens: setup.Densification):
+    """LE at each cell's centre as [LE11, LE22, LE12]: the logarithmic strain in the current axes."""
+    LE = materials.logarithmic_strain(dens.solver.u, dens.body.model)
+    return dolfinx.fem.Expression(ufl.as_vector([LE[0, 0], LE[1, 1], LE[0, 1]]), np.array([[1 / 3, 1 / 3]]))
+
+
 class Recorder:
     """Collects a history row at each output step and writes the run's files (rank 0)."""
 
@@ -63,6 +70,7 @@ class Recorder:
         self.snapshots_done: list[float] = []
         self.frames_written = 0
         self._stress = _stress_expression(dens)
+        self._log_strain = _log_strain_expression(dens)
         self.series = DeformedSeries(self.files.fields, dens.body.V,
                                      {"tracheid": dens.tissue.cell_tracheid_ids}, resume_time)
         self.max_ke_ie_after_ramp = 0.0
@@ -122,9 +130,14 @@ class Recorder:
         n = self.dens.solver.n_cells
         return _compat.eval_expression(self._stress, self.dens.tissue.mesh, np.arange(n, dtype=np.int32)).reshape(n)
 
+    def cell_log_strain(self) -> np.ndarray:
+        n = self.dens.solver.n_cells
+        return _compat.eval_expression(self._log_strain, self.dens.tissue.mesh,
+                                       np.arange(n, dtype=np.int32)).reshape(n, 3)
+
     def frame(self, time: float) -> None:
         u = self.dens.solver.u.x.array
-        self.series.write(time, u, self.cell_stress())
+        self.series.write(time, u, self.cell_stress(), cell_tensors={"LE": self.cell_log_strain()})
         self.frames_written += 1
 
     def snapshot(self, strain: float, time: float) -> None:
@@ -285,9 +298,12 @@ class Run:
                     self.save_checkpoint()
                     status, reason = run_folder.INTERRUPTED, f"stopped after output {self.output_index} on request"
                     break
-                target = (self.output_index + 1) * interval
-                steps = max(1, int(math.ceil((target - solver.time) / solver.dt - 1e-9)))
-                records = solver.run(n_steps=steps)
+                if self.output_index + 1 == n_outputs:  # the last step lands exactly on the step time
+                    records = solver.run(t_end=numerics.step_time_s, land_on_end=True)
+                else:
+                    target = (self.output_index + 1) * interval
+                    steps = max(1, int(math.ceil((target - solver.time) / solver.dt - 1e-9)))
+                    records = solver.run(n_steps=steps)
                 self.output_index += 1
                 row = recorder.row(records[-1])
                 if field_every and self.output_index % field_every == 0:
@@ -340,6 +356,7 @@ class Run:
                      "tracheids": int(len(dens.tissue.tracheid_ids)), "width_um": dens.tissue.width,
                      "height_um": dens.tissue.height, "section_area_um2": dens.tissue.section_area,
                      "initial_porosity": dens.porosity(dens.initial_lumen_areas)},
+            "law": dens.body.model.law,
             "steps": solver.step, "time_s": solver.time, "time_increment_s": solver.dt,
             "time_increment_estimate": {k: v for k, v in (solver.estimate or {}).items() if not isinstance(v, dict)},
             "mass": solver.mass.report(), "mass_scaling_factor": self.config.numerics.mass_scaling,

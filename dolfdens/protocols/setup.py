@@ -123,8 +123,8 @@ def build(config: RunConfig, out: pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,
     params = CellWallParameters.from_dict(material.cellwall) if material.cellwall else None
     stiffness = tissue_stiffness(tissue, material.moisture, material.red, params)
     V = _compat.vector_function_space(tissue.mesh)
-    model = materials.MaterialModel(material.model, barrier_j0=material.barrier_j0,
-                                    barrier_factor=material.barrier_factor)
+    model = materials.MaterialModel(material.law, barrier_j0="default" if material.barrier_j0 is None
+                                    else material.barrier_j0, barrier_factor=material.barrier_factor)
     body = Body(V, stiffness, wall_density(material.density_kg_m3), model, cell_tags=tissue.cell_tags)
     thickness = {int(tags.tracheid_tag(i)): float(t) for i, t in zip(tissue.tracheid_ids, tissue.wall_thickness)}
     cml = 2.0 * tissue.geometry.cml_thickness

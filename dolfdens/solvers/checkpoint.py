@@ -20,6 +20,10 @@ from dolfdens.errors import InputError
 FORMAT = "dolfdens-explicit-checkpoint"
 VERSION = 1
 
+#: The arrays of a rank's state (float64, written exactly).
+ARRAYS = ("u", "v", "accumulators", "density", "omega2_reference", "watched", "positions", "increment",
+          "tangent_eigenvalue", "tangent_state")
+
 
 def _write_tree(group: h5py.Group, data: dict) -> None:
     for key, value in data.items():
@@ -50,7 +54,7 @@ def write(directory: str | pathlib.Path, comm: MPI.Comm, state: dict) -> pathlib
     with h5py.File(path, "w") as h5:
         h5.attrs["format"] = FORMAT
         h5.attrs["version"] = VERSION
-        for key in ("u", "v", "accumulators", "density", "omega2_reference", "watched", "positions"):
+        for key in ARRAYS:
             if key in state:
                 h5.create_dataset(key, data=np.asarray(state[key], dtype=np.float64))
         hooks = h5.create_group("hooks")
@@ -61,7 +65,7 @@ def write(directory: str | pathlib.Path, comm: MPI.Comm, state: dict) -> pathlib
         meta = {"format": FORMAT, "version": VERSION, "ranks": comm.size, "step": int(state["step"]),
                 "time": float(state["time"]).hex(), "dt": float(state["dt"]).hex(),
                 "dt_previous": float(state.get("dt_previous", state["dt"])).hex(),
-                "next_refresh": int(state.get("next_refresh", 0)),
+                "next_refresh": int(state.get("next_refresh", 0)), "law": state.get("law"),
                 "time_s": float(state["time"]), "dt_s": float(state["dt"])}
         (directory / "state.json").write_text(json.dumps(meta, indent=1))
     comm.barrier()
@@ -89,10 +93,9 @@ def read(directory: str | pathlib.Path, comm: MPI.Comm, n_hooks: int) -> dict:
         raise InputError(f"checkpoint {str(directory)!r} was written on {meta['ranks']} MPI ranks; "
                          f"restart it on {meta['ranks']} ranks, not {comm.size}")
     with h5py.File(directory / f"rank{comm.rank}.h5", "r") as h5:
-        state = {key: h5[key][()] for key in ("u", "v", "accumulators", "density", "omega2_reference", "watched",
-                                             "positions") if key in h5}
+        state = {key: h5[key][()] for key in ARRAYS if key in h5}
         hooks = [_read_tree(h5["hooks"][str(k)]) if str(k) in h5["hooks"] else {} for k in range(n_hooks)]
     state.update(step=meta["step"], time=float.fromhex(meta["time"]), dt=float.fromhex(meta["dt"]),
                  dt_previous=float.fromhex(meta.get("dt_previous", meta["dt"])),
-                 next_refresh=int(meta.get("next_refresh", 0)), hooks=hooks)
+                 next_refresh=int(meta.get("next_refresh", 0)), law=meta.get("law"), hooks=hooks)
     return state

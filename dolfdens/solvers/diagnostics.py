@@ -19,8 +19,8 @@ from dolfdens.model import materials
 from dolfdens.solvers.energies import EnergyRecord
 
 class DeformationProbe:
-    """det F and the largest principal stretch of every owned cell, at the quadrature points of the
-    internal force and at the six nodes (:func:`dolfdens.p2_element.evaluation_points`).
+    """det F of every owned cell at the quadrature points of the internal force and at the six
+    nodes (:func:`dolfdens.p2_element.evaluation_points`).
 
     Parameters
     ----------
@@ -38,7 +38,6 @@ class DeformationProbe:
         self.points = p2_element.evaluation_points(quadrature_degree)
         self.cells = np.arange(n_cells, dtype=np.int32)
         self._jacobian = None
-        self._stretch = None
 
     def jacobians(self) -> np.ndarray:
         """det F at the quadrature points and the six nodes of every owned cell, (cells, points)."""
@@ -46,19 +45,6 @@ class DeformationProbe:
             J = ufl.det(materials.deformation_gradient(self.u))
             self._jacobian = dolfinx.fem.Expression(J, self.points)
         return _compat.eval_expression(self._jacobian, self.mesh, self.cells).reshape(len(self.cells), -1)
-
-    def distortion(self) -> tuple[np.ndarray, np.ndarray]:
-        """Smallest det F and largest squared principal stretch λ² of every owned cell (over its points)."""
-        if self._stretch is None:
-            F = materials.deformation_gradient(self.u)
-            self._stretch = dolfinx.fem.Expression(ufl.as_vector([ufl.det(F), ufl.tr(F.T * F)]), self.points)
-        n = len(self.cells)
-        values = _compat.eval_expression(self._stretch, self.mesh, self.cells).reshape(n, -1, 2)
-        J = np.maximum(values[..., 0], 1e-6)
-        trace = values[..., 1]
-        # largest eigenvalue of FᵀF (2 × 2): tr/2 + sqrt(tr²/4 − J²)
-        lam2 = (0.5 * trace + np.sqrt(np.maximum(0.25 * trace ** 2 - J ** 2, 0.0))).max(axis=1)
-        return J.min(axis=1), lam2
 
 
 class CellLocator:

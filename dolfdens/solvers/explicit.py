@@ -254,15 +254,16 @@ class ExplicitSolver:
         way. Returns the new Δt (s)."""
         if not self.comm.allreduce(bool(np.isfinite(self.u.x.array).all()), op=MPI.LAND):
             self.check_health()  # the motion blew up since the last check: abort, naming where
-        J_min, lam2 = self.probe.distortion()
+        J = self.probe.jacobians()
+        J_min = J.min(axis=1) if len(J) else np.zeros(0)
         self.forces.watch_barrier(J_min)
-        self.dt = self.increment.refresh(self.step, J_min, lam2)
+        self.dt = self.increment.refresh(self.step, J_min)
         return self.dt
 
     def reestimate_time_increment(self) -> float:
         """A full estimate on the deformed configuration (the element estimate on the current
         geometry, the global one on the current tangent); returns the new Δt (s)."""
-        self.dt = self.increment.reestimate(self.probe.distortion)
+        self.dt = self.increment.reestimate()
         return self.dt
 
     # ---------------------------------------------------------------- one step
@@ -295,9 +296,15 @@ class ExplicitSolver:
         self._force_vec.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
         return contributions
 
-    def advance(self, record_energy: bool = False) -> EnergyRecord | None:
-        """One central-difference step from t_n to t_{n+1}; the energy record of step n if asked."""
-        dt = self.dt
+    def advance(self, record_energy: bool = False, land_on: float | None = None) -> EnergyRecord | None:
+        """One central-difference step from t_n to t_{n+1}; the energy record of step n if asked.
+
+        ``land_on`` (s, at most one increment ahead) makes this step shorter so that it ends
+        exactly there — a run's last step lands on its step time.
+        """
+        dt = self.dt if land_on is None else land_on - self.time
+        if not 0.0 < dt <= self.dt:
+            raise ValueError(f"land_on = {land_on!r} s is not within one increment after t = {self.time!r} s")
         # Δt_n for the velocity update: the mean of the half-step increments around t_n
         dt_velocity = 0.5 * (self._dt_previous + dt)
         u = self.u.x.array
@@ -319,7 +326,7 @@ class ExplicitSolver:
             v *= -1.0
             v += v_mid
             v += v_mid
-        t_next = self.time + dt
+        t_next = self.time + dt if land_on is None else land_on
         u_next_prescribed = []
         for motion, v_old_m in zip(self.motions, v_old_prescribed):
             target = np.broadcast_to(np.asarray(motion.displacement(t_next), dtype=float), motion.dofs.shape)
@@ -420,7 +427,7 @@ class ExplicitSolver:
     def state(self) -> dict:
         """A copy of everything needed to continue bit-for-bit (this rank's part)."""
         return {"step": self.step, "time": self.time, "dt": self.dt, "dt_previous": self._dt_previous,
-                **self.increment.state(),
+                "law": self.body.model.law, **self.increment.state(),
                 "watched": self.forces.watched.astype(np.float64),
                 "u": self.u.x.array.copy(), "v": self.v.x.array.copy(),
                 "positions": self.reference_positions,  # identifies this rank's part of the mesh
@@ -436,6 +443,11 @@ class ExplicitSolver:
         if not self.comm.allreduce(same, op=MPI.LAND):
             raise InputError("the checkpoint does not match this mesh partition: it was written for other "
                              "nodes on some rank (another mesh, or the mesh partitioned differently)")
+        # checkpoints written before the law was recorded are SVK's (or the linear law's)
+        law = state.get("law") or ("linear" if self.body.model.linear else "svk")
+        if law != self.body.model.law:
+            raise InputError(f"the checkpoint was written with the wall law {law!r}; this run uses "
+                             f"{self.body.model.law!r} — resume it with law = {law!r} in [material]")
         self.step, self.time, self.dt = int(state["step"]), float(state["time"]), float(state["dt"])
         self._dt_previous = float(state.get("dt_previous", self.dt))
         self.increment.load_state(state)
@@ -469,13 +481,16 @@ class ExplicitSolver:
     # ---------------------------------------------------------------- driving
     def run(self, n_steps: int | None = None, t_end: float | None = None, output_every: int | None = None,
             callback: Callable[["ExplicitSolver", EnergyRecord], None] | None = None,
-            progress=None) -> list[EnergyRecord]:
+            progress=None, land_on_end: bool = False) -> list[EnergyRecord]:
         """Advance ``n_steps`` steps or until ``t_end`` (s); returns the energy records of output steps.
 
         Output steps (every ``output_every`` steps, and the last) compute energies, check the
         energy balance and call ``callback(solver, record)``; health checks run every
-        ``settings.health_interval`` steps and at outputs.
+        ``settings.health_interval`` steps and at outputs. With ``land_on_end`` the last step is
+        shortened so that the run ends exactly at ``t_end`` (otherwise within one increment of it).
         """
+        if land_on_end and t_end is None:
+            raise InputError("land_on_end needs t_end")
         if n_steps is None and t_end is None:
             raise InputError("run needs n_steps or t_end")
         records = []
@@ -487,6 +502,8 @@ class ExplicitSolver:
             which a refresh may have changed."""
             if last is not None:
                 return last - self.step
+            if land_on_end:
+                return int(np.ceil((t_end - self.time) / self.dt)) if t_end > self.time else 0
             return max(int(np.ceil((t_end - self.time) / self.dt - 1e-9)), 0)
 
         while remaining() > 0:
@@ -499,7 +516,8 @@ class ExplicitSolver:
                     break
             output = ((output_every is not None and self.step % output_every == 0) or remaining() == 1
                       or self.energies.initial_energy is None)
-            record = self.advance(record_energy=output)
+            land_on = t_end if land_on_end and self.time + self.dt >= t_end else None
+            record = self.advance(record_energy=output, land_on=land_on)
             if self.step % interval == 0 or record is not None:
                 self.check_health()
             if record is not None:

@@ -374,7 +374,7 @@ class LinearStaticSolver:
         self.V = V
         self.comm = V.mesh.comm
         self.stiffness = stiffness
-        self.model = dataclasses.replace(model or materials.MaterialModel(), kind="linear")
+        self.model = dataclasses.replace(model or materials.MaterialModel(), law="linear")
         self.settings = settings or LinearSolverSettings()
         self.rows = DirichletRows(V, motions)
         self.motions = list(motions)
@@ -530,7 +530,7 @@ class QuasiStaticSolver:
     motions
         Prescribed displacements (µm) as functions of the load factor.
     model
-        Material model (SVK with the inversion barrier by default; ``kind="linear"`` also works and
+        Material model (SVK with the inversion barrier by default; ``law="linear"`` also works and
         converges in one iteration).
     load
         Optional external load: a function of the test function w returning a linear form (µN),

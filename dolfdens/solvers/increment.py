@@ -4,8 +4,9 @@ the deformed mesh, and variable mass scaling (docs/mechanics.md, "Stable increme
 * :class:`ScaledMass` — the lumped mass the stepper uses and the per-cell densities behind it,
   after mass scaling (a fixed factor, and/or scaling the cells whose increment is below a target).
 * :class:`IncrementControl` — the estimate of the critical increment at the start (element by
-  element, and a global power iteration on M⁻¹K), the damping's lowering of it, and the cheap
-  refresh on the deformed mesh every so many steps, with variable mass scaling to a target.
+  element, and a global eigen-solve on M⁻¹K), the damping's lowering of it, and its refresh on
+  the deformed mesh every so many steps from each cell's current tangent, with variable mass
+  scaling to a target and, now and then, a new global eigen-solve.
 
 The element matrices and the power iteration are the plain functions of :mod:`.stable`.
 Units: µm, s, MPa, kg (per µm of depth).
@@ -20,9 +21,13 @@ from mpi4py import MPI
 import dolfinx
 from dolfdens.model import materials
 from dolfdens.model.mass import LumpedMass, lumped_mass
+from dolfdens.log import get_logger
 from dolfdens.solvers import stable
+from dolfdens.solvers.element_tangent import ElementTangents
 from dolfdens.solvers.internal_force import Damping, WallForces
 from dolfdens.solvers.problem import ForceHook
+
+logger = get_logger("explicit")
 
 
 def round_increment(dt: float, digits: int = 3) -> float:
@@ -105,6 +110,14 @@ def initial_density(body_density, areas: np.ndarray, mass_scaling_factor: float,
 class IncrementControl:
     """Estimates, refreshes and rounds the stepper's increment (collective methods).
 
+    The increment is ``safety`` × the critical one, Δt_crit = 2/√(ω²_max + ω²_hooks) lowered by
+    the damping. ω²_max comes from the element estimates — at the start on the undeformed mesh,
+    at every refresh from each cell's current tangent (:class:`~.element_tangent.ElementTangents`)
+    — times the ratio of the global to the element estimate found by the last global eigen-solve
+    (:func:`~.stable.largest_eigenvalue` on the current tangent), which is solved again whenever
+    the element estimate has moved by more than :attr:`GLOBAL_DRIFT` since, and at least every
+    :attr:`GLOBAL_EVERY` refreshes.
+
     Parameters
     ----------
     settings
@@ -120,12 +133,13 @@ class IncrementControl:
     cell_positions
         ``cell_positions(deformed)`` → (local cells, 6, 2) node positions (µm).
     start_vector
-        A rough vector over the owned dofs for the power iterations (the same on any partition).
+        A rough vector over the owned dofs for the eigen-solves (the same on any partition).
     """
 
-    #: Cells distorted beyond these get their element estimate recomputed at a refresh.
-    DISTORTED_JACOBIAN = 0.85
-    DISTORTED_STRETCH2 = 1.3
+    #: A relative change of the element estimate since the last global eigen-solve beyond which it is solved again.
+    GLOBAL_DRIFT = 0.05
+    #: Refreshes after which the global eigen-solve is repeated anyway.
+    GLOBAL_EVERY = 20
 
     def __init__(self, settings, forces: WallForces, mass: ScaledMass, damping: Damping,
                  hooks: Sequence[ForceHook], cell_positions: Callable[[bool], np.ndarray], start_vector: np.ndarray):
@@ -141,77 +155,72 @@ class IncrementControl:
         self.start_vector = start_vector
         self.estimate: dict | None = None
         self.omega2_reference: np.ndarray | None = None  # ω² of every owned cell on the undeformed mesh
-        self.ratio: float | None = None  # initial global / element estimate
+        self.tangents = None if self.model.linear else ElementTangents(
+            forces.u, forces.body.stiffness, self.model, forces.cell_nodes, forces.reference_positions, self.n_cells)
+        self.ratio = 1.0  # global / element estimate of the critical increment at the last global solve
+        self.element_at_global = None  # the element estimate (s) at the last global solve
+        self.refreshes_since_global = 0
         self.next_refresh = settings.reestimate_interval or 0
 
     # ---------------------------------------------------------------- element estimates
-    def effective_stiffness(self, stiffness: np.ndarray, J_min: np.ndarray, lam2: np.ndarray) -> np.ndarray:
-        """Per-cell stiffness that bounds the current tangent, for the element estimate on a deformed mesh.
+    def reference_omega2(self, element_mass: np.ndarray) -> np.ndarray:
+        """λ_max(M_e⁻¹ K_e) of the owned cells on the undeformed mesh, where every law's tangent is
+        the linear one (1/s²)."""
+        positions = self.cell_positions(False)[: self.n_cells]
+        stiffness = materials.stiffness_values(self.forces.body.stiffness)[: self.n_cells]
+        return stable.element_omega2(positions, stiffness, element_mass[: self.n_cells], self.model.quadrature_degree)
 
-        SVK's tangent grows like λ²_max C in stretched material (λ the largest principal stretch);
-        below J₀ the inversion barrier adds a volumetric tangent κ_b (1 − ln(J/J₀)) (its bulk
-        modulus in the current configuration). Both use the extreme value over the cell's points.
-        """
-        effective = stiffness * np.maximum(lam2, 1.0)[:, None, None]
-        model = self.model
-        if model.barrier_j0 is not None and model.barrier_factor > 0:
-            kappa = self.forces.barrier_modulus(stiffness)
-            extra = np.where(J_min < model.barrier_j0, kappa * (1.0 - np.log(J_min / model.barrier_j0)), 0.0)
-            volumetric = np.array([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 0.0]])
-            effective = effective + extra[:, None, None] * volumetric
-        return effective
-
-    def element_omega2(self, element_mass: np.ndarray, deformed: bool = False, include_ghosts: bool = False,
-                       distortion: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None) -> np.ndarray:
-        """λ_max(M_e⁻¹ K_e) of the owned (and with ``include_ghosts`` the ghost) cells (1/s²).
-
-        On the deformed mesh the stiffness bounds the current tangent (``distortion()`` gives each
-        cell's smallest det F and largest λ²).
-        """
-        positions = self.cell_positions(deformed)
-        n = len(positions) if include_ghosts else self.n_cells
-        stiffness = materials.stiffness_values(self.forces.body.stiffness)[:n]
-        if deformed and not include_ghosts and not self.forces.linear:
-            J_min, lam2 = distortion()
-            stiffness = self.effective_stiffness(stiffness, J_min, lam2)
-        return stable.element_omega2(positions[:n], stiffness, element_mass[:n], self.model.quadrature_degree)
+    def current_omega2(self, every_cell: bool = False) -> np.ndarray:
+        """λ_max(M_e⁻¹ K_e) of the owned cells at the current state (1/s²)."""
+        if self.tangents is None:  # the linear law: the tangent never changes
+            return self.omega2_reference.copy()
+        return self.tangents.omega2(self.mass.element_mass, every_cell)
 
     def hooks_omega2(self, omega2_material: float) -> float:
         """The largest ω² bound of the force hooks (collective)."""
         local = max([h.omega2_bound(self.mass.lumped, omega2_material) for h in self.hooks], default=0.0)
         return self.comm.allreduce(local, op=MPI.MAX)
 
+    def _largest(self, operator) -> stable.EigenEstimate:
+        return stable.largest_eigenvalue(operator, self.mass.lumped.inverse, self.start_vector)
+
     # ---------------------------------------------------------------- the estimate
-    def estimate_critical(self, deformed: bool = False, distortion=None) -> dict:
+    def estimate_critical(self, deformed: bool = False) -> dict:
         """Estimate the critical increment (s) by elements and, if chosen, globally.
 
-        With ``deformed`` the element estimate uses the current node positions and the global one
-        the current tangent stiffness. Returns a dict with ``element``, ``global`` (or None),
-        ``hooks_omega2``, ``critical``, ``power_iterations``, ``damping_ratio_bound`` and
+        With ``deformed`` both use the current tangent (every cell's element estimate evaluated
+        again). Returns a dict with ``element``, ``global`` (or None), ``hooks_omega2``,
+        ``critical``, ``eigen_iterations``, ``eigen_residual``, ``damping_ratio_bound`` and
         ``damping_factor``.
         """
-        cell_omega2 = self.element_omega2(self.mass.element_mass, deformed, distortion=distortion)
-        if not deformed:
+        if deformed:
+            cell_omega2 = self.current_omega2(every_cell=True)
+        else:
+            cell_omega2 = self.reference_omega2(self.mass.element_mass)
             self.omega2_reference = cell_omega2
+            if self.tangents is not None:
+                self.tangents.initialise(cell_omega2, self.mass.element_mass)
         omega2_element = stable.global_max(self.comm, cell_omega2)
         hooks_omega2 = self.hooks_omega2(omega2_element)
         result = {"element": stable.critical_time_increment(omega2_element, hooks_omega2),
-                  "global": None, "hooks_omega2": hooks_omega2, "power_iterations": None}
+                  "global": None, "hooks_omega2": hooks_omega2, "eigen_iterations": None, "eigen_residual": None}
         omega2 = omega2_element
         if self.settings.estimate == "global":
-            power = stable.power_iteration_omega2(self.forces.tangent(deformed), self.mass.lumped.inverse,
-                                                  self.start_vector)
-            result["global"] = stable.critical_time_increment(power.omega2, hooks_omega2)
-            result["power_iterations"] = power.iterations
-            result["critical"] = result["global"]
-            omega2 = power.omega2
-        else:
-            result["critical"] = result["element"]
+            found = self._largest(self.forces.tangent(deformed))
+            if found.converged:
+                result["global"] = stable.critical_time_increment(found.omega2, hooks_omega2)
+                result["eigen_iterations"], result["eigen_residual"] = found.iterations, found.residual
+                omega2 = found.omega2
+            else:
+                logger.warning("the global eigen-solve for the stable increment did not converge; "
+                               "the element estimate is used")
+        result["critical"] = result["global"] if result["global"] is not None else result["element"]
         # damping lowers the limit: Δt = (2/ω)(sqrt(1 + ξ²) − ξ) with ξ ≤ γ/(2ω), γ = λ_max(M⁻¹C)
         gamma = self.settings.mass_damping
         if self.damping.matrix is not None:
-            gamma += stable.power_iteration_omega2(self.damping.matrix, self.mass.lumped.inverse, self.start_vector,
-                                                   rtol=1e-4).omega2
+            found = self._largest(self.damping.matrix)
+            gamma += found.omega2 if found.converged else stable.power_iteration_omega2(
+                self.damping.matrix, self.mass.lumped.inverse, self.start_vector, rtol=1e-4).omega2 * 1.01
         xi = gamma / (2.0 * np.sqrt(omega2 + hooks_omega2))
         result["damping_ratio_bound"] = xi
         factor = np.sqrt(1.0 + xi ** 2) - xi
@@ -219,72 +228,93 @@ class IncrementControl:
         for key in ("element", "global", "critical"):
             if result[key] is not None:
                 result[key] *= factor
+        self.ratio = result["critical"] / result["element"]
+        self.element_at_global = result["element"]
+        self.refreshes_since_global = 0
         return result
 
     def initial(self) -> float:
         """The first estimate; returns ``safety`` × the critical increment, rounded down (s)."""
         self.estimate = self.estimate_critical()
-        self.ratio = self.estimate["critical"] / self.estimate["element"]
         return round_increment(self.settings.safety * self.estimate["critical"])
 
-    def reestimate(self, distortion) -> float:
+    def reestimate(self) -> float:
         """A full estimate on the deformed configuration; returns the new Δt (s)."""
-        self.estimate = self.estimate_critical(deformed=True, distortion=distortion)
+        self.estimate = self.estimate_critical(deformed=True)
         return round_increment(self.settings.safety * self.estimate["critical"])
 
     # ---------------------------------------------------------------- the refresh
-    def refresh(self, step: int, J_min: np.ndarray, lam2: np.ndarray) -> float:
-        """Cheap re-estimate on the deformed mesh, and variable mass scaling to the target increment.
+    def refresh(self, step: int, J_min: np.ndarray) -> float:
+        """Re-estimate on the deformed mesh, with variable mass scaling to the target increment.
 
-        ``J_min`` and ``lam2`` are each owned cell's smallest det F and largest λ². Cells that are
-        distorted (det F < 0.85 or λ² > 1.3) get their element estimate recomputed on the current
-        geometry with a tangent-bounding stiffness; the others scale their initial estimate by λ².
-        With a target increment, any cell whose increment fell below it gets its density raised to
-        restore it (ABAQUS's variable mass scaling; mass is only ever added, and the added mass is
-        reported). The result is scaled by the initial ratio of the global to the element estimate.
-        Returns the new Δt (s).
+        ``J_min`` is each owned cell's smallest det F. Every cell's element estimate follows its
+        current tangent (:meth:`current_omega2`). With a target increment, any cell whose
+        increment fell below it gets its density raised to restore it (ABAQUS's variable mass
+        scaling; mass is only ever added, and the added mass is reported). The element estimate is
+        scaled by the ratio of the last global eigen-solve, which is repeated when the element
+        estimate has drifted (:attr:`GLOBAL_DRIFT`, :attr:`GLOBAL_EVERY`). Returns the new Δt (s).
         """
-        # crushed cells stiffen fast (the barrier): look again sooner while any is below J = 0.5
+        # crushed cells stiffen fast: look again sooner while any is below J = 0.5
         crushed = self.comm.allreduce(bool(len(J_min) and J_min.min() < 0.5), op=MPI.LOR)
         interval = self.settings.reestimate_interval
         self.next_refresh = step + (max(interval // 5, 1) if crushed else interval)
-        omega2 = self.omega2_reference * np.maximum(lam2, 1.0)
-        distorted = np.nonzero((J_min < self.DISTORTED_JACOBIAN) | (lam2 > self.DISTORTED_STRETCH2))[0]
-        if len(distorted):
-            positions = self.cell_positions(True)[distorted]
-            stiffness = self.effective_stiffness(materials.stiffness_values(self.forces.body.stiffness)[distorted],
-                                                 J_min[distorted], lam2[distorted])
-            omega2[distorted] = stable.element_omega2(positions, stiffness, self.mass.element_mass[distorted],
-                                                      self.model.quadrature_degree)
+        omega2 = self.current_omega2()
         target = self.settings.target_time_increment
         if target is not None:
             dt_cell = 2.0 / np.sqrt(omega2)
             low = dt_cell < target
             if self.comm.allreduce(bool(low.any()), op=MPI.LOR):
                 scale = np.where(low, (target / dt_cell) ** 2, 1.0)
+                added_before = self.mass.lumped.added_mass
                 self.mass.scale_cells(scale)
                 self.omega2_reference /= scale
                 omega2 /= scale
+                cells = self.comm.allreduce(int(low.sum()), op=MPI.SUM)
+                logger.info(f"variable mass scaling: {cells} cell(s) below the target increment {target:.3g} s; "
+                            f"mass added {self.mass.lumped.added_mass - added_before:.3g} kg, "
+                            f"{self.mass.lumped.added_fraction:.3%} of the physical mass in all")
         omega2_max = stable.global_max(self.comm, omega2)
         hooks = self.hooks_omega2(omega2_max)
-        ratio = self.ratio if self.ratio is not None else 1.0
         element = stable.critical_time_increment(omega2_max, hooks) * self.estimate.get("damping_factor", 1.0)
-        self.estimate = dict(self.estimate, critical=element * ratio, element=element)
+        self.refreshes_since_global += 1
+        drifted = abs(element / self.element_at_global - 1.0) > self.GLOBAL_DRIFT if self.element_at_global else True
+        if self.settings.estimate == "global" and (drifted or self.refreshes_since_global >= self.GLOBAL_EVERY):
+            found = self._largest(self.forces.tangent(deformed=not self.model.linear))
+            if found.converged:
+                dt_global = stable.critical_time_increment(found.omega2, hooks) * self.estimate.get("damping_factor", 1.0)
+                self.ratio = dt_global / element
+            self.element_at_global = element
+            self.refreshes_since_global = 0
+        elif self.settings.estimate != "global":
+            self.ratio = 1.0
+        self.estimate = dict(self.estimate, critical=element * self.ratio, element=element)
         return round_increment(self.settings.safety * self.estimate["critical"])
 
     # ---------------------------------------------------------------- state
     def state(self) -> dict:
-        return {"next_refresh": self.next_refresh,
-                "omega2_reference": np.zeros(0) if self.omega2_reference is None else self.omega2_reference.copy()}
+        state = {"next_refresh": self.next_refresh,
+                 "omega2_reference": np.zeros(0) if self.omega2_reference is None else self.omega2_reference.copy(),
+                 "increment": np.array([self.ratio, np.nan if self.element_at_global is None else self.element_at_global,
+                                        self.refreshes_since_global], dtype=float)}
+        if self.tangents is not None:
+            state.update(self.tangents.state())
+        return state
 
     def load_state(self, state: dict) -> None:
         self.next_refresh = int(state.get("next_refresh", self.next_refresh))
         if "omega2_reference" in state and len(state["omega2_reference"]):
             self.omega2_reference = np.asarray(state["omega2_reference"], dtype=float).copy()
+        if "increment" in state:
+            ratio, element, since = np.asarray(state["increment"], dtype=float)
+            self.ratio = float(ratio)
+            self.element_at_global = None if np.isnan(element) else float(element)
+            self.refreshes_since_global = int(since)
+        if self.tangents is not None:
+            self.tangents.load_state(state)
 
 
 def start_vector(reference_positions: np.ndarray, n_owned_nodes: int) -> np.ndarray:
-    """The power iterations' start vector over the owned dofs (:func:`stable.rough_start_vector`)."""
+    """The eigen-solves' start vector over the owned dofs (:func:`stable.rough_start_vector`)."""
     return stable.rough_start_vector(reference_positions[:n_owned_nodes], 2)
 
 

@@ -125,7 +125,7 @@ class WallForces:
         self.n_cells = self.mesh.topology.index_map(self.mesh.topology.dim).size_local
         self.n_owned = self.V.dofmap.index_map.size_local * 2
         self.damping = damping
-        self.linear = self.model.kind == "linear"
+        self.linear = self.model.linear
         #: owned cells that carry the inversion barrier's integral (see :meth:`watch_barrier`)
         self.watched = np.zeros(self.n_cells, dtype=bool)
         self._K = None
@@ -219,7 +219,7 @@ class WallForces:
             residual = materials.internal_force_form(self.u, w, self.body.stiffness, self.model, dx)
             tangent = ufl.derivative(residual, self.u, du)
         else:
-            linear_model = dataclasses.replace(self.model, kind="linear")
+            linear_model = dataclasses.replace(self.model, law="linear")
             tangent = materials.internal_force_form(du, w, self.body.stiffness, linear_model, dx)
         K = dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(tangent))
         K.assemble()
@@ -244,7 +244,7 @@ class CompiledForces(WallForces):
         self.stiffness_values = materials.stiffness_values(self.body.stiffness)
         self._kernel = native_forces.internal_force(nodes, self.reference_positions[nodes],
                                                     self.stiffness_values[: self.n_cells],
-                                                    self.model.quadrature_degree, self.model.kind, viscosity)
+                                                    self.model.quadrature_degree, self.model.law, viscosity)
         self._barrier = None  # the compiled barrier over the watched cells (None while none is watched)
         self.damping_local = np.zeros(self.u.x.array.size) if self.damping.active else None
         self._build()

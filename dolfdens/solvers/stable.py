@@ -4,8 +4,10 @@ Two estimates of the largest eigenvalue ω²_max of M⁻¹K:
 
 * element by element: ω²_max ≤ max_e λ_max(M_e⁻¹ K_e) (Irons' element eigenvalue theorem, since
   K = Σ K_e and the lumped M = Σ M_e) — cheap, always on the safe side;
-* global: power iteration on the symmetric M^{-1/2} K M^{-1/2} with the assembled stiffness; its
-  Rayleigh quotient approaches ω²_max from below, so it is the sharper (larger) increment.
+* global: the largest eigenvalue of the symmetric M^{-1/2} K M^{-1/2} with the assembled
+  stiffness, by SLEPc's Krylov–Schur (Lanczos) solver to a relative residual of 1e-8, checked by
+  computing the residual r = A x − θ x of the returned pair: an eigenvalue of A lies within ‖r‖
+  of θ, so θ + ‖r‖ is used (:func:`largest_eigenvalue`). It is the sharper (larger) increment.
 
 Δt_crit = 2 / ω_max; the solver uses ``safety · Δt_crit``. Stiffness that contact penalties add
 enters as an extra ω² bound (``k / m`` of the stiffest penalty spring on the lightest node).
@@ -126,6 +128,77 @@ def power_iteration_omega2(stiffness: PETSc.Mat, inverse_mass: PETSc.Vec, start:
             return PowerIterationResult(float(omega2), iteration, True)
         previous = omega2
     return PowerIterationResult(float(omega2), max_iterations, False)
+
+
+@dataclasses.dataclass
+class EigenEstimate:
+    """The largest eigenvalue of M⁻¹A (1/s²) as an upper estimate θ + ‖r‖, with its solve.
+
+    Attributes
+    ----------
+    omega2
+        θ + ‖r‖: the Ritz value plus the norm of its residual (1/s²).
+    ritz_value
+        θ, the converged Ritz value (1/s²).
+    residual
+        ‖A x − θ x‖ for the unit Ritz vector x (1/s²).
+    iterations
+        Iterations of the eigen-solver.
+    converged
+        Whether the solver converged to its tolerance.
+    """
+
+    omega2: float
+    ritz_value: float
+    residual: float
+    iterations: int
+    converged: bool
+
+
+def largest_eigenvalue(operator: PETSc.Mat, inverse_mass: PETSc.Vec, start: np.ndarray | None = None,
+                       rtol: float = 1e-8, max_iterations: int = 2000) -> EigenEstimate:
+    """Largest (algebraic) eigenvalue of M⁻¹A for a symmetric ``operator`` A and diagonal M (1/s²).
+
+    Solved on the symmetric M^{-1/2} A M^{-1/2} with SLEPc's Krylov–Schur method (collective),
+    started from ``start`` (owned entries; e.g. :func:`rough_start_vector`, so that the result
+    does not depend on the partition beyond round-off). The residual of the returned pair is
+    computed here, not taken from the solver, and added to the Ritz value.
+    """
+    from slepc4py import SLEPc
+
+    scale = inverse_mass.copy()
+    scale.sqrtabs()
+    A = operator.copy()
+    A.diagonalScale(scale, scale)
+    x = A.createVecRight()
+    if start is not None:
+        x.array[:] = start
+        x.scale(1.0 / x.norm())
+    eps = SLEPc.EPS().create(A.getComm())
+    eps.setOperators(A)
+    eps.setProblemType(SLEPc.EPS.ProblemType.HEP)
+    eps.setType(SLEPc.EPS.Type.KRYLOVSCHUR)
+    eps.setWhichEigenpairs(SLEPc.EPS.Which.LARGEST_REAL)
+    eps.setDimensions(1)
+    eps.setTolerances(rtol, max_iterations)
+    if start is not None:
+        eps.setInitialSpace([x])
+    eps.solve()
+    iterations = eps.getIterationNumber()
+    if eps.getConverged() < 1:
+        eps.destroy()
+        A.destroy()
+        return EigenEstimate(np.nan, np.nan, np.inf, iterations, False)
+    vector = A.createVecRight()
+    theta = eps.getEigenpair(0, vector).real
+    vector.scale(1.0 / vector.norm())
+    residual = A.createVecLeft()
+    A.mult(vector, residual)
+    residual.axpy(-theta, vector)
+    norm = residual.norm()
+    eps.destroy()
+    A.destroy()
+    return EigenEstimate(float(theta + norm), float(theta), float(norm), int(iterations), True)
 
 
 def critical_time_increment(omega2: float, extra_omega2: float = 0.0) -> float:

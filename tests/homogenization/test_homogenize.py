@@ -175,7 +175,7 @@ def test_reaction_stress_is_the_area_average_of_the_stress(ew_small):
     displacement field of each case; relative 1e-8 (the linear solver's tolerance)."""
     homogenizer = hz.tissue_homogenizer(ew_small, 0.12, 1.0)
     result = homogenizer.compute()
-    model = materials.MaterialModel(kind="linear")
+    model = materials.MaterialModel(law="linear")
     mesh = ew_small.mesh
     for case in result.cases:
         sigma = materials.stress(homogenizer.displacements[case.name], homogenizer.stiffness, model)

@@ -51,7 +51,7 @@ def internal_force(body, u, kernel):
     return solver.force.x.array.copy(), solver
 
 
-@pytest.mark.parametrize("kind", ["svk", "linear"])
+@pytest.mark.parametrize("kind", ["hencky", "svk", "linear"])
 @pytest.mark.parametrize("degree", [1, 2, 4])
 def test_kernel_matches_the_ufl_form_on_curved_elements(kind, degree):
     """Curved 6-node triangles (gmsh, P2 geometry), a rotated orthotropic C per cell, a large

@@ -229,16 +229,21 @@ def test_last_good_state_continues_exactly_when_a_refresh_falls_on_it():
     step where the increment is also refreshed (every 100 steps here, and it changes there) continues
     bit for bit as the run itself did: the refresh belongs to the next step, not to the saved one."""
     straight = compression_solver(MPI.COMM_SELF)
-    straight.run(n_steps=200)
-    good = straight.last_good_state
-    assert good["step"] == 200
-    dt_before = straight.dt
-    straight.run(n_steps=50)
-    assert straight.dt != dt_before  # a refresh did change the increment at step 200
+    straight.run(n_steps=100)
+    for _ in range(10):  # the first refresh (every 100 steps) that changes the increment
+        straight.run(n_steps=100)
+        good = straight.last_good_state
+        assert good["step"] == straight.step
+        dt_before = straight.dt
+        straight.run(n_steps=50)
+        if straight.dt != dt_before:
+            break
+        straight.run(n_steps=50)
+    assert straight.dt != dt_before  # a refresh did change the increment at the saved step
     resumed = compression_solver(MPI.COMM_SELF)
     resumed.load_state(good)
     resumed.run(n_steps=50)
-    assert resumed.step == straight.step == 250
+    assert resumed.step == straight.step == good["step"] + 50
     assert np.array_equal(resumed.u.x.array, straight.u.x.array)
     assert np.array_equal(resumed.v.x.array, straight.v.x.array)
 
@@ -284,3 +289,56 @@ def test_restart_on_two_ranks_is_bit_for_bit(tmp_path_factory):
     resumed.load_checkpoint(directory)
     resumed.run(n_steps=100)
     assert np.array_equal(resumed.u.x.array, straight.u.x.array)
+
+
+class _PushNode:
+    """A force hook pushing one dof with a ramped force (µN)."""
+
+    name = "push"
+
+    def __init__(self, dof: int, force):
+        self.dof, self.force = np.array([dof]), force
+
+    def compute(self, state):
+        return self.dof, np.array([self.force(state.time)])
+
+    def stored_energy(self):
+        return 0.0
+
+    def omega2_bound(self, mass, omega2_material):
+        return 0.0
+
+    def state_dict(self):
+        return {}
+
+    def load_state_dict(self, state):
+        pass
+
+    def report(self):
+        return {}
+
+
+@pytest.mark.parametrize("barrier", [False, True], ids=["Hencky alone", "with the barrier"])
+def test_the_barrier_keeps_a_pushed_mid_side_node_from_inverting_its_element(barrier):
+    """Two triangles with every node held but the mid-side node of their shared diagonal, pushed
+    by a force ramped to 3 E·µm: with the Hencky law alone the node goes through and the element
+    next to it inverts (at its nodes, while its three quadrature points still see J ≈ 0.4); with
+    the inversion barrier (its 6-point rule sees the edge) the element holds."""
+    mesh = rectangle(MPI.COMM_SELF, 1.0, 1.0, 1, 1)
+    V = _compat.vector_function_space(mesh)
+    x = V.tabulate_dof_coordinates()[:, :2]
+    stiffness = materials.stiffness_function(mesh, materials.isotropic_plane_strain(1e4, 0.3))
+    model = materials.MaterialModel("hencky", barrier_j0="default" if barrier else None)
+    inside = np.nonzero(((x > 1e-9) & (x < 1 - 1e-9)).all(axis=1))[0]
+    assert len(inside) == 1
+    held = np.setdiff1d(np.arange(len(x)), inside)
+    motions = [PrescribedMotion("held", np.concatenate([2 * held, 2 * held + 1]), lambda t: 0.0)]
+    push = _PushNode(2 * int(inside[0]), lambda t: -3e4 * min(t, 1.0))
+    solver = ExplicitSolver(Body(V, stiffness, RHO_TEST * 1e12, model), motions, [push],
+                            ExplicitSettings(mass_damping=200.0, energy_balance_tolerance=None))
+    if barrier:
+        solver.run(t_end=1.5)
+        assert solver.probe.jacobians().min() > 0.0
+    else:
+        with pytest.raises(SimulationAborted, match="element inverted"):
+            solver.run(t_end=1.5)

@@ -1,0 +1,173 @@
+"""Element estimates of the stable increment from each cell's *current* tangent stiffness.
+
+Irons' element theorem bounds the largest eigenvalue of M⁻¹K by the largest of the cells' own,
+λ_max(M_e⁻¹ K_e), when K = Σ K_e and the lumped M = Σ M_e. With a large-strain law K_e is the
+tangent at the current state: in the total-Lagrangian form
+
+    K_e = Σ_q w_q B_qᵀ A(F_q) B_q,     A = ∂P/∂F  (the first elasticity tensor: material and
+                                                   geometric stiffness together),
+
+with B_q the reference gradients of the shape functions (they never change) and A the second
+derivative of the law's energy, taken by UFL (the law's one definition; the inversion barrier on
+its own rule where the model carries it). A cell's λ_max depends on its deformation only through
+FᵀF (rotations leave it unchanged), so it is computed again only once FᵀF at one of the cell's
+points has moved by more than :attr:`ElementTangents.DRIFT` (relative) since the last evaluation;
+in between, the last value is used with a margin that covers such a change
+(:attr:`ElementTangents.MARGIN_PER_DRIFT`). A
+cell is evaluated again on average a few tens of times over a whole densification, so the cost is
+a small fraction of the steps, yet the increment follows the tangent of every cell — which for
+the Hencky law grows like (1 − ln λ)/λ² under compression.
+
+Units: µm, MPa, kg, 1/s².
+"""
+from __future__ import annotations
+
+import numpy as np
+import ufl
+
+import dolfinx
+import dolfinx.fem
+from dolfdens import _compat, p2_element
+from dolfdens.model import materials
+
+
+def element_stiffness(gradients: np.ndarray, weights: np.ndarray, elasticity: np.ndarray) -> np.ndarray:
+    """K_e = Σ_q w_q B_qᵀ A_q B_q, (n, 12, 12) in the dof order [u0x, u0y, u1x, …].
+
+    ``gradients`` (n, q, 6, 2) are ∂N/∂X, ``weights`` (n, q) the quadrature weights times
+    |det ∂X/∂ξ|, ``elasticity`` (n, q, 16) A_iJkL.
+    """
+    n = len(gradients)
+    A = elasticity.reshape(n, -1, 2, 2, 2, 2)
+    K = np.einsum("nq,nqaJ,nqiJkL,nqbL->naibk", weights, gradients, A, gradients, optimize=True)
+    return K.reshape(n, 12, 12)
+
+
+def largest_element_eigenvalue(K: np.ndarray, element_mass: np.ndarray) -> np.ndarray:
+    """λ_max(M_e⁻¹ K_e) per cell (1/s²) with M_e the cell's HRZ share of its mass ``element_mass`` (kg)."""
+    scale = 1.0 / np.sqrt(np.repeat(element_mass[:, None] * p2_element.hrz_weights()[None, :], 2, axis=1))
+    A = 0.5 * (K + K.transpose(0, 2, 1)) * scale[:, :, None] * scale[:, None, :]
+    return np.linalg.eigvalsh(A)[:, -1]
+
+
+def relative_change(before: np.ndarray, after: np.ndarray) -> np.ndarray:
+    """How far FᵀF moved, in its own frame: max |μ − 1| over the eigenvalues μ of C₀⁻¹C₁.
+
+    ``before`` and ``after`` are (..., 3) as [C11, C22, C12]. This is the relative change of the
+    squared stretches along every direction, so a small absolute change of a strongly compressed
+    direction counts as much as it changes that direction's stiffness.
+    """
+    a, b, c = before[..., 0], before[..., 1], before[..., 2]
+    p, q, r = after[..., 0], after[..., 1], after[..., 2]
+    det_before = a * b - c * c
+    # M = C₀⁻¹ C₁ = [[b, −c], [−c, a]] [[p, r], [r, q]] / det C₀
+    trace = (b * p - c * r - c * r + a * q) / det_before
+    det = (p * q - r * r) / det_before
+    half = 0.5 * trace
+    root = np.sqrt(np.maximum(half * half - det, 0.0))
+    return np.maximum(np.abs(half + root - 1.0), np.abs(half - root - 1.0))
+
+
+class ElementTangents:
+    """λ_max(M_e⁻¹ K_e) of every owned cell at its current tangent, updated as the cells deform.
+
+    Parameters
+    ----------
+    u
+        The displacement Function (µm).
+    stiffness
+        The DG0 (3, 3) stiffness field (MPa).
+    model
+        The material model (a large-strain law).
+    cell_nodes
+        (local cells, 6) node indices.
+    reference_positions
+        (local nodes, 2) reference positions (µm).
+    n_cells
+        Number of owned cells.
+    """
+
+    #: Relative change of FᵀF at a point (:func:`relative_change`) since the last evaluation beyond
+    #: which a cell is evaluated again.
+    DRIFT = 0.02
+    #: A cell that has drifted by d ≤ DRIFT since its last evaluation gets that value times
+    #: 1 + MARGIN_PER_DRIFT · d: a relative change d of FᵀF changed λ_max of either law by at most
+    #: 1.6 d on states sampled down to λ = 0.1 (tests/solvers/test_element_tangent.py).
+    MARGIN_PER_DRIFT = 3.0
+
+    def __init__(self, u: dolfinx.fem.Function, stiffness: dolfinx.fem.Function, model: materials.MaterialModel,
+                 cell_nodes: np.ndarray, reference_positions: np.ndarray, n_cells: int):
+        if model.linear:
+            raise ValueError("the linear law has a constant tangent: its element estimate never changes")
+        self.u, self.model, self.mesh = u, model, u.function_space.mesh
+        self.n_cells = n_cells
+        positions = reference_positions[cell_nodes[:n_cells]]
+        self._rules = []  # (gradients, |weights|, A expression) of the law and, if any, the barrier
+        rules = [(model.quadrature_degree, False)]
+        if materials.has_barrier(model):
+            rules.append((model.barrier_quadrature_degree, True))
+        for degree, barrier in rules:
+            gradients, weights = p2_element.physical_gradients(positions, degree)
+            points, _ = p2_element.quadrature(degree)
+            expression = dolfinx.fem.Expression(materials.elasticity_tensor(u, stiffness, model, barrier), points)
+            self._rules.append((gradients, np.abs(weights), expression))
+        # FᵀF at the points of every rule: what a cell's λ_max depends on
+        points = np.vstack([p2_element.quadrature(degree)[0] for degree, _ in rules])
+        F = materials.deformation_gradient(u)
+        C = F.T * F
+        self._stretch = dolfinx.fem.Expression(ufl.as_vector([C[0, 0], C[1, 1], C[0, 1]]), points)
+        self.n_points = len(points)
+        #: λ_max × element mass (mass-independent: scaling a cell's density divides its λ_max) and FᵀF
+        #: at the last evaluation of each cell
+        self.stiffness_eigenvalue = np.full(n_cells, np.nan)
+        self.evaluated_at = np.zeros((n_cells, self.n_points, 3))
+        self.evaluations = 0  # cell evaluations so far (a cost figure)
+
+    def cauchy_green(self) -> np.ndarray:
+        """FᵀF at the rules' points of every owned cell, (n, points, 3) as [C11, C22, C12]."""
+        cells = np.arange(self.n_cells, dtype=np.int32)
+        return _compat.eval_expression(self._stretch, self.mesh, cells).reshape(self.n_cells, self.n_points, 3)
+
+    def evaluate(self, cells: np.ndarray, element_mass: np.ndarray) -> np.ndarray:
+        """λ_max(M_e⁻¹ K_e) of ``cells`` at the current state (1/s²); ``element_mass`` of all owned cells (kg)."""
+        cells = np.asarray(cells, dtype=np.int32)
+        K = np.zeros((len(cells), 12, 12))
+        for gradients, weights, expression in self._rules:
+            if len(cells):
+                A = _compat.eval_expression(expression, self.mesh, cells).reshape(len(cells), -1, 16)
+                K += element_stiffness(gradients[cells], weights[cells], A)
+        self.evaluations += len(cells)
+        return largest_element_eigenvalue(K, element_mass[cells]) if len(cells) else np.zeros(0)
+
+    def initialise(self, omega2: np.ndarray, element_mass: np.ndarray) -> None:
+        """Start from the undeformed state's element estimates ``omega2`` (1/s²; exact there)."""
+        self.stiffness_eigenvalue = omega2[: self.n_cells] * element_mass[: self.n_cells]
+        self.evaluated_at = np.zeros((self.n_cells, self.n_points, 3))
+        self.evaluated_at[..., 0] = self.evaluated_at[..., 1] = 1.0
+
+    def omega2(self, element_mass: np.ndarray, every_cell: bool = False) -> np.ndarray:
+        """λ_max(M_e⁻¹ K_e) of every owned cell at the current state, with a margin (1/s²).
+
+        Cells whose FᵀF moved by more than :attr:`DRIFT` since their last evaluation (all with
+        ``every_cell``) are evaluated again; the others get their last value times
+        1 + :attr:`MARGIN_PER_DRIFT` · drift.
+        """
+        mass = element_mass[: self.n_cells]
+        C = self.cauchy_green()
+        drift = relative_change(self.evaluated_at, C).max(axis=1)
+        stale = np.nonzero((drift > self.DRIFT) | every_cell)[0]
+        if len(stale):
+            self.stiffness_eigenvalue[stale] = self.evaluate(stale, element_mass) * mass[stale]
+            self.evaluated_at[stale] = C[stale]
+            drift[stale] = 0.0
+        return self.stiffness_eigenvalue / mass * (1.0 + self.MARGIN_PER_DRIFT * drift)
+
+    def state(self) -> dict:
+        """What a checkpoint keeps, so that a resumed run evaluates the same cells at the same steps."""
+        return {"tangent_eigenvalue": self.stiffness_eigenvalue.copy(),
+                "tangent_state": self.evaluated_at.reshape(self.n_cells, -1).copy()}
+
+    def load_state(self, state: dict) -> None:
+        if "tangent_eigenvalue" in state and len(state["tangent_eigenvalue"]) == self.n_cells:
+            self.stiffness_eigenvalue = np.asarray(state["tangent_eigenvalue"], dtype=float).copy()
+            self.evaluated_at = np.asarray(state["tangent_state"], dtype=float).reshape(self.n_cells, self.n_points, 3).copy()

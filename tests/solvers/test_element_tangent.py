@@ -1,0 +1,157 @@
+"""The increment follows the current tangent: element tangents against dolfinx's assembled tangent,
+the drift margin on sampled states, and the increment against dense and Lanczos eigenvalues of
+M⁻¹K in crushed states (it must never be above the true critical one)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import ufl
+from mpi4py import MPI
+
+import dolfinx
+import dolfinx.fem
+import dolfinx.fem.petsc
+from dolfdens import _compat
+from dolfdens.micromechanics import plane_strain_stiffness_table, rotate_plane_strain
+from dolfdens.model import materials
+from dolfdens.model.mass import cell_areas
+from dolfdens.solvers import stable
+from dolfdens.solvers.element_tangent import ElementTangents, relative_change
+from dolfdens.solvers.explicit import ExplicitSettings, ExplicitSolver
+from dolfdens.solvers.problem import Body
+
+from tests.mechanics_util import RHO_TEST, curved_square, orthotropic_wall_stiffness, rectangle
+
+#: The walls' stiffness range of the micromechanics table: dry and wet, intact and delignified,
+#: thin and thick walls (MPa).
+WALLS = [plane_strain_stiffness_table(np.array([w]), moisture, red)[0]
+         for w in (1.0, 8.0) for moisture in (0.0, 0.3) for red in (0.2, 1.0)]
+
+
+def deformed(V, squash: float, seed: int = 0) -> np.ndarray:
+    """A radial squash by ``squash`` with a shear and a wiggle (µm): distorted, nowhere inverted."""
+    x = V.tabulate_dof_coordinates()[:, :2]
+    u = np.column_stack([0.15 * x[:, 1] + 0.05 * np.sin(1.7 * x[:, 1] + seed),
+                         -squash * x[:, 1] + 0.05 * np.sin(1.3 * x[:, 0] + seed)])
+    return u.ravel()
+
+
+@pytest.mark.parametrize("law", ["hencky", "svk"])
+def test_element_tangents_assemble_to_the_tangent_of_the_internal_force(law):
+    """Σ_e K_e of the element tangents (A = ∂²W/∂F² from UFL, reference gradients) equals dolfinx's
+    assembly of the derivative of ∫ P : ∇w dX at a crushed, sheared state (round-off)."""
+    mesh = curved_square(MPI.COMM_SELF)
+    V = _compat.vector_function_space(mesh)
+    angles = np.linspace(0, np.pi, mesh.topology.index_map(2).size_local)
+    stiffness = materials.stiffness_function(mesh, rotate_plane_strain(orthotropic_wall_stiffness(), angles))
+    model = materials.MaterialModel(law, barrier_j0=None)
+    u = dolfinx.fem.Function(V)
+    u.x.array[:] = deformed(V, 0.4)
+    nodes = _compat.dofmap_array(V)
+    n = len(nodes)
+    tangents = ElementTangents(u, stiffness, model, nodes, V.tabulate_dof_coordinates()[:, :2], n)
+    K_e = np.zeros((n, 12, 12))
+    for gradients, weights, expression in tangents._rules:
+        from dolfdens.solvers.element_tangent import element_stiffness
+
+        A = _compat.eval_expression(expression, mesh, np.arange(n, dtype=np.int32)).reshape(n, -1, 16)
+        K_e += element_stiffness(gradients, weights, A)
+    dofs = (2 * nodes[:, :, None] + np.arange(2)).reshape(n, 12)
+    ours = np.zeros((2 * V.dofmap.index_map.size_local,) * 2)
+    for e in range(n):
+        ours[np.ix_(dofs[e], dofs[e])] += K_e[e]
+    w, du = ufl.TestFunction(V), ufl.TrialFunction(V)
+    residual = materials.internal_force_form(u, w, stiffness, model, materials.measure(mesh, model))
+    K = dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(ufl.derivative(residual, u, du)))
+    K.assemble()
+    reference = K.convert("dense").getDenseArray()
+    assert np.abs(reference - reference.T).max() < 1e-9 * np.abs(reference).max()
+    np.testing.assert_allclose(ours, reference, rtol=0, atol=1e-10 * np.abs(reference).max())
+
+
+def test_relative_change_is_the_change_of_the_squared_stretches():
+    C0 = np.array([[0.01, 1.0, 0.0]])  # squashed to λ = 0.1 along x
+    assert relative_change(C0, C0 * 1.02) == pytest.approx(0.02, rel=1e-12)
+    assert relative_change(C0, np.array([[0.0102, 1.0, 0.0]])) == pytest.approx(0.02, rel=1e-9)  # the small one
+    sheared = np.array([[1.0, 2.0, 1.0]])  # FᵀF of a simple shear by 1
+    assert relative_change(sheared, sheared) == pytest.approx(0.0, abs=1e-14)
+    assert relative_change(sheared, 1.05 * sheared) == pytest.approx(0.05, rel=1e-12)
+
+
+@pytest.mark.parametrize("law", ["hencky", "svk"])
+def test_the_drift_margin_covers_the_change_of_the_element_estimate(law):
+    """Homogeneous states down to λ = 0.1 with shear, rotated walls of the whole table: a change d
+    ≤ DRIFT of FᵀF (in its own frame) changes λ_max(M_e⁻¹K_e) by less than MARGIN_PER_DRIFT · d."""
+    mesh = rectangle(MPI.COMM_SELF, 1.0, 1.0, 1, 1)
+    V = _compat.vector_function_space(mesh)
+    X = V.tabulate_dof_coordinates()[:, :2]
+    nodes = _compat.dofmap_array(V)
+    mass = RHO_TEST * cell_areas(mesh)
+    rng = np.random.default_rng(3)
+    worst = 0.0
+    for trial in range(24):
+        C = rotate_plane_strain(WALLS[trial % len(WALLS)][None], np.array([rng.uniform(0, np.pi)]))[0]
+        u = dolfinx.fem.Function(V)
+        tangents = ElementTangents(u, materials.stiffness_function(mesh, C), materials.MaterialModel(law), nodes, X, 2)
+        stretch = np.exp(rng.uniform(np.log(0.1), 0.3, 2))
+        turn = rng.uniform(0, 2 * np.pi)
+        rotation = np.array([[np.cos(turn), -np.sin(turn)], [np.sin(turn), np.cos(turn)]])
+        F = rotation @ np.array([[stretch[0], rng.uniform(-1, 1)], [0.0, stretch[1]]])
+        u.x.array[:] = (X @ F.T - X).ravel()
+        before, C_before = tangents.evaluate(np.arange(2), mass), tangents.cauchy_green()
+        for _ in range(4):
+            dF = rng.standard_normal((2, 2)) * rng.uniform(0.001, 0.01) * np.abs(F).max()
+            u.x.array[:] = (X @ (F + dF).T - X).ravel()
+            drift = relative_change(C_before, tangents.cauchy_green()).max(axis=1)
+            after = tangents.evaluate(np.arange(2), mass)
+            small = (drift <= ElementTangents.DRIFT) & (drift > 0)
+            if small.any():
+                worst = max(worst, float(((after / before - 1.0) / drift)[small].max()))
+    assert 0.1 < worst < ElementTangents.MARGIN_PER_DRIFT, worst
+
+
+def crushed_patch(law: str, comm=MPI.COMM_SELF):
+    """A 6 × 4 µm patch of rotated wall material (≤ 3k dofs) with bulk viscosity, squashed by 40 %."""
+    mesh = rectangle(comm, 6.0, 4.0, 9, 6, "crossed")
+    V = _compat.vector_function_space(mesh)
+    n = mesh.topology.index_map(2).size_local + mesh.topology.index_map(2).num_ghosts
+    midpoints = dolfinx.mesh.compute_midpoints(mesh, 2, np.arange(n, dtype=np.int32))
+    stiffness = materials.stiffness_function(mesh, rotate_plane_strain(WALLS[1], 2.0 * midpoints[:, 0]))
+    body = Body(V, stiffness, RHO_TEST * 1e12, materials.MaterialModel(law))
+    solver = ExplicitSolver(body, settings=ExplicitSettings(bulk_viscosity=0.06))
+    solver.u.x.array[:] = deformed(V, 0.4)
+    return solver
+
+
+def dense_critical(solver) -> float:
+    """2/ω_max of M⁻¹K with K the tangent at the current state, dense (s), lowered by the damping as
+    the solver lowers it."""
+    K = solver.forces.tangent(deformed=True).convert("dense").getDenseArray()
+    m = solver.scaled_mass.m[: solver.n_owned]
+    omega2 = np.linalg.eigvalsh(K / np.sqrt(np.outer(m, m)))[-1]
+    return 2.0 / np.sqrt(omega2) * solver.estimate["damping_factor"]
+
+
+@pytest.mark.parametrize("law", ["hencky", "svk"])
+def test_the_increment_in_a_crushed_state_is_below_the_dense_critical_one(law):
+    """Squashed by 40 % and sheared: the increment after a refresh is below 2/ω_max of the current
+    tangent from a dense eigen-solve; the tangent has stiffened, so the refresh did lower it."""
+    solver = crushed_patch(law)
+    assert solver.V.dofmap.index_map.size_local * 2 <= 3000
+    initial = solver.dt
+    solver.refresh_time_increment()
+    critical = dense_critical(solver)
+    assert solver.dt <= critical
+    assert solver.dt >= 0.8 * critical  # and not far below: safety 0.9 and 3-digit rounding
+    assert solver.dt < initial
+
+
+@pytest.mark.parametrize("law", ["hencky", "svk"])
+def test_the_global_estimate_is_the_dense_largest_eigenvalue(law):
+    solver = crushed_patch(law)
+    K = solver.forces.tangent(deformed=True)
+    found = stable.largest_eigenvalue(K, solver.mass.inverse, solver.increment.start_vector)
+    m = solver.scaled_mass.m[: solver.n_owned]
+    dense = np.linalg.eigvalsh(K.convert("dense").getDenseArray() / np.sqrt(np.outer(m, m)))[-1]
+    assert found.converged and found.ritz_value == pytest.approx(dense, rel=1e-7)
+    assert found.omega2 >= dense * (1 - 1e-12)  # θ + ‖r‖ bounds it from above
