@@ -298,8 +298,11 @@ class Run:
                     self.save_checkpoint()
                     status, reason = run_folder.INTERRUPTED, f"stopped after output {self.output_index} on request"
                     break
-                if self.output_index + 1 == n_outputs:  # the last step lands exactly on the step time
-                    records = solver.run(t_end=numerics.step_time_s, land_on_end=True)
+                if self.output_index + 1 == n_outputs:
+                    # the last step lands exactly on the step time, and the last row is the state
+                    # there (a step's record is of its start): the configured strain, exactly
+                    solver.run(t_end=numerics.step_time_s, land_on_end=True)
+                    records = [solver.energy()]
                 else:
                     target = (self.output_index + 1) * interval
                     steps = max(1, int(math.ceil((target - solver.time) / solver.dt - 1e-9)))
@@ -323,6 +326,8 @@ class Run:
                          f"KE/IE = {ratio:.2g}  Δt = {solver.dt:.3g} s")
                 if dens.cavities is not None:
                     extra += f"  T = {row['temperature_C']:.1f} °C  p = {row['cavity_pressure_mean_MPa']:.3g} MPa"
+                if solver.scaled_mass.variable_added > 0:
+                    extra += f"  +m {solver.scaled_mass.report()['variable_added_fraction']:.2%}"
                 progress.update(self.output_index, extra)
         except SimulationAborted as error:
             status, reason = run_folder.ABORTED, error.reason
@@ -359,7 +364,7 @@ class Run:
             "law": dens.body.model.law,
             "steps": solver.step, "time_s": solver.time, "time_increment_s": solver.dt,
             "time_increment_estimate": {k: v for k, v in (solver.estimate or {}).items() if not isinstance(v, dict)},
-            "mass": solver.mass.report(), "mass_scaling_factor": self.config.numerics.mass_scaling,
+            "mass": solver.scaled_mass.report(), "mass_scaling_factor": self.config.numerics.mass_scaling,
             "outputs": self.output_index, "wall_time_s": _time.perf_counter() - self.started,
             "ranks": comm.size, "kinetic_to_internal_after_ramp": {"time_average": ke_ie, "peak": peak},
             "warnings": warnings,

@@ -64,9 +64,12 @@ class Densification:
         return self.plates["top"].plate_position(time)[1] - self.plates["bottom"].plate_position(time)[1]
 
     def strain(self, time: float) -> float:
-        """Radial strain: 1 − plate gap / initial height (P1, P2); 1 − current height / initial (P3)."""
+        """Radial strain: 1 − plate gap / initial height (P1, P2) — the protocol's strain times its
+        smooth step, so exactly the configured strain at the end of the step —; 1 − current height /
+        initial height (P3)."""
         if self.plates:
-            return 1.0 - self.plate_gap(time) / self.tissue.height
+            protocol = self.config.protocol
+            return protocol.strain * amplitudes.smooth_step(time, 0.0, self.config.numerics.step_time_s)
         y = self.solver.positions()[:, 1]
         n = self.solver.n_owned // 2
         comm = self.solver.comm

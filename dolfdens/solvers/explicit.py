@@ -209,7 +209,7 @@ class ExplicitSolver:
     # ---------------------------------------------------------------- what others read
     @property
     def mass(self) -> LumpedMass:
-        """The lumped mass in use (after mass scaling), with its added-mass report."""
+        """The lumped mass in use (after mass scaling)."""
         return self.scaled_mass.lumped
 
     @property

@@ -72,6 +72,18 @@ class ScaledMass:
         self.areas = areas
         self.element_mass = density * areas
         self._assemble()
+        #: the model's mass at the start, after the fixed factor and the initial target scaling (kg)
+        self.initial_total = self.lumped.total_mass
+
+    @property
+    def variable_added(self) -> float:
+        """Mass added by variable mass scaling during the run (kg, per µm of depth)."""
+        return self.lumped.total_mass - self.initial_total
+
+    def report(self) -> dict:
+        """The lumped mass's report with what variable mass scaling added to the starting mass."""
+        return {**self.lumped.report(), "variable_added_kg": self.variable_added,
+                "variable_added_fraction": self.variable_added / self.initial_total}
 
     def _assemble(self) -> None:
         self.lumped: LumpedMass = lumped_mass(self.V, self.density, self.physical_density)
@@ -161,6 +173,9 @@ class IncrementControl:
         self.element_at_global = None  # the element estimate (s) at the last global solve
         self.refreshes_since_global = 0
         self.next_refresh = settings.reestimate_interval or 0
+        #: every owned cell's λ_max at the last refresh and that refresh's step (the stiffening rate)
+        self.omega2_previous: np.ndarray | None = None
+        self.previous_refresh_step = 0
 
     # ---------------------------------------------------------------- element estimates
     def reference_omega2(self, element_mass: np.ndarray) -> np.ndarray:
@@ -257,22 +272,24 @@ class IncrementControl:
         # crushed cells stiffen fast: look again sooner while any is below J = 0.5
         crushed = self.comm.allreduce(bool(len(J_min) and J_min.min() < 0.5), op=MPI.LOR)
         interval = self.settings.reestimate_interval
-        self.next_refresh = step + (max(interval // 5, 1) if crushed else interval)
+        interval = max(interval // 5, 1) if crushed else interval
         omega2 = self.current_omega2()
+        self.next_refresh = step + self._steps_until_due(step, omega2, interval)
         target = self.settings.target_time_increment
         if target is not None:
             dt_cell = 2.0 / np.sqrt(omega2)
             low = dt_cell < target
             if self.comm.allreduce(bool(low.any()), op=MPI.LOR):
                 scale = np.where(low, (target / dt_cell) ** 2, 1.0)
-                added_before = self.mass.lumped.added_mass
+                first = self.mass.variable_added == 0.0
                 self.mass.scale_cells(scale)
                 self.omega2_reference /= scale
                 omega2 /= scale
                 cells = self.comm.allreduce(int(low.sum()), op=MPI.SUM)
-                logger.info(f"variable mass scaling: {cells} cell(s) below the target increment {target:.3g} s; "
-                            f"mass added {self.mass.lumped.added_mass - added_before:.3g} kg, "
-                            f"{self.mass.lumped.added_fraction:.3%} of the physical mass in all")
+                message = (f"step {step}: variable mass scaling of {cells} cell(s) below the target increment "
+                           f"{target:.3g} s; added so far {self.mass.report()['variable_added_fraction']:.3%} "
+                           "of the model's mass")
+                (logger.info if first else logger.debug)(message)
         omega2_max = stable.global_max(self.comm, omega2)
         hooks = self.hooks_omega2(omega2_max)
         element = stable.critical_time_increment(omega2_max, hooks) * self.estimate.get("damping_factor", 1.0)
@@ -290,12 +307,36 @@ class IncrementControl:
         self.estimate = dict(self.estimate, critical=element * self.ratio, element=element)
         return round_increment(self.settings.safety * self.estimate["critical"])
 
+    def _steps_until_due(self, step: int, omega2: np.ndarray, interval: int) -> int:
+        """Steps to the next refresh: ``interval``, or fewer while cells stiffen fast.
+
+        Between refreshes the increment stays ``safety`` × the critical one of the last refresh,
+        so a cell may stiffen by 1/safety² − 1 (23 % at 0.9) before the increment is too large
+        for it. The fastest relative growth per step of λ_max(M_e⁻¹K_e) since the last refresh,
+        among the cells within a factor 2 of the stiffest, sets the next refresh to come when
+        half of that room is used, but not sooner than a twentieth of ``interval`` (collective).
+        """
+        previous, since = self.omega2_previous, step - self.previous_refresh_step
+        self.omega2_previous, self.previous_refresh_step = omega2.copy(), step
+        if previous is None or since <= 0 or len(previous) != len(omega2):
+            return interval
+        largest = stable.global_max(self.comm, omega2)
+        near = omega2 >= 0.5 * largest
+        growth = np.max(np.maximum(omega2[near] / previous[near] - 1.0, 0.0), initial=0.0) / since
+        growth = self.comm.allreduce(float(growth), op=MPI.MAX)
+        room = 1.0 / self.settings.safety ** 2 - 1.0
+        if growth <= 0.0:
+            return interval
+        # at least every twentieth of the interval: a cell rung by contact swings faster than it stiffens
+        return int(min(interval, max(max(interval // 20, 1), np.floor(0.5 * room / growth))))
+
     # ---------------------------------------------------------------- state
     def state(self) -> dict:
         state = {"next_refresh": self.next_refresh,
                  "omega2_reference": np.zeros(0) if self.omega2_reference is None else self.omega2_reference.copy(),
                  "increment": np.array([self.ratio, np.nan if self.element_at_global is None else self.element_at_global,
-                                        self.refreshes_since_global], dtype=float)}
+                                        self.refreshes_since_global, self.previous_refresh_step], dtype=float),
+                 "omega2_previous": np.zeros(0) if self.omega2_previous is None else self.omega2_previous.copy()}
         if self.tangents is not None:
             state.update(self.tangents.state())
         return state
@@ -305,10 +346,13 @@ class IncrementControl:
         if "omega2_reference" in state and len(state["omega2_reference"]):
             self.omega2_reference = np.asarray(state["omega2_reference"], dtype=float).copy()
         if "increment" in state:
-            ratio, element, since = np.asarray(state["increment"], dtype=float)
+            ratio, element, since, previous_step = np.asarray(state["increment"], dtype=float)
             self.ratio = float(ratio)
             self.element_at_global = None if np.isnan(element) else float(element)
             self.refreshes_since_global = int(since)
+            self.previous_refresh_step = int(previous_step)
+        if "omega2_previous" in state and len(state["omega2_previous"]):
+            self.omega2_previous = np.asarray(state["omega2_previous"], dtype=float).copy()
         if self.tangents is not None:
             self.tangents.load_state(state)
 

@@ -42,10 +42,12 @@ def block(comm, width=10.0, height=10.0, h=1.0):
     return mesh, V, stiffness, facet_tags
 
 
-def test_plate_on_block_gives_the_reaction_of_the_block_stiffness():
+@pytest.mark.parametrize("law", ["hencky", "svk"])
+def test_plate_on_block_gives_the_reaction_of_the_block_stiffness(law):
     """A frictionless rigid plate compresses a block on rollers by 1 %: the reaction equals the
-    homogeneous SVK solution F = W E' λ(1 − λ²)/2, λ = 1 − (δ − g)/H (plane strain, free sides,
-    E' = E/(1 − ν²), g the penetration) within 0.5 %, and g < 1 % of the element size."""
+    homogeneous solution — SVK: F = W E' λ(1 − λ²)/2; Hencky (isotropic, τ = E' ln λ in uniaxial
+    plane-strain stress, P = τ/λ): F = W E' (−ln λ)/λ — with λ = 1 − (δ − g)/H (plane strain, free
+    sides, E' = E/(1 − ν²), g the penetration) within 0.5 %, and g < 1 % of the element size."""
     width = height = 10.0
     h = 1.0
     mesh, V, stiffness, facet_tags = block(MPI.COMM_SELF, width, height, h)
@@ -55,12 +57,16 @@ def test_plate_on_block_gives_the_reaction_of_the_block_stiffness():
     motions = [PrescribedMotion("rollers", component_dofs(V, 1, lambda x: np.isclose(x[1], 0.0)), lambda t: 0.0),
                PrescribedMotion("pin", component_dofs(V, 0, lambda x: np.isclose(x[1], 0.0) & np.isclose(x[0], 0.0)),
                                 lambda t: 0.0)]
-    solver = ExplicitSolver(Body(V, stiffness, RHO), motions, [plate], ExplicitSettings(mass_damping=30.0))
+    solver = ExplicitSolver(Body(V, stiffness, RHO, materials.MaterialModel(law)), motions, [plate],
+                            ExplicitSettings(mass_damping=30.0))
     solver.run(t_end=1.5 * ramp, output_every=500)
     report = plate.report()
     stretch = 1.0 - (delta - report["max_penetration_um"]) / height
     E_plane = E_TEST / (1 - NU_TEST ** 2)
-    expected = width * E_plane * stretch * (1 - stretch ** 2) / 2
+    if law == "svk":
+        expected = width * E_plane * stretch * (1 - stretch ** 2) / 2
+    else:
+        expected = width * E_plane * -np.log(stretch) / stretch
     assert report["force_y_uN"] == pytest.approx(expected, rel=5e-3)
     assert 0 < report["max_penetration_um"] < 0.01 * h
     assert report["active"] > 5
@@ -140,8 +146,11 @@ def test_folding_hollow_square_never_interpenetrates():
     bottom = RigidPlate("bottom", outer_surface, 0.0, "bottom", lambda t: (0.0, 0.0), tie_tangential=True)
     lumen = SelfContact("lumen", lumen_surface)
     outer = SelfContact("outer", outer_surface)
-    solver = ExplicitSolver(Body(V, stiffness, RHO, cell_tags=cell_tags), [], [top, bottom, lumen, outer],
-                            ExplicitSettings(mass_damping=40.0))
+    # SVK: with the Hencky law the outer boundary folds onto itself more sharply, and this
+    # node-to-segment contact, not conservative at folded corners, feeds ~10 % of the energy into the
+    # fold by t = 0.19 s — above this test's 5 % energy check (see docs/mechanics.md, "Contact")
+    solver = ExplicitSolver(Body(V, stiffness, RHO, materials.MaterialModel("svk"), cell_tags=cell_tags), [],
+                            [top, bottom, lumen, outer], ExplicitSettings(mass_damping=40.0))
     crossings, active = [], []
 
     def callback(s, r):

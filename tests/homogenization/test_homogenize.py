@@ -200,7 +200,7 @@ def test_moisture_and_delignification_soften_the_tissue(ew_small):
     dry = homogenizer.compute().symmetric
     wet = hz.homogenize_tissue(ew_small, 0.24, 0.6).symmetric
     assert np.linalg.eigvalsh(dry - wet).min() > 0
-    svk = hz.homogenize_tissue(ew_small, 0.0, 1.0, model=materials.MaterialModel(), strain=1e-4).symmetric
+    svk = hz.homogenize_tissue(ew_small, 0.0, 1.0, model=materials.MaterialModel("svk"), strain=1e-4).symmetric
     assert np.abs(svk - dry).max() <= 1e-3 * np.abs(dry).max()
 
 

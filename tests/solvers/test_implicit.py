@@ -98,15 +98,17 @@ def test_direct_and_cg_agree_on_a_ring(ring):
     assert np.abs(u_cg - u_direct).max() <= 1e-8 * np.abs(u_direct).max()
 
 
-def test_small_strain_stiffness_is_the_svk_tangent_at_rest(ring):
-    """K of the linear solver equals ∂f_int/∂u of the SVK form (inversion barrier on) at u = 0 —
-    SVK linearises exactly to the linear orthotropic law (materials docstring); relative 1e-12."""
+@pytest.mark.parametrize("law", ["hencky", "svk"])
+def test_small_strain_stiffness_is_the_tangent_at_rest(ring, law):
+    """K of the linear solver equals ∂f_int/∂u of the large-strain form (inversion barrier on) at
+    u = 0 — both laws linearise exactly to the linear orthotropic law (materials docstring);
+    relative 1e-12."""
     mesh, facets = ring
     V = _compat.vector_function_space(mesh)
     k = materials.stiffness_function(mesh, rotate_plane_strain(orthotropic_wall_stiffness(), 0.4))
     solver = implicit.LinearStaticSolver(V, k)
     u, w, du = dolfinx.fem.Function(V), ufl.TestFunction(V), ufl.TrialFunction(V)
-    model = materials.MaterialModel()
+    model = materials.MaterialModel(law)
     residual = materials.internal_force_form(u, w, k, model, materials.measure(mesh, model))
     tangent = dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(ufl.derivative(residual, u, du)))
     tangent.assemble()
@@ -154,28 +156,32 @@ def test_settings_refuse_bad_values():
 SHEAR_STIFF = np.diag([2000.0, 8000.0, 6000.0])
 
 
+@pytest.mark.parametrize("law", ["hencky", "svk"])
 @pytest.mark.parametrize("stretch, C", [(1.3, rotate_plane_strain(orthotropic_wall_stiffness(), 0.5)),
                                         (0.6, SHEAR_STIFF)], ids=["tension", "compression-barrier"])
-def test_svk_homogeneous_stretch_matches_closed_form(block, stretch, C):
+def test_homogeneous_stretch_matches_closed_form(block, stretch, C, law):
     """Plane-strain stretch F = diag(λ, 1) imposed on the whole boundary: the solution is
-    homogeneous, E11 = (λ² − 1)/2, S = C [E11, 0, 0], P = F S (+ the barrier κ ln(J/J₀) F⁻ᵀ
-    for J = λ < J₀ = 0.7). The reaction on the right face is P · e1 · height. λ = 0.6 crosses into
-    the barrier branch of the residual and of its tangent (Newton iterates there). Tolerance 1e-8."""
+    homogeneous, P = F S of the law in closed form (SVK: S = C [E11, 0, 0], E11 = (λ² − 1)/2;
+    Hencky: the eigenvector form of tests/model/test_materials.py), plus the barrier
+    κ ln(J/J₀) F⁻ᵀ for J = λ < J₀ = 0.7. The reaction on the right face is P · e1 · height. λ = 0.6
+    crosses into the barrier branch of the residual and of its tangent (Newton iterates there).
+    Tolerance 1e-8."""
+    from tests.model.test_materials import exact_first_piola
+
     mesh, facets = block
     V = _compat.vector_function_space(mesh)
     k = materials.stiffness_function(mesh, C)
     dofs = boundary_dofs(V, facets)
     motion = affine_motion(V, dofs, [[stretch - 1.0, 0.0], [0.0, 0.0]])
-    solver = implicit.QuasiStaticSolver(V, k, [motion])
+    model = materials.MaterialModel(law, barrier_j0=0.7)
+    solver = implicit.QuasiStaticSolver(V, k, [motion], model=model)
     solver.solve(n_steps=4)
     x = V.tabulate_dof_coordinates()[:, :2]
     right = dofs[np.isclose(x[dofs // 2, 0], 10.0)]
     right_face = PrescribedMotion("right", right, lambda t: 0.0)
     R = implicit.reaction_sums(solver.reaction(), [right_face])["right"]
-    E11 = 0.5 * (stretch ** 2 - 1.0)
-    S = C[:, 0] * E11  # [S11, S22, S12]
-    P11, P21 = stretch * S[0], S[2]
-    model = materials.MaterialModel()
+    P = exact_first_piola(np.diag([stretch, 1.0]), C, law)
+    P11, P21 = P[0, 0], P[1, 0]
     if stretch < model.barrier_j0:
         kappa = model.barrier_factor * (C[0, 0] + C[1, 1] + 2 * C[0, 1]) / 4
         P11 += kappa * np.log(stretch / model.barrier_j0) / stretch
@@ -230,10 +236,10 @@ def test_newton_converges_quadratically(ring):
 
 
 def test_failed_step_is_halved_and_path_is_the_same(ring):
-    """One step to 25 % compression needs more than 4 Newton iterations; with max_iterations = 4 the
-    step is halved and the run still reaches t = 1. SVK is hyperelastic and this path has no
+    """One step to 25 % compression needs more than 3 Newton iterations; with max_iterations = 3 the
+    step is halved and the run still reaches t = 1. The law is hyperelastic and this path has no
     bifurcation, so the end state equals that of 8 small steps (1e-8 of the displacement)."""
-    cut = ring_compression(ring, max_iterations=4)
+    cut = ring_compression(ring, max_iterations=3)
     steps = cut.solve(n_steps=1)
     assert steps[0].cuts >= 1 and steps[-1].load_factor == pytest.approx(1.0)
     fine = ring_compression(ring)

@@ -16,9 +16,9 @@ def test_value_at_strain_interpolates_linearly_and_is_nan_beyond_the_run():
     assert metrics.value_at_strain(strain, values, 0.3) == pytest.approx(1.9, abs=1e-14)
     assert metrics.value_at_strain(strain, values, 0.1) == pytest.approx(1.3, abs=1e-14)
     assert np.isnan(metrics.value_at_strain(strain, values, 0.5))  # an aborted run did not get there
-    # a run that ends at its target reports the plate-gap strain, a round-off short of it: reached
-    assert metrics.value_at_strain(strain * (1 - 1e-9), values, 0.4) == pytest.approx(2.2, rel=1e-12)
-    assert np.isnan(metrics.value_at_strain(strain, values, 0.4 * (1 + 1e-4)))  # but a real shortfall is not
+    # a finished run ends exactly at its target strain (its last step lands on the step time)
+    assert metrics.value_at_strain(strain, values, 0.4) == pytest.approx(2.2, rel=1e-12)
+    assert np.isnan(metrics.value_at_strain(strain, values, 0.4 * (1 + 1e-9)))  # any shortfall is one
 
 
 def test_work_from_stress_of_a_linear_spring_is_half_k_squared():
