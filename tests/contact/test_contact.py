@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import ufl
 from mpi4py import MPI
 
+import dolfinx
+import dolfinx.fem
 from dolfdens import _compat
 from dolfdens.contact import RigidPlate, SelfContact, contact_surface
 from dolfdens.contact.projection import project
@@ -72,7 +75,7 @@ def test_plate_on_block_gives_the_reaction_of_the_block_stiffness(law):
     assert report["active"] > 5
 
 
-def ring_crush(comm, ramp=0.4, travel_fraction=0.95, time_increment=None, run=True):
+def ring_crush(comm, ramp=0.4, travel_fraction=0.95, time_increment=None, run=True, bulk_viscosity=0.0):
     radius, wall, h = 4.0, 0.8, 0.4
     mesh, cell_tags, facet_tags = gmsh_mesh(comm, ring_geometry(radius, radius - wall), h)
     V = _compat.vector_function_space(mesh)
@@ -86,10 +89,11 @@ def ring_crush(comm, ramp=0.4, travel_fraction=0.95, time_increment=None, run=Tr
                         lambda t: (0.0, travel * amplitudes.smooth_step(t, 0.0, ramp)), tie_tangential=True)
     lumen = SelfContact("lumen", lumen_surface)
     solver = ExplicitSolver(Body(V, stiffness, RHO, cell_tags=cell_tags), [], [top, bottom, lumen],
-                            ExplicitSettings(mass_damping=40.0, time_increment=time_increment))
+                            ExplicitSettings(mass_damping=40.0, time_increment=time_increment,
+                                             bulk_viscosity=bulk_viscosity))
     history = []
     if not run:
-        return history, solver.dt
+        return history, solver
 
     def callback(s, r):
         positions = lumen_surface.gather_positions(s.positions())
@@ -98,7 +102,7 @@ def ring_crush(comm, ramp=0.4, travel_fraction=0.95, time_increment=None, run=Tr
                         "crossing": polygons.self_intersection_depth(lumen_surface.loop_polygons(positions)[0]),
                         "kinetic": r.kinetic, "internal": r.internal})
     solver.run(t_end=ramp * 1.05, output_every=250, callback=callback)
-    return history, solver.dt
+    return history, solver
 
 
 def test_ring_squeezed_flat_closes_with_walls_carrying_load():
@@ -121,6 +125,27 @@ def test_ring_squeezed_flat_closes_with_walls_carrying_load():
     before = np.polyfit(d[first_contact - 6:first_contact - 1], force[first_contact - 6:first_contact - 1], 1)[0]
     after = (force[-1] - force[first_contact]) / (d[-1] - d[first_contact])
     assert after > 5 * before
+
+
+@pytest.mark.slow
+def test_ring_crushed_flat_folds_its_hinges_without_inverting():
+    """The thin ring pressed until its walls are squeezed to 60 % of their double thickness, with
+    the default (Hencky) law and the runs' bulk viscosity: the fold hinges at its ends reach a
+    principal stretch below 0.2, no element inverts, and the energy balance closes to 1e-3 of the
+    largest energy."""
+    _, solver = ring_crush(MPI.COMM_SELF, travel_fraction=0.6, bulk_viscosity=0.06)
+    assert solver.time >= 0.4  # the ramp is over: the plates have arrived
+    F = ufl.Identity(2) + ufl.grad(solver.u)
+    C = F.T * F
+    points = dolfinx.fem.Expression(ufl.as_vector([C[0, 0], C[1, 1], C[0, 1]]), solver.probe.points)
+    values = _compat.eval_expression(points, solver.mesh, np.arange(solver.n_cells, dtype=np.int32))
+    values = values.reshape(solver.n_cells, -1, 3)
+    mean = 0.5 * (values[..., 0] + values[..., 1])
+    spread = np.sqrt(0.25 * (values[..., 0] - values[..., 1]) ** 2 + values[..., 2] ** 2)
+    assert np.sqrt(mean - spread).min() < 0.2
+    assert solver.probe.jacobians().min() > 0.0
+    record = solver.energy()
+    assert abs(record.balance_error) < 1e-3 * record.scale
 
 
 def test_folding_hollow_square_never_interpenetrates():
@@ -146,11 +171,10 @@ def test_folding_hollow_square_never_interpenetrates():
     bottom = RigidPlate("bottom", outer_surface, 0.0, "bottom", lambda t: (0.0, 0.0), tie_tangential=True)
     lumen = SelfContact("lumen", lumen_surface)
     outer = SelfContact("outer", outer_surface)
-    # SVK: with the Hencky law the outer boundary folds onto itself more sharply, and this
-    # node-to-segment contact, not conservative at folded corners, feeds ~10 % of the energy into the
-    # fold by t = 0.19 s — above this test's 5 % energy check (see docs/mechanics.md, "Contact")
-    solver = ExplicitSolver(Body(V, stiffness, RHO, materials.MaterialModel("svk"), cell_tags=cell_tags), [],
-                            [top, bottom, lumen, outer], ExplicitSettings(mass_damping=40.0))
+    # with the runs' bulk viscosity: without it the Hencky fold rings at its corners, where this
+    # node-to-segment contact is not conservative, and gains ~10 % energy by t = 0.19 s (docs/mechanics.md)
+    solver = ExplicitSolver(Body(V, stiffness, RHO, cell_tags=cell_tags), [], [top, bottom, lumen, outer],
+                            ExplicitSettings(mass_damping=40.0, bulk_viscosity=0.06))
     crossings, active = [], []
 
     def callback(s, r):
@@ -229,7 +253,7 @@ def test_plate_crush_gives_the_same_reactions_on_two_ranks():
     the other summation order picks the branch — and from there the two histories part by a few %
     (the force jumps by 20 % within one output on either)."""
     ramp, fraction = 0.2, 1.3
-    _, dt = ring_crush(MPI.COMM_SELF, ramp, fraction, run=False)
+    dt = ring_crush(MPI.COMM_SELF, ramp, fraction, run=False)[1].dt
     serial, _ = ring_crush(MPI.COMM_SELF, ramp, fraction, time_increment=0.8 * dt)
     parallel, _ = ring_crush(MPI.COMM_WORLD, ramp, fraction, time_increment=0.8 * dt)
     d = np.array([h["d"] for h in serial])
