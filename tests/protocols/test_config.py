@@ -84,3 +84,13 @@ def test_toml_round_trip_with_absolute_paths(tmp_path):
         bad = tmp_path / "bad.toml"
         bad.write_text("[tissue\nmesh = 1")
         load_config(bad)
+
+
+def test_the_wall_law_is_chosen_and_validated():
+    assert config().material.law == "hencky"  # the default
+    assert config(material={"law": "svk"}).material.law == "svk"
+    with pytest.raises(InputError, match=r"\[material\] law = 'neo-hooke': choose one of 'hencky', 'svk', 'linear'"):
+        config(material={"law": "neo-hooke"})
+    with pytest.raises(InputError, match=r"\[material\] model is now called law"):
+        config(material={"model": "svk"})
+    assert config(material={"law": "linear"}).to_dict()["material"]["law"] == "linear"

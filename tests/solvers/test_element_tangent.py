@@ -155,3 +155,33 @@ def test_the_global_estimate_is_the_dense_largest_eigenvalue(law):
     dense = np.linalg.eigvalsh(K.convert("dense").getDenseArray() / np.sqrt(np.outer(m, m)))[-1]
     assert found.converged and found.ritz_value == pytest.approx(dense, rel=1e-7)
     assert found.omega2 >= dense * (1 - 1e-12)  # θ + ‖r‖ bounds it from above
+
+
+def test_the_increment_on_a_squashed_tissue_section_is_below_the_lanczos_critical_one(tmp_path):
+    """ew_small with delignified walls (red 0.2) and the run defaults (Hencky, bulk viscosity,
+    contact and plates), squashed affinely by 40 % about its mid-height: after a refresh the
+    increment is below 2/ω_max of the current M⁻¹K from a converged Lanczos solve (residual-checked),
+    with the contact penalties and the damping counted as the solver counts them, and the cells the
+    squash stiffened beyond the target increment got their mass raised."""
+    from dolfdens.protocols import setup
+    from dolfdens.protocols.config import config_from_dict
+    from tests.paths import MESHES
+
+    config = config_from_dict({"tissue": {"mesh": str(MESHES / "ew_small")}, "material": {"red": 0.2},
+                               "numerics": {"target_time_increment": "6e-5 s"}})
+    dens = setup.build(config, tmp_path, MPI.COMM_SELF)
+    solver = dens.solver
+    y = solver.reference_positions[:, 1]
+    middle = 0.5 * (dens.tissue.bounding_box[0, 1] + dens.tissue.bounding_box[1, 1])
+    solver.u.x.array.reshape(-1, 2)[:, 1] = -0.4 * (y - middle)
+    initial = solver.dt
+    solver.refresh_time_increment()
+    found = stable.largest_eigenvalue(solver.forces.tangent(deformed=True), solver.mass.inverse,
+                                      solver.increment.start_vector)
+    assert found.converged and found.residual < 1e-6 * found.ritz_value
+    hooks = solver.increment.hooks_omega2(found.omega2)
+    critical = stable.critical_time_increment(found.omega2, hooks) * solver.estimate["damping_factor"]
+    assert solver.dt <= critical
+    # the squashed walls are stiffer: the cells that fell below the target increment got mass
+    # (variable mass scaling), so the increment could stay
+    assert solver.scaled_mass.variable_added > 0 and solver.dt <= initial

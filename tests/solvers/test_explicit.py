@@ -8,7 +8,7 @@ from mpi4py import MPI
 
 import dolfinx
 from dolfdens import _compat
-from dolfdens.errors import SimulationAborted
+from dolfdens.errors import InputError, SimulationAborted
 from dolfdens.meshing import tags
 from dolfdens.micromechanics import rotate_plane_strain
 from dolfdens.model import materials
@@ -196,11 +196,11 @@ def test_nan_met_by_the_increment_refresh_stops_the_run_the_same_way():
         solver.refresh_time_increment()
 
 
-def compression_solver(comm, dt=None):
+def compression_solver(comm, dt=None, law="hencky"):
     mesh = rectangle(comm, 8.0, 8.0, 4, 4, "crossed")
     V = _compat.vector_function_space(mesh)
     C = rotate_plane_strain(orthotropic_wall_stiffness(), 0.3)
-    body = Body(V, materials.stiffness_function(mesh, C), RHO)
+    body = Body(V, materials.stiffness_function(mesh, C), RHO, materials.MaterialModel(law))
     motions = [clamp(V, lambda x: np.isclose(x[1], 0.0), "bottom"),
                PrescribedMotion("top", component_dofs(V, 1, lambda x: np.isclose(x[1], 8.0)),
                                 lambda t: -0.8 * amplitudes.smooth_step(t, 0.0, 0.05))]
@@ -222,6 +222,16 @@ def test_restart_continues_bit_for_bit(tmp_path):
     final = straight.energy()
     assert records[-1].motion_work == pytest.approx(straight.energy().motion_work, rel=1e-12)
     assert final.internal > 0
+
+
+def test_a_checkpoint_of_another_law_is_refused_by_name(tmp_path):
+    """A state written with the SVK law cannot continue under the Hencky law (or the reverse)."""
+    svk = compression_solver(MPI.COMM_SELF, law="svk")
+    svk.run(n_steps=20)
+    svk.save_checkpoint(tmp_path / "ck")
+    hencky = compression_solver(MPI.COMM_SELF)
+    with pytest.raises(InputError, match="written with the wall law 'svk'; this run uses 'hencky'"):
+        hencky.load_checkpoint(tmp_path / "ck")
 
 
 def test_last_good_state_continues_exactly_when_a_refresh_falls_on_it():
