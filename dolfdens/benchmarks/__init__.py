@@ -1,7 +1,7 @@
 """Benchmarks of the explicit step and of contact: they time, they do not check (``dolfdens bench``).
 
-* :mod:`.step` — element-steps per second per core of the explicit step with the linear and the
-  SVK law, and of Akantu's explicit solver on the same mesh when it is installed;
+* :mod:`.step` — element-steps per second per core of the explicit step with the linear, the
+  SVK and the Hencky law, and of Akantu's explicit solver on the same mesh when it is installed;
 * :mod:`.contact` — time per step with and without the contact hooks on a densified section;
 * :mod:`.timing` — the timed loops both use (median of repeats, the slowest rank's wall time).
 

@@ -1,7 +1,7 @@
 """Implicit static solvers (SPEC §4): a linear static solve and a Newton quasi-static solve.
 
 Both work on exactly the constitutive forms of :mod:`dolfdens.model.materials` — the internal force
-``∫ P(u) : ∇w dX`` (SVK, with its inversion barrier) or ``∫ σ(u) : ∇w dX`` (linear) over the DG0
+``∫ P(u) : ∇w dX`` (Hencky or SVK, with the inversion barrier) or ``∫ σ(u) : ∇w dX`` (linear) over the DG0
 stiffness field — so the explicit stepper, these solvers and the homogenisation share one copy of
 the constitutive law.
 
@@ -348,8 +348,8 @@ class LinearSolution:
 class LinearStaticSolver:
     """K u = f with prescribed displacements, K the small-strain stiffness of the shared material forms.
 
-    K is the linear model's form ``∫ σ(δu) : ∇w dX`` — which is also the tangent of the SVK form at
-    u = 0 (``materials``: SVK linearises exactly to the linear orthotropic law). It is assembled
+    K is the linear model's form ``∫ σ(δu) : ∇w dX`` — which is also the tangent of the large-strain
+    forms at u = 0 (``materials``: Hencky and SVK linearise exactly to the linear orthotropic law). It is assembled
     once; the constrained matrix is factorised (or preconditioned) once and reused by every
     :meth:`solve` with new prescribed values or loads — the four strain cases of a homogenisation
     cost one factorisation. Call :meth:`update_stiffness` after changing the stiffness field's values.
@@ -514,7 +514,7 @@ class LoadStep:
 class QuasiStaticSolver:
     """Equilibrium f_int(u) = t·f_ext with prescribed u = u_D(t), for load factors t up to ``t_end``.
 
-    Newton on the shared material forms (SVK by default) through PETSc SNES (``newtonls``, line
+    Newton on the shared material forms (Hencky by default) through PETSc SNES (``newtonls``, line
     search per :class:`NewtonSettings`). Each step starts from the tangent predictor (a linear solve
     with the tangent of the last converged state), then iterates; a failed step is halved up to
     ``max_cuts`` times; if the smallest step fails, :class:`NewtonFailure` is raised with the step,
@@ -530,7 +530,7 @@ class QuasiStaticSolver:
     motions
         Prescribed displacements (µm) as functions of the load factor.
     model
-        Material model (SVK with the inversion barrier by default; ``law="linear"`` also works and
+        Material model (Hencky with the inversion barrier by default; ``law="linear"`` also works and
         converges in one iteration).
     load
         Optional external load: a function of the test function w returning a linear form (µN),
