@@ -54,7 +54,8 @@ def test_p1_run_folder_has_every_output(tiny_ew, tmp_path):
                    "contact_pJ", "dissipated_pJ", "balance_error_pJ", "active_contacts", "max_penetration_um"):
         assert column in rows[0]
     strain = np.array([float(r["strain"]) for r in rows])
-    assert strain[-1] == pytest.approx(0.06, rel=1e-6)  # the plates ended at the target
+    assert strain[-1] == 0.06  # the last step landed on the step time: exactly the target
+    assert float(rows[-1]["time_s"]) == 0.5
     assert float(rows[-1]["stress_MPa"]) > 0
     porosity = np.array([float(r["porosity"]) for r in rows])
     assert porosity[-1] < porosity[0]
@@ -65,6 +66,17 @@ def test_p1_run_folder_has_every_output(tiny_ew, tmp_path):
                  "lumens.csv", "config.toml", "snapshot_strain_05.0.png"):
         assert (out / name).is_file(), name
     assert (out / "fields.xdmf").read_text().count("<Grid Name=\"frame") >= 4
+    # the logarithmic strain LE (as ABAQUS names it), a Tensor6 per cell: radial compression under
+    # the plates, and the out-of-plane entries zero (plane strain)
+    assert '<Attribute Name="LE" AttributeType="Tensor6" Center="Cell">' in (out / "fields.xdmf").read_text()
+    import h5py
+
+    with h5py.File(out / "fields.h5", "r") as h5:
+        last = sorted(k for k in h5 if k.startswith("frame"))[-1]
+        LE = h5[last]["LE"][()]
+    assert LE.shape == (summary["mesh"]["cells"], 6)
+    assert np.all(LE[:, [2, 4, 5]] == 0.0) and np.all(np.isfinite(LE))
+    assert np.mean(LE[:, 1]) < -0.01  # 6 % radial strain, concentrated in the walls
     lumens = read_csv(out / "lumens.csv")
     assert len(lumens) == len(rows) and len(lumens[0]) == 2 + 4
 
