@@ -29,6 +29,24 @@ x (T), each file a stack of cells along y (R).
 * **CML and outline.** The section's outline is the boundary of the union of the skeleton
   cells. So every tracheid has t_CML of middle lamella outside its outer perimeter: between two
   tracheids the CML is 2·t_CML = 0.7 µm thick, on the free surface of the section t_CML.
+* **Sizes along a file.** Neighbouring cells of a file are alike: in the data the lumen areas
+  of radially linked cells step by ln(A'/A) with a standard deviation of 0.19 (EW), 0.22 (TW)
+  and 0.51 (LW), far less than independent cells would, and their log wall thicknesses
+  correlate by 0.65–0.84. The grower draws the scores of L_R and t_wall as first-order
+  autoregressive sequences along each file, with the lag-one correlations that give these
+  steps (:func:`dolfdens.tissue.morphometry.file_correlations`); this keeps the lognormal
+  marginals and their cross-correlation c (the innovations are correlated by
+  c·(1 − ρ_L ρ_t)/√((1 − ρ_L²)(1 − ρ_t²))).
+* **Wavy radial walls.** Real radial walls are not straight columns: in the micrograph their
+  lumen sides lean by about ±10° from R from cell to cell while the files keep their course
+  (docs/tissue.md, "Structure"). Each file boundary b is displaced tangentially by D_b(y), a
+  zigzag through independent normal values at knots a fixed fraction of the mean cell height
+  apart, of a standard deviation that gives its segments the slope spread ``radial_wall_tilt_sd_deg``;
+  the displacements of neighbouring boundaries correlate (cells lean as parallelograms, as in
+  the micrograph). Walls and CML move with their boundary, so they keep their thickness (but
+  for the cosine of the slope, 1.5 % at 10°); across a lumen the displacement blends linearly
+  from one boundary's to the next, which changes the lumen's area by a few per cent, zero on
+  average. The map moves points along x only, so cross walls keep their heights.
 * **Undulation.** Finally the whole section is sheared, x → x + A·sin(2πy/λ + φ): the files
   meander slightly while keeping their width; a shear keeps every area exactly (and thins the
   walls by the cosine of the slope, under 0.05 % for the defaults).
@@ -57,11 +75,14 @@ TISSUES = ("EW", "TW", "LW")
 #: checks they agree). L_R, t_wall and file width in µm.
 CALIBRATED: dict[str, dict[str, float]] = {
     "EW": dict(radial_lumen_width_mean=36.20, radial_lumen_width_sd=9.65, wall_thickness_mean=3.000,
-               wall_thickness_sd=0.400, log_correlation=0.161, file_width_mean=33.90, file_width_sd=6.70),
+               wall_thickness_sd=0.400, log_correlation=0.161, file_width_mean=33.90, file_width_sd=6.70,
+               lumen_width_file_correlation=0.740, wall_thickness_file_correlation=0.651),
     "TW": dict(radial_lumen_width_mean=20.64, radial_lumen_width_sd=4.94, wall_thickness_mean=3.432,
-               wall_thickness_sd=0.666, log_correlation=0.594, file_width_mean=35.00, file_width_sd=9.26),
+               wall_thickness_sd=0.666, log_correlation=0.594, file_width_mean=35.00, file_width_sd=9.26,
+               lumen_width_file_correlation=0.583, wall_thickness_file_correlation=0.836),
     "LW": dict(radial_lumen_width_mean=6.60, radial_lumen_width_sd=4.54, wall_thickness_mean=4.622,
-               wall_thickness_sd=1.184, log_correlation=0.023, file_width_mean=29.84, file_width_sd=7.48),
+               wall_thickness_sd=1.184, log_correlation=0.023, file_width_mean=29.84, file_width_sd=7.48,
+               lumen_width_file_correlation=0.659, wall_thickness_file_correlation=0.819),
 }
 #: Position-in-ring trend (ten bins of p from 0 to 1): L_R mean, L_R sd, t_wall mean, t_wall sd (µm)
 #: and the correlation of their logarithms; frozen copy of ``calibrate().ring``.
@@ -79,6 +100,10 @@ RING_TREND = np.array([
 ])
 #: File width of all cells pooled (mean, sd; µm), used by the ring option.
 RING_FILE_WIDTH = (32.63, 8.01)
+#: Lag-one correlations of log L_R and log t_wall along a file for the ring option: the mean of
+#: the three tissue types' (cells of all types pooled give 0.89, most of it the ring trend
+#: itself, which the ring option imposes through the moments already).
+RING_FILE_CORRELATION = (0.661, 0.769)
 #: Names of the columns of :data:`RING_TREND`.
 RING_COLUMNS = ("radial_lumen_width_mean", "radial_lumen_width_sd", "wall_thickness_mean", "wall_thickness_sd",
                 "log_correlation")
@@ -92,8 +117,13 @@ FLATTEN_LIMIT = 0.3
 class GrowthParameters:
     """Distributions and shape rules of the grower (lengths µm, areas µm², angles degrees).
 
-    The first seven fields are the calibrated statistics (:data:`CALIBRATED`); the others shape
-    the cells. ``stagger`` is the largest start offset of a file as a fraction of the mean cell
+    The first nine fields are the calibrated statistics (:data:`CALIBRATED`; the two
+    ``*_file_correlation`` are the lag-one correlations of log L_R and log t_wall along a file);
+    the others shape the cells. ``radial_wall_tilt_sd_deg`` is the slope spread of the wavy
+    radial walls (0: straight files), ``wall_knot_spacing`` the distance between their bends as
+    a fraction of the mean cell height, ``wall_shift_correlation`` the correlation of the
+    displacements of neighbouring radial walls, ``wall_tilt_sd_deg`` the tilt spread of the
+    cross walls. ``stagger`` is the largest start offset of a file as a fraction of the mean cell
     height; ``lumen_rounding`` the lumen corner radius as a fraction of half the smaller lumen
     width; ``min_lumen_width`` the narrowest lumen the grower makes (sampled lumens that would be
     narrower are widened to it); ``flatten`` scales the lumen heights of each file by a common
@@ -108,11 +138,16 @@ class GrowthParameters:
     log_correlation: float
     file_width_mean: float
     file_width_sd: float
+    lumen_width_file_correlation: float = 0.0
+    wall_thickness_file_correlation: float = 0.0
     file_width_truncation: float = 2.0
     min_lumen_width: float = 2.0
     lumen_rounding: float = 0.5
     outer_corner_radius: float = 3.0
-    wall_tilt_sd_deg: float = 3.0
+    wall_tilt_sd_deg: float = 8.0
+    radial_wall_tilt_sd_deg: float = 10.0
+    wall_knot_spacing: float = 0.35
+    wall_shift_correlation: float = 0.45
     stagger: float = 0.5
     undulation_amplitude: float = 1.5
     undulation_wavelength: float = 300.0
@@ -122,19 +157,29 @@ class GrowthParameters:
 
     def __post_init__(self):
         for name in ("radial_lumen_width_mean", "wall_thickness_mean", "file_width_mean", "min_lumen_width",
-                     "undulation_wavelength", "cml_thickness", "sample_spacing"):
+                     "undulation_wavelength", "cml_thickness", "sample_spacing", "wall_knot_spacing"):
             if not getattr(self, name) > 0:
                 raise InputError(f"growth parameter {name} must be positive, got {getattr(self, name)!r}")
         for name in ("radial_lumen_width_sd", "wall_thickness_sd", "file_width_sd", "file_width_truncation",
-                     "outer_corner_radius", "wall_tilt_sd_deg", "stagger", "undulation_amplitude"):
+                     "outer_corner_radius", "wall_tilt_sd_deg", "stagger", "undulation_amplitude",
+                     "radial_wall_tilt_sd_deg"):
             if not getattr(self, name) >= 0:
                 raise InputError(f"growth parameter {name} must be ≥ 0, got {getattr(self, name)!r}")
-        if not -1 < self.log_correlation < 1:
-            raise InputError(f"growth parameter log_correlation must lie in (−1, 1), got {self.log_correlation!r}")
+        for name in ("log_correlation", "lumen_width_file_correlation", "wall_thickness_file_correlation",
+                     "wall_shift_correlation"):
+            if not -1 < getattr(self, name) < 1:
+                raise InputError(f"growth parameter {name} must lie in (−1, 1), got {getattr(self, name)!r}")
+        if abs(_innovation_correlation(self.log_correlation, self.lumen_width_file_correlation,
+                                       self.wall_thickness_file_correlation)) >= 1:
+            raise InputError("growth parameters log_correlation, lumen_width_file_correlation and "
+                             "wall_thickness_file_correlation are incompatible: no sequence along a file has them "
+                             f"all ({self.log_correlation!r}, {self.lumen_width_file_correlation!r}, "
+                             f"{self.wall_thickness_file_correlation!r})")
         if not 0 <= self.lumen_rounding < 1:
             raise InputError(f"growth parameter lumen_rounding must lie in [0, 1), got {self.lumen_rounding!r}")
-        if not self.wall_tilt_sd_deg < 20:
-            raise InputError(f"growth parameter wall_tilt_sd_deg must be below 20°, got {self.wall_tilt_sd_deg!r}")
+        for name in ("wall_tilt_sd_deg", "radial_wall_tilt_sd_deg"):
+            if not getattr(self, name) < 20:
+                raise InputError(f"growth parameter {name} must be below 20°, got {getattr(self, name)!r}")
         if not self.wall_thickness_mean > self.cml_thickness:
             raise InputError(f"mean wall thickness {self.wall_thickness_mean!r} µm must exceed the CML thickness "
                              f"{self.cml_thickness!r} µm (t_wall includes t_CML, SPEC §2)")
@@ -182,19 +227,44 @@ def _lognormal_moments(mean, sd) -> tuple[np.ndarray, np.ndarray]:
     return np.log(mean) - sigma2 / 2, np.sqrt(sigma2)
 
 
+def _innovation_correlation(correlation, rho_width, rho_wall):
+    """Correlation of the innovations of two AR(1) sequences with lag-one correlations
+    ``rho_width``, ``rho_wall`` whose stationary values correlate by ``correlation``."""
+    return correlation * (1 - rho_width * rho_wall) / np.sqrt((1 - rho_width ** 2) * (1 - rho_wall ** 2))
+
+
 def sample_cells(rng: np.random.Generator, width_mean, width_sd, wall_mean, wall_sd,
-                 correlation) -> tuple[np.ndarray, np.ndarray]:
+                 correlation, along_file: tuple[float, float] = (0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
     """Radial lumen widths (µm) and wall thicknesses (µm) from a bivariate lognormal with the given moments.
 
-    Arguments broadcast: pass arrays (one entry per cell) for the ring trend.
+    Arguments broadcast: pass arrays (one entry per cell) for the ring trend. With 2-D arguments
+    (rows k along a file, files j) and ``along_file = (ρ_L, ρ_t)``, the standard normal scores of
+    each file run as AR(1) sequences along axis 0 with these lag-one correlations; their marginals,
+    and the correlation of the two at each cell, stay those of the lognormal.
     """
     width_mean, width_sd, wall_mean, wall_sd, correlation = np.broadcast_arrays(
         *(np.asarray(v, dtype=float) for v in (width_mean, width_sd, wall_mean, wall_sd, correlation)))
     mu_l, s_l = _lognormal_moments(width_mean, width_sd)
     mu_w, s_w = _lognormal_moments(wall_mean, wall_sd)
+    rho_l, rho_w = (float(r) for r in along_file)
     z1, z2 = rng.standard_normal((2,) + width_mean.shape)
-    z2 = correlation * z1 + np.sqrt(1 - correlation ** 2) * z2
+    if width_mean.ndim == 2 and (rho_l or rho_w):
+        innovation = np.clip(_innovation_correlation(correlation, rho_l, rho_w), -0.999, 0.999)
+        z2 = innovation * z1 + np.sqrt(1 - innovation ** 2) * z2
+        z1, z2 = _autoregressive(z1, rho_l), _autoregressive(z2, rho_w)
+    else:
+        z2 = correlation * z1 + np.sqrt(1 - correlation ** 2) * z2
     return np.exp(mu_l + s_l * z1), np.exp(mu_w + s_w * z2)
+
+
+def _autoregressive(innovations: np.ndarray, rho: float) -> np.ndarray:
+    """Stationary AR(1) sequences with unit variance along axis 0 of standard normal ``innovations``."""
+    z = np.empty_like(innovations)
+    z[0] = innovations[0]
+    scale = np.sqrt(1 - rho ** 2)
+    for k in range(1, len(z)):
+        z[k] = rho * z[k - 1] + scale * innovations[k]
+    return z
 
 
 def _truncated_normal(rng, mean, sd, truncation, size):
@@ -329,7 +399,9 @@ def grow_tissue(tissue: str, cells: tuple[int, int], seed: int, params: GrowthPa
         moments = [np.repeat(trend[key][:, None], n_t, axis=1) for key in RING_COLUMNS]
     else:
         moments = [np.full((n_r, n_t), getattr(params, key)) for key in RING_COLUMNS]
-    lumen_r, wall = sample_cells(rng, *moments)
+    along_file = RING_FILE_CORRELATION if ring else (params.lumen_width_file_correlation,
+                                                     params.wall_thickness_file_correlation)
+    lumen_r, wall = sample_cells(rng, *moments, along_file=along_file)
     width = np.broadcast_to(widths, (n_r, n_t))
     # keep lumens of at least min_lumen_width both ways and walls thicker than the CML
     wall = np.clip(wall, t_cml + 0.05, (width - params.min_lumen_width) / 2)
@@ -384,9 +456,13 @@ def grow_tissue(tissue: str, cells: tuple[int, int], seed: int, params: GrowthPa
 
     phase = rng.uniform(0.0, 2 * np.pi)
     amplitude = params.undulation_amplitude
+    walls = _wavy_walls(rng, left, wall.max(axis=0), bottom.min() - height.max(), bottom.max() + height.max(),
+                        params.wall_knot_spacing * height.mean(), params.radial_wall_tilt_sd_deg,
+                        params.wall_shift_correlation)
 
     def shear(points: np.ndarray) -> np.ndarray:
-        x = points[..., 0] + amplitude * np.sin(2 * np.pi * points[..., 1] / params.undulation_wavelength + phase)
+        x = points[..., 0] + walls(points) + amplitude * np.sin(
+            2 * np.pi * points[..., 1] / params.undulation_wavelength + phase)
         return np.stack([x, points[..., 1]], axis=-1)
 
     outline = shear(_outline(quads.reshape(n_r, n_t, 4, 2), r_outer + t_cml, params.sample_spacing))
@@ -410,6 +486,46 @@ def grow_tissue(tissue: str, cells: tuple[int, int], seed: int, params: GrowthPa
         "undulation_phase": float(phase),
     }
     return TissueGeometry(tracheids, [outline], [], t_cml, None, provenance)
+
+
+def _wavy_walls(rng: np.random.Generator, boundaries: np.ndarray, file_walls: np.ndarray, y_low: float,
+                y_high: float, knot_spacing: float, tilt_sd_deg: float, correlation: float):
+    """The tangential displacement of the wavy radial walls (module docstring), as a function of points.
+
+    Boundary b (at x = ``boundaries[b]`` in the straight frame) moves by D_b(y), linear between
+    knots ``knot_spacing`` µm apart (at heights shared by all boundaries, the first at a random
+    phase) with normal values of standard deviation tan(tilt)·spacing/√2, so that the slopes of
+    its segments have the standard deviation tan(tilt). At each knot the values of neighbouring
+    boundaries correlate by ``correlation`` (an AR(1) sequence across the files): cells lean
+    rather than widen and narrow. Within ``file_walls[j]`` (file j's thickest wall) of a boundary
+    points move with the boundary, so walls and CML keep their thickness (but for the cosine of
+    the slope); between, across the lumens, the displacement is the linear blend of the two.
+    """
+    n_boundaries = len(boundaries)
+    if tilt_sd_deg == 0 or n_boundaries < 2:
+        return lambda points: np.zeros(np.shape(points)[:-1])
+    n_knots = int(np.ceil((y_high - y_low) / knot_spacing)) + 2
+    start = np.full(n_boundaries, y_low - rng.uniform(0.0, knot_spacing))
+    knots = start[:, None] + knot_spacing * np.arange(n_knots)  # (boundaries, knots)
+    scores = _autoregressive(rng.standard_normal(knots.shape), correlation)
+    values = np.tan(np.radians(tilt_sd_deg)) * knot_spacing / np.sqrt(2) * scores
+
+    def displacement(points: np.ndarray) -> np.ndarray:
+        x, y = np.asarray(points)[..., 0], np.asarray(points)[..., 1]
+        file = np.clip(np.searchsorted(boundaries, x, side="right") - 1, 0, n_boundaries - 2)
+        margin = file_walls[file]
+        blend = np.clip((x - boundaries[file] - margin) / (boundaries[file + 1] - boundaries[file] - 2 * margin),
+                        0.0, 1.0)
+        shift = np.empty(x.shape + (2,))
+        for side in (0, 1):
+            b = file + side
+            position = (y - knots[b, 0]) / knot_spacing
+            k = np.clip(np.floor(position).astype(int), 0, n_knots - 2)
+            t = np.clip(position - k, 0.0, 1.0)
+            shift[..., side] = (1 - t) * values[b, k] + t * values[b, k + 1]
+        return (1 - blend) * shift[..., 0] + blend * shift[..., 1]
+
+    return displacement
 
 
 def _outline(quads: np.ndarray, radius: np.ndarray, spacing: float) -> np.ndarray:

@@ -92,7 +92,8 @@ def test_a_wavy_side_is_longer_than_its_chord():
     y = np.linspace(0.0, 30.0, 601)
     points = np.column_stack([1.5 * np.sin(2 * np.pi * y / 30.0), y])
     slope = 1.5 * 2 * np.pi / 30.0 * np.cos(2 * np.pi * y / 30.0)
-    expected = np.trapz(np.sqrt(1 + slope ** 2), y) / 30.0
+    integrand = np.sqrt(1 + slope ** 2)
+    expected = np.sum(0.5 * (integrand[1:] + integrand[:-1]) * np.diff(y)) / 30.0  # trapezoidal rule
     assert descriptors.side_tortuosity(points) == pytest.approx(expected, rel=1e-5)
 
 
@@ -142,3 +143,33 @@ def test_the_frozen_references_are_what_the_data_give(shared_data):
     assert set(image) == set(descriptors.IMAGE_REFERENCE)
     for key, values in image.items():
         assert descriptors.IMAGE_REFERENCE[key] == pytest.approx(values, abs=1.01e-4), key
+
+
+#: Where the grown TW and LW miss the data (docs/tissue.md, "Structure"): the micrograph is
+#: earlywood, so their wall shapes follow earlywood's; the rest are small differences.
+KNOWN_MISSES = {
+    "TW": {"neighbour_file_offset",  # grown 0.24, table 0.28–0.31: real TW files are offset more than at random
+           "size_step_log_sd",  # grown 0.19, table 0.195–0.25
+           "file_tortuosity"},  # 1.0016 against 1.0004–1.0010: the step angle's zigzag, on shorter files
+    "LW": {"file_step_angle_sd_deg",  # grown 4.5°, table 5.3–7.1°: real latewood slits zigzag more
+           "file_tortuosity",  # the same zigzag: 1.0029 against 1.0030–1.0062
+           "tangential_wall_tilt_sd_deg",  # cross walls of short cells are kept from tilting far (earlywood reference)
+           "radial_wall_tortuosity"},  # short sides bend less (earlywood reference)
+}
+
+
+@pytest.mark.parametrize("tissue", ["EW", "TW", "LW"])
+def test_grown_structure_lies_within_the_real_tissue_spread(tissue):
+    """Descriptors of grown sections (three seeds of 10 × 10 cells, averaged) lie within the
+    tracheid table's ring-to-ring range and the micrograph's 90 % bootstrap interval — every one
+    for earlywood, the one tissue both references describe; for TW and LW all but the listed
+    misses, and the listed misses really miss (so the list stays true)."""
+    from dolfdens.tissue.grow import grow_tissue
+
+    values = [descriptors.describe_geometry(grow_tissue(tissue, (10, 10), seed)).to_dict() for seed in range(3)]
+    mean = descriptors.Descriptors(**{key: float(np.mean([v[key] for v in values])) if isinstance(values[0][key], float)
+                                      else values[0][key] for key in values[0]})
+    rows = descriptors.compare(mean, descriptors.TABLE_REFERENCE[tissue], descriptors.IMAGE_REFERENCE)
+    outside = {row["name"] for row in rows if row["inside"] is False}
+    assert all(row["inside"] is not None for row in rows)
+    assert outside == KNOWN_MISSES.get(tissue, set()), "\n".join(descriptors.comparison_lines(rows))

@@ -34,9 +34,10 @@ def test_same_seed_same_tissue_other_seed_other_tissue():
 
 
 def test_cells_of_a_radial_file_share_their_width():
-    """The outer perimeter of every cell of file j is W_j − 2·t_CML wide at its mid-height (the
-    undulating shear moves points along x only, so horizontal chords keep their length)."""
-    g = grow_tissue("TW", (5, 6), 3)
+    """With straight radial walls the outer perimeter of every cell of file j is W_j − 2·t_CML
+    wide at its mid-height (the undulating shear moves points along x only, so horizontal chords
+    keep their length)."""
+    g = grow_tissue("TW", (5, 6), 3, params=dataclasses.replace(default_parameters("TW"), radial_wall_tilt_sd_deg=0.0))
     files = np.array([t.attributes["file"] for t in g.tracheids])
     widths = np.array([chord_width(t.outer, t.centroid[1]) for t in g.tracheids])
     for j in range(5):
@@ -48,21 +49,56 @@ def test_cells_of_a_radial_file_share_their_width():
     assert np.std(file_widths) > 0.5  # files differ
 
 
+def test_wavy_radial_walls_lean_by_the_set_spread_and_keep_the_file_widths():
+    """The wavy walls' lumen sides lean by about three quarters of the segments' slope spread
+    (a side's middle half averages over its bends; 0.70–0.82 measured over seeds and tissues),
+    and they only move the walls: every file keeps its width on average (the displacements have
+    mean zero) and the lumens their areas within a few per cent."""
+    from dolfdens.tissue import descriptors
+
+    straight, wavy = (grow_tissue("EW", (10, 8), 4, params=dataclasses.replace(default_parameters("EW"),
+                                                                              radial_wall_tilt_sd_deg=tilt))
+                      for tilt in (0.0, 12.0))
+    lean = descriptors.describe_geometry(wavy).radial_wall_tilt_sd_deg
+    assert 0.65 * 12 < lean < 0.85 * 12
+    assert descriptors.describe_geometry(straight).radial_wall_tilt_sd_deg < 2.0
+    files = np.array([t.attributes["file"] for t in wavy.tracheids])
+    for g in (straight, wavy):
+        widths = np.array([chord_width(t.outer, t.centroid[1]) for t in g.tracheids])
+        nominal = np.array([t.attributes["file_width_um"] for t in g.tracheids]) - 2 * g.cml_thickness
+        assert np.mean(widths - nominal) == pytest.approx(0.0, abs=0.5)
+    ratio = wavy.lumen_areas / straight.lumen_areas
+    assert np.mean(ratio) == pytest.approx(1.0, abs=0.02) and np.std(ratio) < 0.12
+    wavy.check(min_wall_um=0.5)
+
+
 def test_geometry_is_valid_and_cml_has_the_designed_thickness():
     for tissue in ("EW", "TW", "LW"):
         g = grow_tissue(tissue, (3, 3), 11)
         g.check(min_wall_um=0.5)
-        # every wall is at least t_wall − t_CML thick (the corners are rounded to keep it so)
-        for t in g.tracheids:
+        straight = grow_tissue(tissue, (3, 3), 11, params=dataclasses.replace(default_parameters(tissue),
+                                                                              radial_wall_tilt_sd_deg=0.0))
+        # every wall is at least t_wall − t_CML thick (the corners are rounded to keep it so);
+        # wavy walls move rigidly with their boundary, thinned only by the cosine of their slope
+        # (1.5 % at the 10° spread, 6 % on the steepest segments, 2.5 spreads out)
+        for t, s in zip(g.tracheids, straight.tracheids):
+            gap = polygons.distance_to_polygon(s.outer, s.lumen).min()
+            assert gap == pytest.approx(s.wall_thickness - g.cml_thickness, rel=0.01, abs=0.01)
             gap = polygons.distance_to_polygon(t.outer, t.lumen).min()
-            assert gap == pytest.approx(t.wall_thickness - g.cml_thickness, rel=0.01, abs=0.01)
+            assert 0.93 * (t.wall_thickness - g.cml_thickness) < gap < 1.001 * (t.wall_thickness - g.cml_thickness)
         # the outline lies t_CML outside the outermost outer perimeters (never closer), and two
-        # neighbouring tracheids are 2·t_CML apart
-        outline = g.outlines[0]
-        gaps = np.array([polygons.distance_to_polygon(outline, t.outer).min() for t in g.tracheids])
-        assert gaps.min() == pytest.approx(g.cml_thickness, abs=0.01)
-        a, b = g.tracheid(1), g.tracheid(2)  # neighbours in the bottom row
-        assert polygons.distance_to_polygon(b.outer, a.outer).min() == pytest.approx(2 * g.cml_thickness, abs=0.01)
+        # neighbouring tracheids are 2·t_CML apart (with wavy walls thinned by their slope)
+        for tissue_, exact in ((straight, True), (g, False)):
+            outline = tissue_.outlines[0]
+            gaps = np.array([polygons.distance_to_polygon(outline, t.outer).min() for t in tissue_.tracheids])
+            a, b = tissue_.tracheid(1), tissue_.tracheid(2)  # neighbours in the bottom row
+            between = polygons.distance_to_polygon(b.outer, a.outer).min()
+            if exact:  # to 0.015 µm where tilted cross walls meet the rounded outline corners
+                assert gaps.min() == pytest.approx(g.cml_thickness, abs=0.015)
+                assert between == pytest.approx(2 * g.cml_thickness, abs=0.01)
+            else:  # the shear of a steep segment thins the layer most across rounded corners
+                assert 0.8 * g.cml_thickness < gaps.min() < 1.01 * g.cml_thickness
+                assert 0.8 * 2 * g.cml_thickness < between < 1.01 * 2 * g.cml_thickness
     ring = grow_tissue("EW", (3, 6), 2, ring=True)
     ring.check(min_wall_um=0.5)
 
@@ -83,9 +119,14 @@ def test_large_samples_match_the_calibrated_means():
         means[tissue] = (g.lumen_areas.mean(), g.wall_thicknesses.mean())
         assert g.lumen_areas.mean() == pytest.approx(data_area[tissue], rel=tolerance[tissue])
         assert g.wall_thicknesses.mean() == pytest.approx(CALIBRATED[tissue]["wall_thickness_mean"], rel=0.03)
-        # the grown lumen reaches its drawn area exactly (rounded corners included)
+        # the grown lumen reaches its drawn area (exactly with straight walls, rounded corners
+        # included; the wavy walls change it by a few per cent, zero on average)
         target = np.array([t.attributes["lumen_area_target_um2"] for t in g.tracheids])
-        assert g.lumen_areas == pytest.approx(target, rel=2e-3)
+        assert np.mean(g.lumen_areas / target) == pytest.approx(1.0, abs=0.01)
+        straight = grow_tissue(tissue, (20, 5), 2024, params=dataclasses.replace(default_parameters(tissue),
+                                                                                  radial_wall_tilt_sd_deg=0.0))
+        target = np.array([t.attributes["lumen_area_target_um2"] for t in straight.tracheids])
+        assert straight.lumen_areas == pytest.approx(target, rel=2e-3)
     assert means["EW"][0] > means["TW"][0] > means["LW"][0]
     assert means["EW"][1] < means["TW"][1] < means["LW"][1]
 

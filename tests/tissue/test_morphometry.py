@@ -101,13 +101,19 @@ def test_grower_defaults_are_the_calibration(calibration):
     for name in morphometry.TISSUES:
         stats = calibration.tissues[name]
         frozen = grow.CALIBRATED[name]
+        along_file = dict(zip(("lumen_width_file_correlation", "wall_thickness_file_correlation"),
+                              calibration.file_correlations[name]))
         for key, value in frozen.items():
-            decimals = 3 if key in ("wall_thickness_mean", "wall_thickness_sd", "log_correlation") else 2
-            assert value == pytest.approx(round(getattr(stats, key), decimals), abs=1.01 * 10.0 ** -decimals), key
+            decimals = 3 if key in ("wall_thickness_mean", "wall_thickness_sd", "log_correlation") or key in along_file \
+                else 2
+            computed = along_file[key] if key in along_file else getattr(stats, key)
+            assert value == pytest.approx(round(computed, decimals), abs=1.01 * 10.0 ** -decimals), key
         assert grow.default_parameters(name).radial_lumen_width_mean == frozen["radial_lumen_width_mean"]
     for row, stats in zip(grow.RING_TREND, calibration.ring):
         expected = [getattr(stats, key) for key in grow.RING_COLUMNS]
         assert row == pytest.approx(expected, abs=0.0101)
+    mean_correlations = np.mean([calibration.file_correlations[name] for name in morphometry.TISSUES], axis=0)
+    assert grow.RING_FILE_CORRELATION == pytest.approx(tuple(mean_correlations), abs=0.00101)
     assert grow.RING_FILE_WIDTH == pytest.approx((calibration.pooled.file_width_mean, calibration.pooled.file_width_sd),
                                                  abs=0.0101)
 
@@ -177,3 +183,29 @@ def test_file_correlations_of_a_synthetic_table():
     assert rho_width == pytest.approx(1 - steps.ravel().std(ddof=1) ** 2 / (2 * np.log1p(0.09)))
     with pytest.raises(InputError, match="too few"):
         morphometry.file_correlations(m, np.zeros(16, dtype=bool), radial_lumen_width_cv=0.3)
+
+
+def test_grown_cells_step_along_a_file_as_the_measured_ones(csv_path):
+    """The along-file correlations reproduce the data's steps of the lumen area between linked
+    cells (sd of ln(A'/A): 0.19 EW, 0.22 TW, 0.51 LW pooled over the rings) within 15 % on grown
+    sections of 400 cells, and independent cells (ρ = 0) would step far more (> 1.25×)."""
+    import dataclasses
+
+    from dolfdens.tissue import descriptors
+
+    m = morphometry.read_morphometry(csv_path)
+    classes = morphometry.classify(m)
+    for k, name in enumerate(morphometry.TISSUES):
+        steps = []
+        for year in np.unique(m.year):
+            rows = np.nonzero(m.year == year)[0]
+            links = descriptors.link_files(np.column_stack([m.x[rows], m.y[rows]]))
+            links = links[(classes[rows][links[:, 0]] == k) & (classes[rows][links[:, 1]] == k)]
+            steps.append(descriptors.size_steps(m.lumen_area[rows], links))
+        data = np.concatenate(steps).std()
+        params = grow.default_parameters(name)
+        correlated = descriptors.describe_geometry(grow.grow_tissue(name, (20, 20), 11, params=params))
+        independent = descriptors.describe_geometry(grow.grow_tissue(name, (20, 20), 11, params=dataclasses.replace(
+            params, lumen_width_file_correlation=0.0, wall_thickness_file_correlation=0.0)))
+        assert correlated.size_step_log_sd == pytest.approx(data, rel=0.15), name
+        assert independent.size_step_log_sd > 1.25 * data, name
