@@ -34,6 +34,9 @@ def register(subparsers) -> None:
     parser.add_argument("--ring", action="store_true",
                         help="grow one growth ring, earlywood at the bottom to latewood at the top, "
                              "following the position-in-ring trend of the data")
+    parser.add_argument("--periodic", action="store_true",
+                        help="grow a tile of a periodic tissue (opposite sides match; for periodic homogenisation, "
+                             "not for crushing: its lumens are closed but its outline runs through the CML)")
     parser.set_defaults(func=run)
 
 
@@ -51,11 +54,11 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--tissue EW|TW|LW is required (or --ring for a whole growth ring)")
     if args.seed < 0:
         raise InputError(f"--seed must be ≥ 0, got {args.seed}")
-    geometry = grow_tissue(args.tissue or "EW", cells, args.seed, ring=args.ring)
+    geometry = grow_tissue(args.tissue or "EW", cells, args.seed, ring=args.ring, periodic=args.periodic)
     geometry.check()
     if MPI.COMM_WORLD.rank == 0:
         path = geometry.save(args.out / "geometry.json")
-        kind = "ring (EW → LW)" if args.ring else args.tissue
+        kind = ("ring (EW → LW)" if args.ring else args.tissue) + (", periodic tile" if args.periodic else "")
         picture = draw_tissue(geometry, args.out / "tissue.png",
                               title=f"grown {kind}, {cells[0]}x{cells[1]} cells, seed {args.seed}")
         box = geometry.bounding_box

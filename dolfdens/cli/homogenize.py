@@ -23,9 +23,10 @@ def register(subparsers) -> None:
                              "must be beside it)")
     parser.add_argument("--moisture", default="0.12", help="moisture content ω, 0.12 or 12%% (0–30 %%; default 0.12)")
     parser.add_argument("--red", default="1", help="lignin reduction factor, 0 < red ≤ 1 (1 = intact; default 1)")
-    parser.add_argument("--boundary", choices=("affine", "minimal"), default="affine",
-                        help="affine displacement on the outer boundary (default; upper bound) or the minimal "
-                             "kinematic condition (uniform traction; lower bound)")
+    parser.add_argument("--boundary", choices=("affine", "minimal", "periodic"), default="affine",
+                        help="affine displacement on the outer boundary (default; upper bound), the minimal "
+                             "kinematic condition (uniform traction; lower bound) or, on a tile grown with "
+                             "--periodic, periodic conditions (the estimate between them; one rank)")
     parser.add_argument("--area", choices=("bounding-box", "section"), default="bounding-box",
                         help="normalise the stress by the bounding box W·H (default) or by the area the outer "
                              "boundary encloses")

@@ -26,8 +26,14 @@ Boundary conditions (choose with ``boundary``)
     give the compliance, whose inverse is C; the four strain cases follow by superposition. Linear
     law only.
 
-The true stiffness of the section lies between the two (affine ≥ minimal in the sense of
-quadratic forms); they approach each other as the section grows.
+``"periodic"`` (a tile of a periodic tissue, :mod:`.periodic`)
+    u(x⁺) = u(x⁻) + ε̄ · L on every pair of outline nodes one lattice vector L apart; the
+    effective stress is the tile average σ̄ = (1/(W H)) ∫ σ dA. Needs ``period`` = (W, H) (µm;
+    ``dolfdens grow --periodic`` records it). Linear law, one rank.
+
+The true stiffness of the section lies between the first two (affine ≥ minimal in the sense of
+quadratic forms); they approach each other as the section grows. On a periodic tile the
+periodic estimate lies between them.
 
 Normalisation (choose with ``area_basis``)
 ------------------------------------------
@@ -48,6 +54,7 @@ from mpi4py import MPI
 
 import dolfinx
 import dolfinx.fem
+import dolfinx.fem.petsc
 from dolfdens import _compat
 from dolfdens.errors import InputError
 from dolfdens.homogenization.results import EffectiveStiffness, StrainCase
@@ -57,7 +64,7 @@ from dolfdens.solvers.implicit import (LinearSolverSettings, LinearStaticSolver,
                                        QuasiStaticSolver)
 from dolfdens.solvers.problem import PrescribedMotion
 
-BOUNDARY_CONDITIONS = ("affine", "minimal")
+BOUNDARY_CONDITIONS = ("affine", "minimal", "periodic")
 AREA_BASES = ("bounding_box", "section")
 
 #: The four elementary strain cases: name → Voigt direction [ε11, ε22, γ12] (times the amplitude).
@@ -104,17 +111,29 @@ class SectionHomogenizer:
                  section_facets: np.ndarray | None = None, *, boundary: str = "affine",
                  area_basis: str = "bounding_box", strain: float = 1e-3,
                  model: materials.MaterialModel | None = None, linear: LinearSolverSettings | None = None,
-                 newton: NewtonSettings | None = None, n_steps: int = 2):
+                 newton: NewtonSettings | None = None, n_steps: int = 2,
+                 period: tuple[float, float] | None = None):
         if boundary not in BOUNDARY_CONDITIONS:
-            raise InputError(f"boundary condition {boundary!r} is not known; use 'affine' or 'minimal'")
+            raise InputError(f"boundary condition {boundary!r} is not known; use 'affine', 'minimal' or 'periodic'")
         if area_basis not in AREA_BASES:
             raise InputError(f"area basis {area_basis!r} is not known; use 'bounding_box' or 'section'")
         if not 0 < abs(strain) < 0.2:
             raise InputError(f"strain amplitude {strain!r} must be non-zero and below 0.2 in magnitude")
         self.model = model or materials.MaterialModel(law="linear")
-        if boundary == "minimal" and not self.model.linear:
-            raise InputError("the minimal-kinematic boundary condition is implemented for the linear law only; "
+        if boundary in ("minimal", "periodic") and not self.model.linear:
+            raise InputError(f"the {boundary} boundary condition is implemented for the linear law only; "
                              "use the law 'linear' or the 'affine' boundary condition")
+        if boundary == "periodic":
+            if period is None:
+                raise InputError("the periodic boundary condition needs the tile's period (W, H) in µm: a section "
+                                 "grown with --periodic records it")
+            if stiffness.function_space.mesh.comm.size > 1:
+                raise InputError("the periodic boundary condition runs on one rank (tiles are small); run "
+                                 "without mpirun")
+            period = tuple(float(p) for p in period)
+            if len(period) != 2 or not all(p > 0 for p in period):
+                raise InputError(f"period {period!r} must be two positive lengths (W, H) in µm")
+        self.period = period
         self.stiffness = stiffness
         self.mesh = mesh = stiffness.function_space.mesh
         self.comm = mesh.comm
@@ -137,6 +156,13 @@ class SectionHomogenizer:
                              else enclosed_area(mesh, np.asarray(section_facets, dtype=np.int32)))
         self.solid_area = integrate(mesh, dolfinx.fem.Constant(mesh, _compat.ScalarType(1.0)) * ufl.dx(domain=mesh))
         self.area = self.width * self.height if area_basis == "bounding_box" else self.enclosed_area
+        if boundary == "periodic":
+            # a tile's outline encloses exactly one period: both bases are W·H
+            tile = period[0] * period[1]
+            if abs(self.enclosed_area / tile - 1) > 1e-6:
+                raise InputError(f"the outline encloses {self.enclosed_area:.6g} µm², not the period's "
+                                 f"{tile:.6g} µm²: the mesh is not a tile of period {period}")
+            self.area = tile
         blocks = dolfinx.fem.locate_dofs_topological(self.V, mesh.topology.dim - 1, self.facets)
         self.boundary_dofs = np.sort(np.concatenate([2 * blocks, 2 * blocks + 1])).astype(np.int32)
         self.positions = self.V.tabulate_dof_coordinates()[:, :2] - self.centre
@@ -261,10 +287,39 @@ class SectionHomogenizer:
                 "pin_reaction_over_load": pin_reaction / load_norm if load_norm else 0.0}
         return cases, info
 
+    # ---------------------------------------------------------------- periodic
+    def _periodic_cases(self) -> tuple[list[StrainCase], dict]:
+        from dolfdens.homogenization.periodic import PeriodicSystem, csr_from_petsc
+
+        dx = materials.measure(self.mesh, self.model)
+        du, w = ufl.TrialFunction(self.V), ufl.TestFunction(self.V)
+        K = dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(materials.internal_force_form(
+            du, w, self.stiffness, self.model, dx)))
+        K.assemble()
+        nodes = np.unique(self.boundary_dofs // 2)
+        system = PeriodicSystem(csr_from_petsc(K), nodes, self.positions, self.period)
+        K.destroy()
+        u = dolfinx.fem.Function(self.V)
+        sigma = materials.linear_stress(u, self.stiffness)
+        stress_forms = [dolfinx.fem.form(component * dx) for component in (sigma[0, 0], sigma[1, 1], sigma[0, 1])]
+        cases, imbalance = [], 0.0
+        for name, direction in STRAIN_CASES.items():
+            values, balance = system.solve(self.strain * _voigt_strain_tensor(direction))
+            u.x.array[:] = values
+            u.x.scatter_forward()
+            imbalance = max(imbalance, balance)
+            self.displacements[name] = u.copy()
+            mean = np.array([dolfinx.fem.assemble_scalar(f) for f in stress_forms]) / self.area
+            cases.append(StrainCase(name, self.strain * direction, mean))
+        info = {"method": "scipy splu (periodic elimination)", "periodic_groups": system.n_groups,
+                "traction_imbalance": imbalance, "period_um": list(self.period)}
+        return cases, info
+
     # ---------------------------------------------------------------- result
     def compute(self) -> EffectiveStiffness:
         """Solve the strain cases with the current stiffness values; collective."""
-        cases, info = self._affine_cases() if self.boundary == "affine" else self._minimal_cases()
+        cases, info = {"affine": self._affine_cases, "minimal": self._minimal_cases,
+                       "periodic": self._periodic_cases}[self.boundary]()
         by_name = {c.name: c for c in cases}
         C = np.column_stack([by_name[n].stress / self.strain for n in ("uniaxial_T", "uniaxial_R", "shear_TR")])
         info["dofs"] = self.V.dofmap.index_map.size_global * 2

@@ -26,6 +26,12 @@ def tissue_homogenizer(tissue, moisture: float, red: float, params=None, **optio
     if options.get("boundary") == "minimal" and len(tissue.geometry.outlines) > 1:
         raise InputError(f"{tissue.path}: the section has {len(tissue.geometry.outlines)} separate outlines; "
                          "the minimal-kinematic condition needs one connected section (use 'affine')")
+    if options.get("boundary") == "periodic" and "period" not in options:
+        periodic = tissue.geometry.provenance.get("periodic")
+        if not periodic:
+            raise InputError(f"{tissue.path}: not a periodic tile (grow one with dolfdens grow --periodic); "
+                             "use the 'affine' or 'minimal' boundary condition")
+        options = dict(options, period=tuple(periodic["period_um"]))
     return SectionHomogenizer(stiffness, outline_facets(tissue), all_outer, **options)
 
 

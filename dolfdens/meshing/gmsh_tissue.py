@@ -252,14 +252,112 @@ def _add_closed_curve(geo, points: np.ndarray, mesh_size: float, refine_bends: b
     return curves
 
 
+def periodic_pieces(outline: np.ndarray, period: tuple[float, float], splits: np.ndarray,
+                    tolerance: float = 1e-6) -> tuple[list[np.ndarray], list[tuple[int, int, np.ndarray]]]:
+    """The outline of a periodic tile cut into pieces that map onto each other by translations.
+
+    The closed CCW ``outline`` is cut at its corners (turning > ``CORNER_ANGLE``) and at the
+    ``splits`` (points of the outline where a side's image begins, recorded by the grower).
+
+    Returns
+    -------
+    pieces
+        Index arrays into ``outline``, each from one cut to the next (both included).
+    pairs
+        ``(slave, master, translation)``: piece ``slave`` is piece ``master`` moved by
+        ``translation`` (a lattice vector of ``period``, µm) and run backwards, as opposite sides
+        of a tile run. Every piece is in exactly one pair.
+    """
+    p = np.asarray(outline, dtype=float)
+    n = len(p)
+    step = np.roll(p, -1, axis=0) - p
+    heading = np.arctan2(step[:, 1], step[:, 0])
+    turn = np.abs(np.angle(np.exp(1j * (heading - np.roll(heading, 1)))))
+    cuts = set(np.nonzero(turn > CORNER_ANGLE)[0].tolist())
+    scale = max(period)
+    for point in np.asarray(splits, dtype=float).reshape(-1, 2):
+        distance = np.linalg.norm(p - point, axis=1)
+        if distance.min() > tolerance * scale:
+            raise InputError(f"periodic tile: split point {point.round(6).tolist()} is not on the outline")
+        cuts.add(int(np.argmin(distance)))
+    cuts = sorted(cuts)
+    pieces = [np.arange(a, b + 1) % n for a, b in zip(cuts, cuts[1:] + [cuts[0] + n])]
+    W, H = period
+    lattice = [np.array([i * W, j * H]) for i in (-1, 0, 1) for j in (-1, 0, 1) if i or j]
+    ends = np.array([[p[piece[0]], p[piece[-1]]] for piece in pieces])
+    pairs, paired = [], set()
+    for master, (start, end) in enumerate(ends):
+        if master in paired:
+            continue
+        for slave in range(len(pieces)):
+            if slave == master or slave in paired:
+                continue
+            translation = ends[slave, 1] - start  # the slave runs backwards: its end is the master's start, moved
+            if (np.linalg.norm(ends[slave, 0] - end - translation) < tolerance * scale
+                    and any(np.linalg.norm(translation - t) < tolerance * scale for t in lattice)):
+                pairs.append((slave, master, np.round(translation / [W, H]) * [W, H]))
+                paired |= {master, slave}
+                break
+    if len(paired) != len(pieces):
+        lonely = sorted(set(range(len(pieces))) - paired)
+        raise InputError(f"periodic tile: outline pieces {lonely} have no image on the opposite side; the outline "
+                         "is not a tile of the recorded period")
+    return pieces, pairs
+
+
+def _thinned(points: np.ndarray, spacing: float) -> np.ndarray:
+    """Indices of interior points of an open polyline about ``spacing`` µm apart (ends excluded)."""
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    count = max(int(np.ceil(arc[-1] / spacing)), 1)
+    targets = arc[-1] * np.arange(1, count) / count
+    return np.unique(np.clip(np.searchsorted(arc, targets), 1, len(points) - 2)) if len(points) > 2 else np.zeros(0, int)
+
+
+def _add_periodic_outline(geo, outline: np.ndarray, periodic: dict, mesh_size: float):
+    """Add a periodic tile's outline (:func:`periodic_pieces`): the curves in order, and the
+    ``(slave curve, master curve, translation)`` pairs for ``gmsh.model.mesh.setPeriodic``."""
+    pieces, pairs = periodic_pieces(outline, tuple(periodic["period_um"]), np.asarray(periodic["split_points_um"]))
+    p = np.asarray(outline, dtype=float)
+    corner_tags = {int(piece[0]): geo.addPoint(*p[piece[0]], 0.0, mesh_size) for piece in pieces}
+    interior: dict[int, list[int]] = {}
+    curve_of = {}
+    masters = {m for _, m, _ in pairs}
+    translation_of = {s: (m, t) for s, m, t in pairs}
+    for k, piece in enumerate(pieces):
+        if k in masters:
+            points = p[piece]
+            interior[k] = [geo.addPoint(*points[i], 0.0, mesh_size) for i in _thinned(points, mesh_size)]
+    for k, piece in enumerate(pieces):
+        if k not in masters:  # the master's control points, moved across and run backwards
+            master, t = translation_of[k]
+            points = p[pieces[master]]
+            interior[k] = [geo.addPoint(*(points[i] + t), 0.0, mesh_size)
+                           for i in _thinned(points, mesh_size)[::-1]]
+    for k, piece in enumerate(pieces):
+        chain = [corner_tags[int(piece[0])]] + interior[k] + [corner_tags[int(piece[-1])]]
+        curve_of[k] = geo.addLine(*chain) if len(chain) == 2 else geo.addSpline(chain)
+    curves = [curve_of[k] for k in range(len(pieces))]
+    return curves, [(curve_of[s], curve_of[m], t) for s, m, t in pairs]
+
+
+def _translation_matrix(translation: np.ndarray) -> list[float]:
+    """The 4 × 4 affine matrix (row-major) of a translation in the plane, as gmsh takes it."""
+    return [1, 0, 0, float(translation[0]), 0, 1, 0, float(translation[1]), 0, 0, 1, 0, 0, 0, 0, 1]
+
+
 def _build_model(gmsh, geometry: TissueGeometry, size: float, cml_size: float) -> dict[str, Any]:
     """The gmsh geometry, surfaces and physical groups of ``geometry`` (built-in kernel)."""
     geo = gmsh.model.geo
     outer_size = min(size, cml_size)
     outline_loops, hole_loops = [], []
     outline_curves, hole_curves = [], []
+    periodic = geometry.provenance.get("periodic")
+    periodic_pairs = []
     for outline in geometry.outlines:
-        curves = _add_closed_curve(geo, outline, cml_size)
+        if periodic:
+            curves, periodic_pairs = _add_periodic_outline(geo, outline, periodic, cml_size)
+        else:
+            curves = _add_closed_curve(geo, outline, cml_size)
         outline_curves += curves
         outline_loops.append(geo.addCurveLoop(curves))
     for hole in geometry.holes:
@@ -284,6 +382,8 @@ def _build_model(gmsh, geometry: TissueGeometry, size: float, cml_size: float) -
         holes += [o for o, t in zip(outer_loops, geometry.tracheids) if owner(t.outer[0]) == k]
         cml_surfaces.append(geo.addPlaneSurface([loop] + holes))
     geo.synchronize()
+    for slave, master, translation in periodic_pairs:
+        gmsh.model.mesh.setPeriodic(1, [slave], [master], _translation_matrix(translation))
     gmsh.model.addPhysicalGroup(2, cml_surfaces, tagging.CML_TAG)
     gmsh.model.setPhysicalName(2, tagging.CML_TAG, "CML")
     for tid, surface in walls.items():

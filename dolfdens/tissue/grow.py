@@ -111,6 +111,12 @@ RING_COLUMNS = ("radial_lumen_width_mean", "radial_lumen_width_sd", "wall_thickn
 _ARC_POINTS = 25  # samples of each rounded corner before resampling
 #: Largest change of the lumen heights of a file by ``flatten``.
 FLATTEN_LIMIT = 0.3
+#: Largest change of the lumen heights of a file that makes a periodic tile's files equally tall;
+#: files that would need more are drawn again (files of cells that follow each other in size
+#: differ much in height).
+PERIODIC_HEIGHT_LIMIT = 0.3
+#: How often the files of a periodic tile that are too short or too tall are drawn again.
+PERIODIC_REDRAWS = 200
 
 
 @dataclasses.dataclass(frozen=True)
@@ -351,7 +357,7 @@ def _polyline_points(points: np.ndarray, n: int) -> np.ndarray:
 
 
 def grow_tissue(tissue: str, cells: tuple[int, int], seed: int, params: GrowthParameters | None = None,
-                ring: bool = False) -> TissueGeometry:
+                ring: bool = False, periodic: bool = False) -> TissueGeometry:
     """Grow a section of ``cells = (n_tangential, n_radial)`` tracheids of one tissue type.
 
     Parameters
@@ -368,6 +374,11 @@ def grow_tissue(tissue: str, cells: tuple[int, int], seed: int, params: GrowthPa
         With ``ring=True`` only the shape rules of ``params`` are used.
     ring
         Grow one growth ring, earlywood at y = 0 to latewood at the top (module docstring).
+    periodic
+        Grow a tile of a periodic tissue (module docstring, "Periodic tiles"): every file exactly
+        equally tall, cross walls, wavy walls and undulation periodic, the outline the tile's sharp
+        jigsaw boundary through the CML. Its provenance records ``periodic`` = {"period_um":
+        [W, H], "split_points_um": ...}, which the mesher and the homogeniser read.
 
     Returns
     -------
@@ -401,40 +412,55 @@ def grow_tissue(tissue: str, cells: tuple[int, int], seed: int, params: GrowthPa
         moments = [np.full((n_r, n_t), getattr(params, key)) for key in RING_COLUMNS]
     along_file = RING_FILE_CORRELATION if ring else (params.lumen_width_file_correlation,
                                                      params.wall_thickness_file_correlation)
-    lumen_r, wall = sample_cells(rng, *moments, along_file=along_file)
+    drawn_lumen_r, drawn_wall = sample_cells(rng, *moments, along_file=along_file)
     width = np.broadcast_to(widths, (n_r, n_t))
-    # keep lumens of at least min_lumen_width both ways and walls thicker than the CML
-    wall = np.clip(wall, t_cml + 0.05, (width - params.min_lumen_width) / 2)
-    lumen_t = width - 2 * wall
-    lumen_r = np.maximum(lumen_r, params.min_lumen_width)
-    area = lumen_t * lumen_r
-    r_lumen = params.lumen_rounding * np.minimum(lumen_t, lumen_r) / 2
-
     # cross walls: slope[k] is the bottom wall of row k (tilted at random)
-    slope = np.tan(np.radians(params.wall_tilt_sd_deg) * np.clip(rng.standard_normal((n_r + 1, n_t)), -2.5, 2.5))
+    drawn_slope = np.tan(np.radians(params.wall_tilt_sd_deg) * np.clip(rng.standard_normal((n_r + 1, n_t)), -2.5, 2.5))
 
-    # height of each lumen core (the skeleton cell shrunk by e = t + r, at the file centre) that
-    # gives its lumen exactly ``area``: lumen = core ⊕ disk(r), area = W'h + r(W'(σb + σt) + 2h) + πr²
-    e = wall + r_lumen
-    w_core = width - 2 * e
-    sec_sum = np.sqrt(1 + slope[:-1] ** 2) + np.sqrt(1 + slope[1:] ** 2)
-    h_core = (area - np.pi * r_lumen ** 2 - r_lumen * w_core * sec_sum) / (w_core + 2 * r_lumen)
-    if params.flatten and n_t > 1:
-        # scale the lumen heights of each file so that all files span the same height, by at
-        # most ±FLATTEN_LIMIT (latewood files, mostly wall, stay a little ragged)
-        fixed = (e * sec_sum).sum(axis=0)
-        height = h_core + e * sec_sum
-        scale = (height.sum(axis=0).mean() - fixed) / h_core.sum(axis=0)
-        h_core = h_core * np.clip(scale, 1 - FLATTEN_LIMIT, 1 + FLATTEN_LIMIT)
-    h_core = np.maximum(h_core, np.maximum(params.min_lumen_width - 2 * r_lumen, 0.25 * params.min_lumen_width))
-    # limit the tilts so that a lumen keeps at least half its height at its ends:
-    # |s_top − s_bottom| · W'/2 ≤ h/2, shared out between the two walls of a cell
-    room = 0.25 * h_core / np.maximum(w_core / 2, 1e-9)
-    slope = np.clip(slope, -np.vstack([room, room[-1:]]), np.vstack([room, room[-1:]]))
-    slope = np.clip(slope, -np.vstack([room[:1], room]), np.vstack([room[:1], room]))
-    sec = np.sqrt(1 + slope ** 2)
-    sec_sum = sec[:-1] + sec[1:]
-    height = h_core + e * sec_sum
+    def shape(lumen_r, wall, slope):
+        """Cell shapes from the drawn sizes and cross-wall tilts (arrays indexed [row, file])."""
+        # keep lumens of at least min_lumen_width both ways and walls thicker than the CML
+        wall = np.clip(wall, t_cml + 0.05, (width - params.min_lumen_width) / 2)
+        lumen_t = width - 2 * wall
+        lumen_r = np.maximum(lumen_r, params.min_lumen_width)
+        area = lumen_t * lumen_r
+        r_lumen = params.lumen_rounding * np.minimum(lumen_t, lumen_r) / 2
+        # height of each lumen core (the skeleton cell shrunk by e = t + r, at the file centre) that
+        # gives its lumen exactly ``area``: lumen = core ⊕ disk(r), area = W'h + r(W'(σb + σt) + 2h) + πr²
+        e = wall + r_lumen
+        w_core = width - 2 * e
+        sec_sum = np.sqrt(1 + slope[:-1] ** 2) + np.sqrt(1 + slope[1:] ** 2)
+        h_core = (area - np.pi * r_lumen ** 2 - r_lumen * w_core * sec_sum) / (w_core + 2 * r_lumen)
+        if params.flatten and n_t > 1:
+            # scale the lumen heights of each file so that all files span the same height, by at
+            # most ±FLATTEN_LIMIT (latewood files, mostly wall, stay a little ragged)
+            fixed = (e * sec_sum).sum(axis=0)
+            height = h_core + e * sec_sum
+            scale = (height.sum(axis=0).mean() - fixed) / h_core.sum(axis=0)
+            h_core = h_core * np.clip(scale, 1 - FLATTEN_LIMIT, 1 + FLATTEN_LIMIT)
+        h_core = np.maximum(h_core, np.maximum(params.min_lumen_width - 2 * r_lumen, 0.25 * params.min_lumen_width))
+        # limit the tilts so that a lumen keeps at least half its height at its ends:
+        # |s_top − s_bottom| · W'/2 ≤ h/2, shared out between the two walls of a cell
+        room = 0.25 * h_core / np.maximum(w_core / 2, 1e-9)
+        slope = np.clip(slope, -np.vstack([room, room[-1:]]), np.vstack([room, room[-1:]]))
+        slope = np.clip(slope, -np.vstack([room[:1], room]), np.vstack([room[:1], room]))
+        if periodic:  # the top wall of a file's last cell is its first cell's bottom wall, one period up
+            slope[-1] = slope[0] = np.clip(slope[0], -np.minimum(room[0], room[-1]), np.minimum(room[0], room[-1]))
+        sec = np.sqrt(1 + slope ** 2)
+        sec_sum = sec[:-1] + sec[1:]
+        return wall, r_lumen, e, w_core, slope, sec_sum, h_core, h_core + e * sec_sum
+
+    wall, r_lumen, e, w_core, slope, sec_sum, h_core, height = shape(drawn_lumen_r, drawn_wall, drawn_slope)
+    if periodic:
+        # a tile's files must all be one period tall: files too far from it are drawn again
+        for _ in range(PERIODIC_REDRAWS):
+            misfit = _file_height_misfit(h_core, e * sec_sum)
+            if not misfit.any():
+                break
+            redrawn = sample_cells(rng, *(np.asarray(m)[:, misfit] for m in moments), along_file=along_file)
+            drawn_lumen_r[:, misfit], drawn_wall[:, misfit] = redrawn
+            wall, r_lumen, e, w_core, slope, sec_sum, h_core, height = shape(drawn_lumen_r, drawn_wall, drawn_slope)
+        h_core, height = _equal_file_heights(h_core, e * sec_sum)
     area = w_core * h_core + r_lumen * (w_core * sec_sum + 2 * h_core) + np.pi * r_lumen ** 2
     stagger = rng.uniform(0.0, params.stagger * height.mean(), n_t) if params.stagger > 0 else np.zeros(n_t)
     bottom = stagger + np.vstack([np.zeros(n_t), np.cumsum(height, axis=0)])  # (n_r + 1, n_t) at centres
@@ -456,16 +482,24 @@ def grow_tissue(tissue: str, cells: tuple[int, int], seed: int, params: GrowthPa
 
     phase = rng.uniform(0.0, 2 * np.pi)
     amplitude = params.undulation_amplitude
+    period_height = float(height[:, 0].sum()) if periodic else None
     walls = _wavy_walls(rng, left, wall.max(axis=0), bottom.min() - height.max(), bottom.max() + height.max(),
                         params.wall_knot_spacing * height.mean(), params.radial_wall_tilt_sd_deg,
-                        params.wall_shift_correlation)
+                        params.wall_shift_correlation, period_height)
+    wavelength = params.undulation_wavelength
+    if periodic:  # a whole number of undulations per period
+        wavelength = period_height / max(1, round(period_height / wavelength))
 
     def shear(points: np.ndarray) -> np.ndarray:
-        x = points[..., 0] + walls(points) + amplitude * np.sin(
-            2 * np.pi * points[..., 1] / params.undulation_wavelength + phase)
+        x = points[..., 0] + walls(points) + amplitude * np.sin(2 * np.pi * points[..., 1] / wavelength + phase)
         return np.stack([x, points[..., 1]], axis=-1)
 
-    outline = shear(_outline(quads.reshape(n_r, n_t, 4, 2), r_outer + t_cml, params.sample_spacing))
+    cells_grid = quads.reshape(n_r, n_t, 4, 2)
+    if periodic:
+        straight_outline, splits = _tile_outline(cells_grid, period_height, params.sample_spacing)
+        outline = shear(straight_outline)
+    else:
+        outline = shear(_outline(cells_grid, r_outer + t_cml, params.sample_spacing))
     origin = outline.min(axis=0)
     outline = outline - origin
 
@@ -485,11 +519,15 @@ def grow_tissue(tissue: str, cells: tuple[int, int], seed: int, params: GrowthPa
         "calibration": "dolfdens.tissue.morphometry on spruce_tracheid_morphometry.csv (shared data)",
         "undulation_phase": float(phase),
     }
+    if periodic:
+        provenance["periodic"] = {"period_um": [float(left[-1]), period_height],
+                                  "split_points_um": (shear(splits) - origin).round(9).tolist()}
     return TissueGeometry(tracheids, [outline], [], t_cml, None, provenance)
 
 
 def _wavy_walls(rng: np.random.Generator, boundaries: np.ndarray, file_walls: np.ndarray, y_low: float,
-                y_high: float, knot_spacing: float, tilt_sd_deg: float, correlation: float):
+                y_high: float, knot_spacing: float, tilt_sd_deg: float, correlation: float,
+                period: float | None = None):
     """The tangential displacement of the wavy radial walls (module docstring), as a function of points.
 
     Boundary b (at x = ``boundaries[b]`` in the straight frame) moves by D_b(y), linear between
@@ -500,14 +538,23 @@ def _wavy_walls(rng: np.random.Generator, boundaries: np.ndarray, file_walls: np
     rather than widen and narrow. Within ``file_walls[j]`` (file j's thickest wall) of a boundary
     points move with the boundary, so walls and CML keep their thickness (but for the cosine of
     the slope); between, across the lumens, the displacement is the linear blend of the two.
+    With a ``period`` (µm) the displacement repeats along y with it (a whole number of knots per
+    period) and the last boundary moves as the first (the tile repeats along x too).
     """
     n_boundaries = len(boundaries)
     if tilt_sd_deg == 0 or n_boundaries < 2:
         return lambda points: np.zeros(np.shape(points)[:-1])
+    if period is not None:
+        per_period = max(int(round(period / knot_spacing)), 2)
+        knot_spacing = period / per_period
+        y_low = y_low - period * np.ceil((y_high - y_low) / period)  # whole periods below, so wrapping lines up
     n_knots = int(np.ceil((y_high - y_low) / knot_spacing)) + 2
     start = np.full(n_boundaries, y_low - rng.uniform(0.0, knot_spacing))
     knots = start[:, None] + knot_spacing * np.arange(n_knots)  # (boundaries, knots)
     scores = _autoregressive(rng.standard_normal(knots.shape), correlation)
+    if period is not None:
+        scores = scores[:, np.arange(n_knots) % per_period]  # repeat along y
+        scores[-1] = scores[0]  # the last boundary is the first one of the next tile
     values = np.tan(np.radians(tilt_sd_deg)) * knot_spacing / np.sqrt(2) * scores
 
     def displacement(points: np.ndarray) -> np.ndarray:
@@ -526,6 +573,58 @@ def _wavy_walls(rng: np.random.Generator, boundaries: np.ndarray, file_walls: np
         return (1 - blend) * shift[..., 0] + blend * shift[..., 1]
 
     return displacement
+
+
+def _file_height_misfit(h_core: np.ndarray, fixed: np.ndarray) -> np.ndarray:
+    """Files whose lumens would have to be scaled by more than :data:`PERIODIC_HEIGHT_LIMIT` to
+    make the file as tall as the mean file."""
+    target = (h_core + fixed).sum(axis=0).mean()
+    scale = (target - fixed.sum(axis=0)) / h_core.sum(axis=0)
+    return np.abs(scale - 1) > PERIODIC_HEIGHT_LIMIT
+
+
+def _equal_file_heights(h_core: np.ndarray, fixed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lumen-core heights scaled per file so that every file is exactly as tall as the mean file
+    (the period of a tile); ``fixed`` (n_r, n_t) is the part of each cell height the scale leaves."""
+    height = h_core + fixed
+    target = height.sum(axis=0).mean()
+    scale = (target - fixed.sum(axis=0)) / h_core.sum(axis=0)
+    if np.any(np.abs(scale - 1) > PERIODIC_HEIGHT_LIMIT):
+        worst = int(np.argmax(np.abs(scale - 1)))
+        raise InputError(f"a periodic tile needs every file equally tall: file {worst} would have its lumens "
+                         f"scaled by {scale[worst]:.2f} (at most 1 ± {PERIODIC_HEIGHT_LIMIT}); grow more cells per "
+                         "file or another seed")
+    h_core = h_core * scale
+    return h_core, h_core + fixed
+
+
+def _tile_outline(quads: np.ndarray, period: float, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """The sharp jigsaw boundary of a periodic tile of skeleton cells ``(n_r, n_t, 4, 2)`` (CCW,
+    sampled every ~``spacing`` µm), and its two split points (``(2, 2)``).
+
+    Bottom edges of the first row with vertical steps between files, the right side, the top
+    edges of the last row (the bottom ones one ``period`` up), the left side. The left side of
+    the tile runs from y_L to y_L + H, its right side from y_R to y_R + H: each is split where
+    the other's ends fall when moved across (y_R + kH on the left, y_L + kH on the right), so
+    that its pieces map onto the other side's by one translation each.
+    """
+    n_r, n_t = quads.shape[:2]
+    bottom = [quads[0, j, c] for j in range(n_t) for c in (0, 1)]
+    top = [quads[n_r - 1, j, c] for j in range(n_t - 1, -1, -1) for c in (2, 3)]
+    y_left, y_right = bottom[0][1], bottom[-1][1]
+    x_left, x_right = bottom[0][0], bottom[-1][0]
+    k = np.floor((y_left - y_right) / period) + 1  # y_R + kH lies in (y_L, y_L + H]
+    split_left = np.array([x_left, y_right + k * period])
+    k = np.floor((y_right - y_left) / period) + 1
+    split_right = np.array([x_right, y_left + k * period])
+    corners = bottom + [split_right] + top + [split_left]
+    corners = [c for c, d in zip(corners, corners[1:] + corners[:1]) if np.linalg.norm(np.asarray(d) - c) > 1e-9]
+    points = []
+    for a, b in zip(corners, corners[1:] + corners[:1]):
+        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        n = max(int(np.ceil(np.linalg.norm(b - a) / spacing)), 1)
+        points.append(a + (b - a) * np.linspace(0.0, 1.0, n, endpoint=False)[:, None])
+    return polygons.counter_clockwise(np.vstack(points)), np.array([split_left, split_right])
 
 
 def _outline(quads: np.ndarray, radius: np.ndarray, spacing: float) -> np.ndarray:

@@ -175,3 +175,35 @@ def test_bad_parameters_are_refused():
         GrowthParameters(**{**CALIBRATED["EW"], "wall_thickness_mean": 0.3})
     with pytest.raises(InputError, match="no room"):
         GrowthParameters(**{**CALIBRATED["EW"], "file_width_sd": 20.0})
+
+
+@pytest.mark.parametrize("tissue", ["EW", "TW", "LW"])
+def test_a_periodic_tile_tiles_the_plane(tissue):
+    """A periodic tile encloses exactly one period W·H, every point of its outline has an image one
+    lattice vector away on the outline again (opposite sides match, to round-off), and its
+    files are all one period tall; the mesher cuts its outline into pieces that pair up."""
+    from dolfdens.meshing.gmsh_tissue import periodic_pieces
+
+    g = grow_tissue(tissue, (4, 5), 3, periodic=True)
+    g.check(min_wall_um=0.5)
+    W, H = g.provenance["periodic"]["period_um"]
+    outline = g.outlines[0]
+    assert polygons.area(outline) == pytest.approx(W * H, rel=1e-12)
+    lattice = [np.array([i * W, j * H]) for i in (-1, 0, 1) for j in (-1, 0, 1) if i or j]
+    for point in outline[::3]:
+        images = [polygons.distance_to_polygon(outline, (point + t)[None])[0] for t in lattice]
+        assert min(images) < 1e-9
+    pieces, pairs = periodic_pieces(outline, (W, H), np.array(g.provenance["periodic"]["split_points_um"]))
+    assert 2 * len(pairs) == len(pieces)
+    for slave, master, t in pairs:
+        assert np.allclose(outline[pieces[slave]][[0, -1]], outline[pieces[master]][[-1, 0]] + t, atol=1e-9)
+    # the same seed without --periodic is another tissue, and a straight one is not a tile
+    assert "periodic" not in grow_tissue(tissue, (4, 5), 3).provenance
+
+
+def test_periodic_pieces_refuse_an_outline_that_is_not_a_tile():
+    from dolfdens.meshing.gmsh_tissue import periodic_pieces
+
+    g = grow_tissue("EW", (3, 3), 3)
+    with pytest.raises(InputError, match="no image on the opposite side"):
+        periodic_pieces(g.outlines[0], (100.0, 120.0), np.zeros((0, 2)))
