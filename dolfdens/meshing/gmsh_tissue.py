@@ -345,8 +345,11 @@ def _translation_matrix(translation: np.ndarray) -> list[float]:
     return [1, 0, 0, float(translation[0]), 0, 1, 0, float(translation[1]), 0, 0, 1, 0, 0, 0, 0, 1]
 
 
-def _build_model(gmsh, geometry: TissueGeometry, size: float, cml_size: float) -> dict[str, Any]:
-    """The gmsh geometry, surfaces and physical groups of ``geometry`` (built-in kernel)."""
+def _build_model(gmsh, geometry: TissueGeometry, size: float, cml_size: float,
+                 frame: float | None = None) -> dict[str, Any]:
+    """The gmsh geometry, surfaces and physical groups of ``geometry`` (built-in kernel); with a
+    ``frame`` (µm), also a rectangle that far outside the bounding box, the space between it and
+    the outlines meshed as the frame (cells and outer facets tagged ``FRAME_TAG``)."""
     geo = gmsh.model.geo
     outer_size = min(size, cml_size)
     outline_loops, hole_loops = [], []
@@ -381,7 +384,21 @@ def _build_model(gmsh, geometry: TissueGeometry, size: float, cml_size: float) -
         holes = [h for h, c in zip(hole_loops, geometry.holes) if owner(c[0]) == k]
         holes += [o for o, t in zip(outer_loops, geometry.tracheids) if owner(t.outer[0]) == k]
         cml_surfaces.append(geo.addPlaneSurface([loop] + holes))
+    frame_surfaces, frame_curves = [], []
+    if frame is not None:
+        low, high = geometry.bounding_box
+        corners = [(low[0] - frame, low[1] - frame), (high[0] + frame, low[1] - frame),
+                   (high[0] + frame, high[1] + frame), (low[0] - frame, high[1] + frame)]
+        frame_size = max(cml_size, min(frame / 4, 4 * size))
+        points = [geo.addPoint(x, y, 0.0, frame_size) for x, y in corners]
+        frame_curves = [geo.addLine(points[k], points[(k + 1) % 4]) for k in range(4)]
+        frame_surfaces = [geo.addPlaneSurface([geo.addCurveLoop(frame_curves)] + outline_loops)]
     geo.synchronize()
+    if frame_surfaces:
+        gmsh.model.addPhysicalGroup(2, frame_surfaces, tagging.FRAME_TAG)
+        gmsh.model.setPhysicalName(2, tagging.FRAME_TAG, "frame")
+        gmsh.model.addPhysicalGroup(1, frame_curves, tagging.FRAME_BOUNDARY_TAG)
+        gmsh.model.setPhysicalName(1, tagging.FRAME_BOUNDARY_TAG, "frame boundary")
     for slave, master, translation in periodic_pairs:
         gmsh.model.mesh.setPeriodic(1, [slave], [master], _translation_matrix(translation))
     gmsh.model.addPhysicalGroup(2, cml_surfaces, tagging.CML_TAG)
@@ -394,7 +411,8 @@ def _build_model(gmsh, geometry: TissueGeometry, size: float, cml_size: float) -
     for tid, curves in lumens.items():
         gmsh.model.addPhysicalGroup(1, curves, tagging.tracheid_tag(tid))
         gmsh.model.setPhysicalName(1, tagging.tracheid_tag(tid), f"lumen {tid}")
-    return {"walls": walls, "cml": cml_surfaces, "outer_curves": outline_curves + hole_curves}
+    return {"walls": walls, "cml": cml_surfaces, "outer_curves": outline_curves + hole_curves,
+            "periodic_pairs": periodic_pairs}
 
 
 def _set_field_number(gmsh, field: int, names: tuple[str, ...], value) -> None:
@@ -593,17 +611,65 @@ def _untangle(gmsh) -> int:
     return int(_gmsh_triangles(gmsh)[2].sum())
 
 
-def mesh_areas(mesh, cell_tags, facet_tags, tracheid_ids) -> tuple[float, float]:
+def _straighten_curves(gmsh, curves: list[int]) -> None:
+    """Put the mid-side node of every element edge on ``curves`` on its chord.
+
+    A periodic tile's outline is straight between its corners but for the gentle undulation (a
+    sagitta of hundredths of a µm per edge), and the high-order optimisers may move a mid-side
+    node on one side of the tile and not its image on the other: straight edges on both sides
+    keep opposite sides exact translates, which periodic conditions need.
+    """
+    for curve in curves:
+        types, _, nodes = gmsh.model.mesh.getElements(1, curve)
+        for kind, tags in zip(types, nodes):
+            if kind != 8:  # 3-node line
+                continue
+            for first, second, middle in np.asarray(tags, dtype=np.int64).reshape(-1, 3):
+                a = np.asarray(gmsh.model.mesh.getNode(int(first))[0])
+                b = np.asarray(gmsh.model.mesh.getNode(int(second))[0])
+                parametric = gmsh.model.mesh.getNode(int(middle))[1]
+                gmsh.model.mesh.setNode(int(middle), [float(v) for v in 0.5 * (a + b)], list(parametric))
+
+
+def _copy_periodic_nodes(gmsh, pairs) -> float:
+    """Move every node of a slave curve onto its master node's image (``pairs`` of (slave,
+    master, translation)); returns the largest move (µm).
+
+    gmsh copies a master curve's nodes onto its slave, but the high-order optimisers may slide a
+    node along one of them afterwards; periodic conditions need exact images.
+    """
+    largest = 0.0
+    for slave, master, translation in pairs:
+        master_tags, master_x, _ = gmsh.model.mesh.getNodes(1, master, includeBoundary=True)
+        slave_tags, slave_x, _ = gmsh.model.mesh.getNodes(1, slave, includeBoundary=True)
+        images = np.asarray(master_x).reshape(-1, 3)[:, :2] + np.asarray(translation)[:2]
+        slave_x = np.asarray(slave_x).reshape(-1, 3)[:, :2]
+        from scipy.spatial import cKDTree
+
+        distance, nearest = cKDTree(images).query(slave_x)
+        largest = max(largest, float(distance.max()) if len(distance) else 0.0)
+        for tag, k, moved in zip(slave_tags, nearest, distance):
+            if moved > 0:
+                parametric = gmsh.model.mesh.getNode(int(tag))[1]
+                gmsh.model.mesh.setNode(int(tag), [float(images[k, 0]), float(images[k, 1]), 0.0], list(parametric))
+    return largest
+
+
+def mesh_areas(mesh, cell_tags, facet_tags, tracheid_ids, frame: bool = False) -> tuple[float, float]:
     """(wall + CML area, Σ lumen areas) of a tissue mesh, µm², summed over all ranks.
 
     The lumen of tracheid i is a hole; its area is −½∮ x·n ds over its facets (n the outward
-    normal of the mesh, which points into the lumen).
+    normal of the mesh, which points into the lumen). With ``frame``, the embedding frame's cells
+    are left out.
     """
     import dolfinx.fem
     import ufl
 
     one = dolfinx.fem.Constant(mesh, _compat.ScalarType(1.0))
-    material = dolfinx.fem.assemble_scalar(dolfinx.fem.form(one * ufl.dx(domain=mesh)))
+    dx = ufl.Measure("dx", domain=mesh, subdomain_data=cell_tags)
+    material = dolfinx.fem.assemble_scalar(dolfinx.fem.form(one * dx))
+    if frame:
+        material -= dolfinx.fem.assemble_scalar(dolfinx.fem.form(one * dx(tagging.FRAME_TAG)))
     x = ufl.SpatialCoordinate(mesh)
     n = ufl.FacetNormal(mesh)
     ds = ufl.Measure("ds", domain=mesh, subdomain_data=facet_tags)
@@ -623,7 +689,7 @@ def mesh_areas(mesh, cell_tags, facet_tags, tracheid_ids) -> tuple[float, float]
 
 def mesh_tissue(geometry: TissueGeometry, size_um: float | None = None, cml_size_um: float | None = None,
                 out: str | pathlib.Path | None = None, comm: MPI.Comm = MPI.COMM_WORLD, verbose: bool = False,
-                algorithm: int = 6, write_geometry: bool = True) -> MeshReport:
+                algorithm: int = 6, write_geometry: bool = True, frame_um: float | None = None) -> MeshReport:
     """Mesh ``geometry`` with conforming 6-node triangles and write it next to its geometry.
 
     Parameters
@@ -645,6 +711,10 @@ def mesh_tissue(geometry: TissueGeometry, size_um: float | None = None, cml_size
         gmsh 2-D algorithm (6 = Frontal-Delaunay).
     write_geometry
         Write ``STEM.geometry.json`` (False when the geometry already lives there).
+    frame_um
+        Also mesh an embedding frame this wide (µm) around the section's bounding box, for a
+        windowed homogenisation (:mod:`dolfdens.homogenization.window`); its cells and outer
+        facets carry ``FRAME_TAG``. The section's areas in the report leave it out.
 
     Returns
     -------
@@ -667,12 +737,20 @@ def mesh_tissue(geometry: TissueGeometry, size_um: float | None = None, cml_size
         if comm.rank == 0:
             gmsh.model.add("tissue")
             try:
-                entities = _build_model(gmsh, geometry, size, cml_size)
+                entities = _build_model(gmsh, geometry, size, cml_size,
+                                        None if frame_um is None else _positive("frame width", frame_um))
                 _set_options(gmsh, size, cml_size, int(algorithm))
                 if 3.0 * geometry.cml_thickness < cml_size:
                     _refine_outer_skin(gmsh, entities["outer_curves"], geometry.cml_thickness, cml_size)
                 gmsh.model.mesh.generate(2)
                 left = _untangle(gmsh)
+                if geometry.provenance.get("periodic"):
+                    _straighten_curves(gmsh, entities["outer_curves"])
+                    moved = _copy_periodic_nodes(gmsh, entities["periodic_pairs"])
+                    if moved > 0.1 * cml_size:
+                        raise InputError(f"periodic tile: a node of the outline is {moved:.3g} µm off its image "
+                                         "on the opposite side after meshing")
+                    left = int(_gmsh_triangles(gmsh)[2].sum())
                 if left:
                     raise InputError(f"{left} curved 6-node triangles stay inverted at element size {size:.3g} µm "
                                      f"(CML {cml_size:.3g} µm); choose smaller sizes")
@@ -706,7 +784,7 @@ def mesh_tissue(geometry: TissueGeometry, size_um: float | None = None, cml_size
                  for kind, suffix in (("msh", ".msh"), ("xdmf", ".xdmf"), ("h5", ".h5"),
                                       ("geometry", ".geometry.json"))}
     elapsed = time.perf_counter() - start
-    material, lumen = mesh_areas(mesh, cell_tags, facet_tags, geometry.ids)
+    material, lumen = mesh_areas(mesh, cell_tags, facet_tags, geometry.ids, frame=frame_um is not None)
     lumen_geometry = float(geometry.lumen_areas.sum())
     section_geometry = geometry.section_area
     inverted = comm.allreduce(inverted_cells(mesh), op=MPI.SUM)

@@ -3,9 +3,11 @@
 Cell tags (dimension 2)
     ``CML_TAG`` for the compound middle lamella; ``tracheid_tag(i)`` = 1000 + i for the wall of
     tracheid ``i`` (ids start at 1).
+    ``FRAME_TAG`` for the embedding frame a windowed homogenisation meshes around a section.
 Facet tags (dimension 1)
     ``OUTER_BOUNDARY_TAG`` for the outer boundary of the section; ``tracheid_tag(i)`` for the lumen
-    surface of tracheid ``i`` (each lumen is a contact surface and a fluid cavity).
+    surface of tracheid ``i`` (each lumen is a contact surface and a fluid cavity);
+    ``FRAME_BOUNDARY_TAG`` for the outer boundary of an embedding frame.
 
 gmsh physical groups use the same numbers (they are per dimension, so the lumen of tracheid ``i``
 and its wall share a number).
@@ -16,6 +18,8 @@ import numpy as np
 
 CML_TAG = 1
 OUTER_BOUNDARY_TAG = 1
+FRAME_TAG = 2
+FRAME_BOUNDARY_TAG = 2
 TRACHEID_TAG_OFFSET = 1000
 
 
