@@ -1,7 +1,8 @@
 """Section-size convergence of the periodic estimate of grown earlywood, beside Hill's bounds.
 
 Grows periodic EW tiles of 4 × 4, 8 × 8 and 12 × 12 cells (two seeds each), meshes them at the
-study meshes' element sizes (2.5 µm in the walls, 2.2 µm in the CML) and homogenises each at
+study meshes' element sizes (2.5 µm in the walls, 2.2 µm in the CML; 2.0 / 1.75 µm where a curved
+element would stay folded) and homogenises each at
 ω = 12 %, red = 1 under periodic, affine and minimal-kinematic conditions (linear law, stress over
 the tile W·H). Writes docs/images/periodic_convergence.png and its table (.csv beside it).
 Run with the project's venv on one rank: ``.venv/bin/python tools/periodic_convergence.py``.
@@ -16,6 +17,7 @@ import time
 import numpy as np
 from mpi4py import MPI
 
+from dolfdens.errors import InputError
 from dolfdens.homogenization.results import engineering_constants
 from dolfdens.homogenization.tissue import homogenize_tissue
 from dolfdens.meshing.gmsh_tissue import mesh_tissue
@@ -37,13 +39,21 @@ def main() -> None:
                 start = time.perf_counter()
                 geometry = grow_tissue("EW", (n, n), seed, periodic=True)
                 stem = pathlib.Path(folder) / f"ew_{n}_{seed}"
-                report = mesh_tissue(geometry, 2.5, 2.2, out=stem, comm=MPI.COMM_SELF)
+                for size, cml_size in ((2.5, 2.2), (2.0, 1.75)):  # finer where a curved element stays folded
+                    try:
+                        report = mesh_tissue(geometry, size, cml_size, out=stem, comm=MPI.COMM_SELF)
+                        break
+                    except InputError as error:
+                        print(f"{n}x{n} seed {seed}: {error}; meshing finer", flush=True)
+                else:
+                    raise SystemExit(f"{n}x{n} seed {seed}: no valid mesh")
                 tissue = load_tissue_mesh(stem, MPI.COMM_SELF)
                 for boundary in BOUNDARIES:
                     result = homogenize_tissue(tissue, 0.12, 1.0, boundary=boundary, area_basis="section")
                     C = 0.5 * (result.stiffness + result.stiffness.T) / 1e3
                     constants = engineering_constants(C)
                     rows.append(dict(cells=f"{n}x{n}", seed=seed, boundary=boundary, elements=report.elements,
+                                     size_um=report.size_um,
                                      porosity=round(report.porosity, 4), C11_GPa=round(C[0, 0], 4),
                                      C22_GPa=round(C[1, 1], 4), C12_GPa=round(C[0, 1], 4),
                                      C66_GPa=round(C[2, 2], 4), E_T_GPa=round(constants["E_T"], 4),

@@ -580,7 +580,7 @@ def _gmsh_triangles(gmsh) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return cells, x, np.any(det * straight <= 0, axis=0) | (straight == 0)
 
 
-def _untangle(gmsh) -> int:
+def _untangle(gmsh, optimise: bool = True) -> int:
     """Make every curved 6-node triangle valid; returns how many remain inverted (0 on success).
 
     First gmsh's high-order optimisers (those of gmsh 4.8 raise when they miss their quality
@@ -590,7 +590,7 @@ def _untangle(gmsh) -> int:
     middle of its chord, by the sagitta of the edge).
     """
     inverted = _gmsh_triangles(gmsh)[2].sum()
-    for method in ("HighOrder", "HighOrderElastic"):
+    for method in ("HighOrder", "HighOrderElastic") if optimise else ():
         if inverted == 0:
             return 0
         try:
@@ -750,6 +750,8 @@ def mesh_tissue(geometry: TissueGeometry, size_um: float | None = None, cml_size
                     if moved > 0.1 * cml_size:
                         raise InputError(f"periodic tile: a node of the outline is {moved:.3g} µm off its image "
                                          "on the opposite side after meshing")
+                    left = _untangle(gmsh, optimise=False)  # straighten what the copies folded
+                    _copy_periodic_nodes(gmsh, entities["periodic_pairs"])
                     left = int(_gmsh_triangles(gmsh)[2].sum())
                 if left:
                     raise InputError(f"{left} curved 6-node triangles stay inverted at element size {size:.3g} µm "

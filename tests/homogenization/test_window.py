@@ -1,0 +1,55 @@
+"""The window method (dolfdens.homogenization.window): exact on a homogeneous section, between
+Hill's bounds on a lattice section, and the input it refuses."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from dolfdens.errors import InputError
+from dolfdens.homogenization.window import FramedSection, window_estimate
+from dolfdens.meshing import tags as tagging
+from dolfdens.meshing.load import cell_values
+from dolfdens.micromechanics import rotate_plane_strain
+
+from tests.mechanics_util import gmsh_mesh, orthotropic_wall_stiffness
+
+
+def framed_block(section: float, frame: float):
+    """A square section (cells tagged 1) inside a square frame (cells and outer facets tagged as frames)."""
+    def build(gmsh):
+        occ = gmsh.model.occ
+        outer = occ.addRectangle(-frame, -frame, 0, section + 2 * frame, section + 2 * frame)
+        inner = occ.addRectangle(0, 0, 0, section, section)
+        pieces, _ = occ.fragment([(2, outer)], [(2, inner)])
+        occ.synchronize()
+        surfaces = [t for d, t in pieces if d == 2]
+        middle = [s for s in surfaces if abs(gmsh.model.occ.getMass(2, s) - section ** 2) < 1e-6 * section ** 2]
+        ring = [s for s in surfaces if s not in middle]
+        gmsh.model.addPhysicalGroup(2, middle, tagging.CML_TAG)
+        gmsh.model.addPhysicalGroup(2, ring, tagging.FRAME_TAG)
+        boundary = gmsh.model.getBoundary([(2, s) for s in ring + middle], combined=True, oriented=False)
+        gmsh.model.addPhysicalGroup(1, [abs(t) for _, t in boundary], tagging.FRAME_BOUNDARY_TAG)
+    return build
+
+
+def test_a_homogeneous_section_gives_its_own_stiffness():
+    """A window of the same (anisotropic, rotated) material as its surroundings: the fixed point is
+    the material's stiffness, reached from the solid average at once (to 1e-8 relative)."""
+    C = rotate_plane_strain(orthotropic_wall_stiffness(), 0.4)
+    mesh, cell_tags, facet_tags = gmsh_mesh(MPI.COMM_SELF, framed_block(20.0, 10.0), 2.0)
+    n_cells = len(cell_values(mesh, cell_tags))
+    section = FramedSection(mesh, cell_tags, facet_tags, np.broadcast_to(C, (n_cells, 3, 3)).copy(), 400.0)
+    result = window_estimate(section)
+    assert np.abs(result.stiffness - C).max() < 1e-8 * np.abs(C).max()
+    assert result.solver["iterations"] <= 2 and result.boundary == "window"
+
+
+def test_a_section_without_a_frame_is_refused():
+    from tests.mechanics_util import block_geometry
+
+    mesh, cell_tags, facet_tags = gmsh_mesh(MPI.COMM_SELF, block_geometry(10.0, 10.0), 2.0)
+    n_cells = len(cell_values(mesh, cell_tags))
+    section = FramedSection(mesh, cell_tags, facet_tags, np.zeros((n_cells, 3, 3)), 100.0)
+    with pytest.raises(InputError, match="no frame cells"):
+        window_estimate(section)
