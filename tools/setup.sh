@@ -13,7 +13,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 packages=(python3-dolfinx python3-petsc4py python3-mpi4py python3-gmsh python3-meshio
-          python3-h5py python3-skimage python3-scipy python3-matplotlib python3-venv
+          python3-h5py python3-skimage python3-scipy python3-matplotlib python3-slepc4py python3-venv
           openmpi-bin)
 say() { echo "setup: $*"; }
 

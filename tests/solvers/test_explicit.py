@@ -236,20 +236,21 @@ def test_a_checkpoint_of_another_law_is_refused_by_name(tmp_path):
 
 def test_last_good_state_continues_exactly_when_a_refresh_falls_on_it():
     """The last good state (saved by the health check, what a failed run leaves behind) taken at a
-    step where the increment is also refreshed (every 100 steps here, and it changes there) continues
-    bit for bit as the run itself did: the refresh belongs to the next step, not to the saved one."""
+    step where the increment is also due to be refreshed (and it changes there) continues bit for
+    bit as the run itself did: the refresh belongs to the next step, not to the saved one."""
     straight = compression_solver(MPI.COMM_SELF)
     straight.run(n_steps=100)
-    for _ in range(10):  # the first refresh (every 100 steps) that changes the increment
-        straight.run(n_steps=100)
+    for _ in range(20):  # the first refresh that changes the increment
+        if straight.increment.next_refresh <= straight.step:
+            straight.run(n_steps=1)  # the refresh due now
+        straight.run(n_steps=straight.increment.next_refresh - straight.step)
         good = straight.last_good_state
-        assert good["step"] == straight.step
+        assert good["step"] == straight.step == straight.increment.next_refresh
         dt_before = straight.dt
         straight.run(n_steps=50)
         if straight.dt != dt_before:
             break
-        straight.run(n_steps=50)
-    assert straight.dt != dt_before  # a refresh did change the increment at the saved step
+    assert straight.dt != dt_before  # a refresh did change the increment right after the saved step
     resumed = compression_solver(MPI.COMM_SELF)
     resumed.load_state(good)
     resumed.run(n_steps=50)
