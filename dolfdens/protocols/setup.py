@@ -64,9 +64,12 @@ class Densification:
         return self.plates["top"].plate_position(time)[1] - self.plates["bottom"].plate_position(time)[1]
 
     def strain(self, time: float) -> float:
-        """Radial strain: 1 − plate gap / initial height (P1, P2); 1 − current height / initial (P3)."""
+        """Radial strain: 1 − plate gap / initial height (P1, P2) — the protocol's strain times its
+        smooth step, so exactly the configured strain at the end of the step —; 1 − current height /
+        initial height (P3)."""
         if self.plates:
-            return 1.0 - self.plate_gap(time) / self.tissue.height
+            protocol = self.config.protocol
+            return protocol.strain * amplitudes.smooth_step(time, 0.0, self.config.numerics.step_time_s)
         y = self.solver.positions()[:, 1]
         n = self.solver.n_owned // 2
         comm = self.solver.comm
@@ -123,8 +126,8 @@ def build(config: RunConfig, out: pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,
     params = CellWallParameters.from_dict(material.cellwall) if material.cellwall else None
     stiffness = tissue_stiffness(tissue, material.moisture, material.red, params)
     V = _compat.vector_function_space(tissue.mesh)
-    model = materials.MaterialModel(material.model, barrier_j0=material.barrier_j0,
-                                    barrier_factor=material.barrier_factor)
+    model = materials.MaterialModel(material.law, barrier_j0="default" if material.barrier_j0 is None
+                                    else material.barrier_j0, barrier_factor=material.barrier_factor)
     body = Body(V, stiffness, wall_density(material.density_kg_m3), model, cell_tags=tissue.cell_tags)
     thickness = {int(tags.tracheid_tag(i)): float(t) for i, t in zip(tissue.tracheid_ids, tissue.wall_thickness)}
     cml = 2.0 * tissue.geometry.cml_thickness

@@ -175,7 +175,7 @@ def test_reaction_stress_is_the_area_average_of_the_stress(ew_small):
     displacement field of each case; relative 1e-8 (the linear solver's tolerance)."""
     homogenizer = hz.tissue_homogenizer(ew_small, 0.12, 1.0)
     result = homogenizer.compute()
-    model = materials.MaterialModel(kind="linear")
+    model = materials.MaterialModel(law="linear")
     mesh = ew_small.mesh
     for case in result.cases:
         sigma = materials.stress(homogenizer.displacements[case.name], homogenizer.stiffness, model)
@@ -200,7 +200,7 @@ def test_moisture_and_delignification_soften_the_tissue(ew_small):
     dry = homogenizer.compute().symmetric
     wet = hz.homogenize_tissue(ew_small, 0.24, 0.6).symmetric
     assert np.linalg.eigvalsh(dry - wet).min() > 0
-    svk = hz.homogenize_tissue(ew_small, 0.0, 1.0, model=materials.MaterialModel(), strain=1e-4).symmetric
+    svk = hz.homogenize_tissue(ew_small, 0.0, 1.0, model=materials.MaterialModel("svk"), strain=1e-4).symmetric
     assert np.abs(svk - dry).max() <= 1e-3 * np.abs(dry).max()
 
 
