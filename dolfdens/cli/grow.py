@@ -41,6 +41,7 @@ def run(args: argparse.Namespace) -> int:
     from mpi4py import MPI
 
     from dolfdens.log import get_logger
+    from dolfdens.tissue import descriptors
     from dolfdens.tissue.draw import draw_tissue
     from dolfdens.tissue.grow import grow_tissue
 
@@ -63,4 +64,11 @@ def run(args: argparse.Namespace) -> int:
                     f"{geometry.porosity:.3f}, mean lumen area {geometry.lumen_areas.mean():.1f} µm², "
                     f"mean wall thickness {geometry.wall_thicknesses.mean():.2f} µm")
         logger.info(f"wrote {path} and {picture}")
+        logger.info("structure (docs/tissue.md, \"Structure\"): grown against the real tissue"
+                    + (" — the ring has no single reference, its cells are compared with earlywood's"
+                       if args.ring else ""))
+        rows = descriptors.compare(descriptors.describe_geometry(geometry),
+                                   descriptors.TABLE_REFERENCE[args.tissue or "EW"], descriptors.IMAGE_REFERENCE)
+        for line in descriptors.comparison_lines(rows):
+            logger.info("  " + line)
     return 0

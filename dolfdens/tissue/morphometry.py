@@ -49,6 +49,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from dolfdens.errors import InputError
+from dolfdens.tissue import descriptors
 
 #: The tissue types, in the order they grow in a ring.
 TISSUES = ("EW", "TW", "LW")
@@ -124,6 +125,9 @@ class Calibration:
     ring: list[TissueStatistics]
     ring_fractions: np.ndarray  # (bins, 3): fraction of EW, TW, LW cells in each bin
     pooled: TissueStatistics
+    #: per tissue type: the grower's lag-one correlations (ρ_L, ρ_t) of log L_R and log t_wall
+    #: along a file (:func:`file_correlations`)
+    file_correlations: dict[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
 
 
 # --------------------------------------------------------------------------------------------
@@ -281,6 +285,34 @@ def statistics(name: str, lumen_area, wall_thickness, file_width, radial_pitch) 
         radial_pitch=float(np.nanmedian(radial_pitch)))
 
 
+def file_correlations(m: Morphometry, select: np.ndarray, radial_lumen_width_cv: float) -> tuple[float, float]:
+    """Lag-one correlations (ρ_L, ρ_t) along radial files for the grower's L_R and t_wall (dimensionless).
+
+    Files are linked ring by ring (:func:`dolfdens.tissue.descriptors.link_files`) and the pairs
+    of linked cells that are both ``select``-ed are pooled over the rings. ρ_t is the correlation
+    of their log wall thicknesses. ρ_L is set so that the grown lumen areas step along a file as
+    the measured ones do: within a file the area changes through L_R (the file width is shared),
+    and for a lognormal L_R of coefficient of variation ``radial_lumen_width_cv`` the standard
+    deviation of ln(A'/A) is √(2 (1 − ρ_L) ln(1 + cv²)), so ρ_L = 1 − s²/(2 ln(1 + cv²)) with s
+    that of the data (clipped to [0, 0.95]). The data's own L_R, derived from the area and a
+    neighbour-based width estimate, carries that estimate's scatter and cannot be used directly.
+    """
+    inner, outer = [], []
+    for year in np.unique(m.year):
+        rows = np.nonzero(m.year == year)[0]
+        links = descriptors.link_files(np.column_stack([m.x[rows], m.y[rows]]))
+        both = select[rows][links[:, 0]] & select[rows][links[:, 1]]
+        inner.append(rows[links[both, 0]])
+        outer.append(rows[links[both, 1]])
+    inner, outer = np.concatenate(inner), np.concatenate(outer)
+    if len(inner) < 3:
+        raise InputError(f"{len(inner)} linked pairs of cells are too few for a correlation along files (need ≥ 3)")
+    step = np.log(m.lumen_area[outer] / m.lumen_area[inner]).std(ddof=1)
+    rho_width = float(np.clip(1 - step ** 2 / (2 * np.log1p(radial_lumen_width_cv ** 2)), 0.0, 0.95))
+    rho_wall = float(np.corrcoef(np.log(m.wall_thickness[inner]), np.log(m.wall_thickness[outer]))[0, 1])
+    return rho_width, rho_wall
+
+
 def calibrate(path: str | pathlib.Path = DEFAULT_CSV) -> Calibration:
     """All calibrated statistics of the grower, computed from the morphometry CSV (µm, µm²)."""
     m = read_morphometry(path)
@@ -297,7 +329,9 @@ def calibrate(path: str | pathlib.Path = DEFAULT_CSV) -> Calibration:
     ring = [group(f"{edges[b]:.1f}–{edges[b + 1]:.1f}", bins == b) for b in range(RING_BINS)]
     fractions = np.array([np.bincount(classes[bins == b], minlength=3) / np.count_nonzero(bins == b)
                           for b in range(RING_BINS)])
-    return Calibration(tissues, edges, ring, fractions, group("all", np.ones(len(m), dtype=bool)))
+    correlations = {name: file_correlations(m, classes == k, s.radial_lumen_width_sd / s.radial_lumen_width_mean)
+                    for (name, s), k in zip(tissues.items(), range(len(TISSUES)))}
+    return Calibration(tissues, edges, ring, fractions, group("all", np.ones(len(m), dtype=bool)), correlations)
 
 
 # --------------------------------------------------------------------------------------------

@@ -27,6 +27,8 @@ def test_grow_then_mesh(tmp_path, capsys):
     assert main(["grow", "--tissue", "ew", "--cells", "2x3", "--seed", "5", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "grew 6 tracheids" in printed and "porosity" in printed
+    # the structure descriptors beside the real tissue's (docs/tissue.md, "Structure")
+    assert "radial-wall tilt" in printed and "tracheid table" in printed and "micrograph" in printed
     geometry = TissueGeometry.load(out / "geometry.json")
     assert geometry.provenance["seed"] == 5 and geometry.provenance["cells"] == [2, 3]
     assert (out / "tissue.png").stat().st_size > 10_000

@@ -155,3 +155,25 @@ def test_the_docs_show_the_current_calibration(calibration, repo_root):
     page = (repo_root / "docs" / "tissue.md").read_text()
     for table in morphometry.calibration_tables(calibration).strip().split("\n\n"):
         assert table in page
+
+
+def test_file_correlations_of_a_synthetic_table():
+    """Two straight files. Lumen areas that double from cell to cell step by exactly ln 2: the
+    steps do not spread, so ρ_L is its upper clip 0.95; wall thicknesses alternating thin and
+    thick correlate by −1 along a file; random steps give ρ_L = 1 − s²/(2 ln(1 + cv²))."""
+    rows = np.arange(8)
+    x = np.concatenate([np.zeros(8), np.full(8, 30.0)])
+    y = np.concatenate([40.0 * rows, 40.0 * rows + 20.0])
+    area = np.tile(100.0 * 2.0 ** rows, 2)
+    wall = np.tile(np.where(rows % 2, 3.0, 2.0), 2)
+    m = morphometry.Morphometry(np.zeros(16, dtype=int), area, wall, x, y)
+    rho_width, rho_wall = morphometry.file_correlations(m, np.ones(16, dtype=bool), radial_lumen_width_cv=0.3)
+    assert rho_width == pytest.approx(0.95) and rho_wall == pytest.approx(-1.0)
+    rng = np.random.default_rng(0)
+    steps = rng.normal(0.0, 0.2, (2, 7))
+    area = 100.0 * np.exp(np.concatenate([np.r_[0, np.cumsum(s)] for s in steps]))
+    m = morphometry.Morphometry(np.zeros(16, dtype=int), area, wall, x, y)
+    rho_width, _ = morphometry.file_correlations(m, np.ones(16, dtype=bool), radial_lumen_width_cv=0.3)
+    assert rho_width == pytest.approx(1 - steps.ravel().std(ddof=1) ** 2 / (2 * np.log1p(0.09)))
+    with pytest.raises(InputError, match="too few"):
+        morphometry.file_correlations(m, np.zeros(16, dtype=bool), radial_lumen_width_cv=0.3)
