@@ -92,7 +92,8 @@ def test_a_wavy_side_is_longer_than_its_chord():
     y = np.linspace(0.0, 30.0, 601)
     points = np.column_stack([1.5 * np.sin(2 * np.pi * y / 30.0), y])
     slope = 1.5 * 2 * np.pi / 30.0 * np.cos(2 * np.pi * y / 30.0)
-    expected = np.trapz(np.sqrt(1 + slope ** 2), y) / 30.0
+    integrand = np.sqrt(1 + slope ** 2)
+    expected = np.sum(0.5 * (integrand[1:] + integrand[:-1]) * np.diff(y)) / 30.0  # trapezoidal rule
     assert descriptors.side_tortuosity(points) == pytest.approx(expected, rel=1e-5)
 
 
