@@ -142,3 +142,18 @@ def hollow_square_geometry(size: float, wall: float, corner_radius: float):
         gmsh.model.addPhysicalGroup(1, [c for c in curves if c not in inner_curves], 1)
         gmsh.model.addPhysicalGroup(1, inner_curves, 1001)
     return build
+
+
+def dense_array(matrix) -> np.ndarray:
+    """A PETSc matrix as a dense NumPy array (a copy; ``matrix`` is left as it is).
+
+    ``Mat.convert`` without ``out`` converts in place, and the array ``getDenseArray`` hands out
+    is a view into the dense matrix's memory, freed with it: on a temporary matrix (petsc4py 3.22)
+    the view outlives it and reads garbage. So: convert into a new matrix, copy, destroy it.
+    """
+    from petsc4py import PETSc
+
+    dense = matrix.convert("dense", out=PETSc.Mat())
+    array = np.array(dense.getDenseArray(), copy=True)
+    dense.destroy()
+    return array

@@ -15,7 +15,7 @@ from dolfdens import _compat
 from dolfdens.micromechanics import cml_plane_strain_stiffness, plane_strain_stiffness_table, rotate_plane_strain
 from dolfdens.model import materials
 
-from tests.mechanics_util import rectangle
+from tests.mechanics_util import dense_array, rectangle
 from tests.model.test_materials import exact_first_piola
 
 #: Every corner of the table's range, and the CML (MPa; wall axes: 1 = along the wall, 2 = across).
@@ -77,7 +77,7 @@ def test_small_strain_tangent_is_the_linear_law():
     K, K0 = (dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(form)) for form in (tangent, linear))
     K.assemble()
     K0.assemble()
-    a, b = K.convert("dense").getDenseArray(), K0.convert("dense").getDenseArray()
+    a, b = dense_array(K), dense_array(K0)
     assert np.isfinite(a).all()  # no bare √s in the logarithm: its derivative would be NaN here
     np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * np.abs(b).max())
 

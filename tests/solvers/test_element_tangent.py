@@ -20,7 +20,7 @@ from dolfdens.solvers.element_tangent import ElementTangents, relative_change
 from dolfdens.solvers.explicit import ExplicitSettings, ExplicitSolver
 from dolfdens.solvers.problem import Body
 
-from tests.mechanics_util import RHO_TEST, curved_square, orthotropic_wall_stiffness, rectangle
+from tests.mechanics_util import RHO_TEST, curved_square, dense_array, orthotropic_wall_stiffness, rectangle
 
 #: The walls' stiffness range of the micromechanics table: dry and wet, intact and delignified,
 #: thin and thick walls (MPa).
@@ -64,7 +64,7 @@ def test_element_tangents_assemble_to_the_tangent_of_the_internal_force(law):
     residual = materials.internal_force_form(u, w, stiffness, model, materials.measure(mesh, model))
     K = dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(ufl.derivative(residual, u, du)))
     K.assemble()
-    reference = K.convert("dense").getDenseArray()
+    reference = dense_array(K)
     assert np.abs(reference - reference.T).max() < 1e-9 * np.abs(reference).max()
     np.testing.assert_allclose(ours, reference, rtol=0, atol=1e-10 * np.abs(reference).max())
 
@@ -126,7 +126,7 @@ def crushed_patch(law: str, comm=MPI.COMM_SELF):
 def dense_critical(solver) -> float:
     """2/ω_max of M⁻¹K with K the tangent at the current state, dense (s), lowered by the damping as
     the solver lowers it."""
-    K = solver.forces.tangent(deformed=True).convert("dense").getDenseArray()
+    K = dense_array(solver.forces.tangent(deformed=True))
     m = solver.scaled_mass.m[: solver.n_owned]
     omega2 = np.linalg.eigvalsh(K / np.sqrt(np.outer(m, m)))[-1]
     return 2.0 / np.sqrt(omega2) * solver.estimate["damping_factor"]
@@ -152,7 +152,7 @@ def test_the_global_estimate_is_the_dense_largest_eigenvalue(law):
     K = solver.forces.tangent(deformed=True)
     found = stable.largest_eigenvalue(K, solver.mass.inverse, solver.increment.start_vector)
     m = solver.scaled_mass.m[: solver.n_owned]
-    dense = np.linalg.eigvalsh(K.convert("dense").getDenseArray() / np.sqrt(np.outer(m, m)))[-1]
+    dense = np.linalg.eigvalsh(dense_array(K) / np.sqrt(np.outer(m, m)))[-1]
     assert found.converged and found.ritz_value == pytest.approx(dense, rel=1e-7)
     assert found.omega2 >= dense * (1 - 1e-12)  # θ + ‖r‖ bounds it from above
 

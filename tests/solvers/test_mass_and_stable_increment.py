@@ -23,7 +23,8 @@ from dolfdens.model.mass import cell_areas, lumped_mass, scaled_density
 from dolfdens.p2_element import HRZ_CORNER, HRZ_MIDSIDE
 from dolfdens.solvers import stable
 
-from tests.mechanics_util import RHO_TEST, curved_square, isotropic_stiffness, orthotropic_wall_stiffness, rectangle
+from tests.mechanics_util import (RHO_TEST, curved_square, dense_array, isotropic_stiffness, orthotropic_wall_stiffness,
+                                  rectangle)
 
 
 def total_area(mesh):
@@ -112,7 +113,7 @@ def dense_omega2_max(mesh, C, density):
         materials.internal_force_form(du, w, stiffness, model, materials.measure(mesh, model))))
     K.assemble()
     mass = lumped_mass(V, density)
-    dense = K.convert("dense").getDenseArray()
+    dense = dense_array(K)
     m = mass.vector.array
     return scipy.linalg.eigh(dense, np.diag(m), eigvals_only=True)[-1], K, mass, V
 
