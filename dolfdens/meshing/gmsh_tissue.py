@@ -27,8 +27,11 @@ mid-side node folds the element. So the outer perimeters are refined at bends ti
 ``cml_size_um / ARC_PER_ELEMENT`` (an element edge turns at most 45° there), growing back to the
 CML size along the curve; then gmsh's high-order optimisers run where an element is still
 inverted, and as a last resort the curved edges of the few elements left are made straight
-(moving a mid-side node by the sagitta of its edge, hundredths of a µm). The Jacobian of every
-element is checked (:func:`count_inverted`) and the mesh refused if one is inverted.
+(moving a mid-side node by the sagitta of its edge, hundredths of a µm). Valid is not enough for
+the explicit step: an element whose Jacobian nearly vanishes at a corner folds there under small
+displacements, so the same repair applies to every element whose scaled Jacobian
+(:func:`scaled_jacobians`) is below :data:`MIN_SCALED_JACOBIAN`. The Jacobian of every element is
+checked (:func:`count_inverted`) and the mesh refused if one is inverted.
 
 Checks before meshing (:func:`check_geometry`): :meth:`TissueGeometry.check` (simple, nested,
 non-overlapping curves, naming the tracheid), and that no wall is thinner than half an element
@@ -68,6 +71,11 @@ ARC_PER_ELEMENT = np.radians(45.0)
 SIZE_GRADING = 0.5
 #: gmsh element type of the 6-node triangle.
 GMSH_TRIANGLE6 = 9
+#: Smallest scaled Jacobian (:func:`scaled_jacobians`) a curved element may have. The explicit
+#: step's strain at a node goes with ∂N/∂X ∝ 1/det ∂X/∂ξ there: an element whose Jacobian nearly
+#: vanishes at a corner (a strongly curved CML sliver) folds there under a displacement its
+#: neighbours carry with ease, and aborts a densification long before the tissue is crushed.
+MIN_SCALED_JACOBIAN = 0.3
 
 
 @dataclasses.dataclass
@@ -97,6 +105,7 @@ class MeshReport:
     section_area_mesh: float
     section_area_geometry: float
     inverted_elements: int
+    min_scaled_jacobian: float
     meshing_time_s: float
     files: dict[str, str] = dataclasses.field(default_factory=dict)
     mesh: Any = dataclasses.field(default=None, repr=False, compare=False)
@@ -124,7 +133,8 @@ class MeshReport:
         return "\n".join([
             f"elements {self.elements}  nodes {self.nodes}  tracheids {self.tracheids}  "
             f"(6-node triangles, size {self.size_um:.3g} µm in walls, {self.cml_size_um:.3g} µm in the CML)",
-            f"minimum elements across a wall {self.min_elements_across:.2f} (tracheid {self.thinnest_tracheid})",
+            f"minimum elements across a wall {self.min_elements_across:.2f} (tracheid {self.thinnest_tracheid}); "
+            f"smallest scaled Jacobian {self.min_scaled_jacobian:.2f}",
             f"mesh porosity {self.porosity:.4f} (geometry {self.porosity_geometry:.4f})",
             f"area check: walls + CML {self.material_area_mesh:.1f} µm² vs {self.material_area_geometry:.1f} µm² "
             f"({100 * self.area_error:.2f} %), lumens {self.lumen_area_mesh:.1f} µm² vs "
@@ -452,6 +462,7 @@ def _set_options(gmsh, size: float, cml_size: float, algorithm: int) -> None:
     option("Mesh.ElementOrder", 2)
     option("Mesh.SecondOrderLinear", 0)  # mid-side nodes on the curves
     option("Mesh.HighOrderOptimize", 0)  # run on demand, see _untangle
+    option("Mesh.HighOrderThresholdMin", MIN_SCALED_JACOBIAN)  # what the optimisers aim for
     option("Mesh.Algorithm", algorithm)
     option("Mesh.MeshSizeFromPoints", 1)
     option("Mesh.MeshSizeExtendFromBoundary", 1)
@@ -550,6 +561,18 @@ def p2_jacobians(x: np.ndarray) -> np.ndarray:
     return det
 
 
+def scaled_jacobians(x: np.ndarray) -> np.ndarray:
+    """The smallest Jacobian determinant of each 6-node triangle ``x`` (cells, 6, 2; DOLFINx order)
+    over its nodes and centroid, over that of its straight-sided triangle, (cells,): 1 for a
+    straight-sided element, ≤ 0 for an inverted one (or a degenerate straight triangle)."""
+    det = p2_jacobians(x)
+    a, b, c = x[:, 0], x[:, 1], x[:, 2]
+    straight = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scaled = (det / straight).min(axis=0)
+    return np.where(straight != 0, scaled, 0.0)
+
+
 def count_inverted(x: np.ndarray) -> int:
     """How many 6-node triangles ``x`` (cells, 6, 2; DOLFINx order) have a Jacobian that changes
     sign or vanishes: the determinant at the corners, mid-side nodes and centroid must all have
@@ -565,23 +588,28 @@ def inverted_cells(mesh) -> int:
     return count_inverted(mesh.geometry.x[:, :2][_compat.geometry_dofmap(mesh)])
 
 
+def distorted_cells(mesh) -> tuple[int, float]:
+    """Local cells of a 6-node triangle dolfinx mesh whose scaled Jacobian is below
+    :data:`MIN_SCALED_JACOBIAN`, and the smallest scaled Jacobian (1 for no cells)."""
+    scaled = scaled_jacobians(mesh.geometry.x[:, :2][_compat.geometry_dofmap(mesh)])
+    return int(np.count_nonzero(scaled < MIN_SCALED_JACOBIAN)), float(scaled.min()) if len(scaled) else 1.0
+
+
 def _gmsh_triangles(gmsh) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """All 6-node triangles of the current gmsh model: node tags (cells, 6) in DOLFINx order,
-    node coordinates by tag, and which cells are inverted (:func:`count_inverted`)."""
+    node coordinates by tag, and which cells are inverted or distorted (scaled Jacobian below
+    :data:`MIN_SCALED_JACOBIAN`)."""
     node_tags, coords, _ = gmsh.model.mesh.getNodes()
     x = np.zeros((int(node_tags.max()) + 1, 2))
     x[node_tags.astype(np.int64)] = coords.reshape(-1, 3)[:, :2]
     _, nodes = gmsh.model.mesh.getElementsByType(GMSH_TRIANGLE6)
     cells = nodes.astype(np.int64).reshape(-1, 6)[:, GMSH_TO_DOLFINX_TRIANGLE6]
-    xc = x[cells]
-    det = p2_jacobians(xc)
-    a, b, c = xc[:, 0], xc[:, 1], xc[:, 2]
-    straight = np.sign((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
-    return cells, x, np.any(det * straight <= 0, axis=0) | (straight == 0)
+    return cells, x, scaled_jacobians(x[cells]) < MIN_SCALED_JACOBIAN
 
 
 def _untangle(gmsh, optimise: bool = True) -> int:
-    """Make every curved 6-node triangle valid; returns how many remain inverted (0 on success).
+    """Make every curved 6-node triangle valid and not distorted (scaled Jacobian at least
+    :data:`MIN_SCALED_JACOBIAN`); returns how many remain below it (0 on success).
 
     First gmsh's high-order optimisers (those of gmsh 4.8 raise when they miss their quality
     target even when they did untangle every element, so their errors are caught and the
@@ -754,7 +782,8 @@ def mesh_tissue(geometry: TissueGeometry, size_um: float | None = None, cml_size
                     _copy_periodic_nodes(gmsh, entities["periodic_pairs"])
                     left = int(_gmsh_triangles(gmsh)[2].sum())
                 if left:
-                    raise InputError(f"{left} curved 6-node triangles stay inverted at element size {size:.3g} µm "
+                    raise InputError(f"{left} curved 6-node triangles stay inverted or distorted (scaled Jacobian "
+                                     f"below {MIN_SCALED_JACOBIAN}) at element size {size:.3g} µm "
                                      f"(CML {cml_size:.3g} µm); choose smaller sizes")
                 x, walls = _wall_elements(gmsh, entities["walls"])
                 across = elements_across_walls(geometry, x, walls)
@@ -790,6 +819,7 @@ def mesh_tissue(geometry: TissueGeometry, size_um: float | None = None, cml_size
     lumen_geometry = float(geometry.lumen_areas.sum())
     section_geometry = geometry.section_area
     inverted = comm.allreduce(inverted_cells(mesh), op=MPI.SUM)
+    min_scaled = comm.allreduce(distorted_cells(mesh)[1], op=MPI.MIN)
     report = MeshReport(
         elements=int(mesh.topology.index_map(2).size_global),
         nodes=int(mesh.geometry.index_map().size_global),
@@ -799,7 +829,7 @@ def mesh_tissue(geometry: TissueGeometry, size_um: float | None = None, cml_size
         material_area_mesh=material, material_area_geometry=section_geometry - lumen_geometry,
         lumen_area_mesh=lumen, lumen_area_geometry=lumen_geometry,
         section_area_mesh=material + lumen, section_area_geometry=section_geometry,
-        inverted_elements=int(inverted), meshing_time_s=elapsed, files=files,
+        inverted_elements=int(inverted), min_scaled_jacobian=min_scaled, meshing_time_s=elapsed, files=files,
         mesh=mesh, cell_tags=cell_tags, facet_tags=facet_tags)
     if inverted:
         raise InputError(f"the mesh has {inverted} inverted 6-node triangles at element size {size:.3g} µm "

@@ -16,6 +16,7 @@ from mpi4py import MPI
 
 from dolfdens import _compat
 from dolfdens.errors import InputError
+from dolfdens.log import get_logger
 from dolfdens.meshing import tags as tagging
 from dolfdens.meshing.orientation import orientation_function
 from dolfdens.tissue.geometry import TissueGeometry
@@ -113,6 +114,20 @@ def cell_values(mesh, cell_tags, default: int = 0) -> np.ndarray:
     return np.rint(values.x.array[dofs].real).astype(np.int64)
 
 
+def _warn_if_distorted(mesh, mesh_file: pathlib.Path, comm: MPI.Comm) -> None:
+    """Warn (rank 0) when curved elements are close to folding at a node (a mesh made before the
+    mesher repaired them, or by another mesher)."""
+    from dolfdens.meshing.gmsh_tissue import MIN_SCALED_JACOBIAN, distorted_cells
+
+    count, smallest = distorted_cells(mesh)
+    count, smallest = comm.allreduce(count, op=MPI.SUM), comm.allreduce(smallest, op=MPI.MIN)
+    if count and comm.rank == 0:
+        get_logger("mesh").warning(
+            f"{mesh_file}: {count} curved elements have a scaled Jacobian below {MIN_SCALED_JACOBIAN} "
+            f"(smallest {smallest:.3g}); such an element can fold at a corner under compression. "
+            "Meshing the geometry again with `dolfdens mesh` repairs them.")
+
+
 def load_tissue_mesh(path: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD) -> TissueMesh:
     """Read a tissue mesh (stem or any of its files; ``.xdmf`` preferred, ``.msh`` fallback).
 
@@ -157,6 +172,7 @@ def load_tissue_mesh(path: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD) 
         raise InputError(f"{mesh_file} and {files['geometry']} do not match: the mesh spans "
                          f"{low.round(2).tolist()}–{high.round(2).tolist()} µm, the geometry "
                          f"{box[0].round(2).tolist()}–{box[1].round(2).tolist()} µm")
+    _warn_if_distorted(mesh, mesh_file, comm)
     thickness = {t.id: t.wall_thickness for t in geometry.tracheids}
     return TissueMesh(
         mesh=mesh, cell_tags=cell_tags, facet_tags=facet_tags, geometry=geometry,
