@@ -54,11 +54,12 @@ def quadrature(degree: int) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(points, dtype=float), np.asarray(weights, dtype=float)
 
 
-def evaluation_points(quadrature_degree: int) -> np.ndarray:
-    """The rule's points followed by the six nodes of the reference triangle: where the health
-    checks look at det F (an element can invert at a node before it does at a quadrature point)."""
-    points, _ = quadrature(quadrature_degree)
-    return np.vstack([points, REFERENCE_NODES])
+def evaluation_points(quadrature_degree: int, *more_degrees: int) -> np.ndarray:
+    """The rule's points (and those of ``more_degrees``' rules) followed by the six nodes of the
+    reference triangle: where the health checks look at det F (an element can invert at a node
+    before it does at a quadrature point)."""
+    rules = [quadrature(degree)[0] for degree in (quadrature_degree, *more_degrees)]
+    return np.vstack([*rules, REFERENCE_NODES])
 
 
 def physical_gradients(node_positions: np.ndarray, quadrature_degree: int) -> tuple[np.ndarray, np.ndarray]:

@@ -19,8 +19,8 @@ from dolfdens.model import materials
 from dolfdens.solvers.energies import EnergyRecord
 
 class DeformationProbe:
-    """det F of every owned cell at the quadrature points of the internal force and at the six
-    nodes (:func:`dolfdens.p2_element.evaluation_points`).
+    """det F of every owned cell at the quadrature points of the internal force, at those of the
+    inversion barrier's rule, and at the six nodes (:func:`dolfdens.p2_element.evaluation_points`).
 
     Parameters
     ----------
@@ -30,12 +30,17 @@ class DeformationProbe:
         Degree of the internal force's rule.
     n_cells
         Number of owned cells.
+    barrier_degree
+        Degree of the barrier's rule (None: no barrier). Its ln J must see J > 0: an element can
+        invert between the internal force's points and its nodes, where only these points lie.
     """
 
-    def __init__(self, u: dolfinx.fem.Function, quadrature_degree: int, n_cells: int):
+    def __init__(self, u: dolfinx.fem.Function, quadrature_degree: int, n_cells: int,
+                 barrier_degree: int | None = None):
         self.u = u
         self.mesh = u.function_space.mesh
-        self.points = p2_element.evaluation_points(quadrature_degree)
+        more = () if barrier_degree is None else (barrier_degree,)
+        self.points = p2_element.evaluation_points(quadrature_degree, *more)
         self.cells = np.arange(n_cells, dtype=np.int32)
         self._jacobian = None
 

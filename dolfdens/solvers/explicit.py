@@ -38,6 +38,7 @@ import dolfinx.fem
 from dolfdens import _compat
 from dolfdens.errors import InputError, RunawayMotion, SimulationAborted
 from dolfdens.log import get_logger
+from dolfdens.model import materials
 from dolfdens.model.mass import LumpedMass, cell_areas
 from dolfdens.native.update import CompiledUpdate, NativeKernelUnavailable
 from dolfdens.solvers import checkpoint, diagnostics, stable
@@ -185,7 +186,9 @@ class ExplicitSolver:
                                   self.reference_positions, self.damping)
         #: the compiled central-difference update (None: numpy does it, to the same bits)
         self.compiled_update = _compiled_update() if self.forces.kernel == "native" else None
-        self.probe = diagnostics.DeformationProbe(self.u, body.model.quadrature_degree, self.n_cells)
+        self.probe = diagnostics.DeformationProbe(
+            self.u, body.model.quadrature_degree, self.n_cells,
+            body.model.barrier_quadrature_degree if materials.has_barrier(body.model) else None)
         self.locator = diagnostics.CellLocator(self.cell_nodes, self.reference_positions, body.cell_tags)
         self.increment = IncrementControl(settings, self.forces, self.scaled_mass, self.damping, self.hooks,
                                           self._cell_node_positions,

@@ -61,11 +61,16 @@ def ew_small(repo_root):
     return load_tissue_mesh(repo_root / "meshes" / "ew_small", MPI.COMM_SELF)
 
 
+#: The two boundary conditions that bound the stiffness and take any section; the periodic one
+#: needs a periodic tile and has its own tests (test_periodic.py).
+BOUNDS = tuple(boundary for boundary in hz.BOUNDARY_CONDITIONS if boundary != "periodic")
+
+
 # ------------------------------------------------------------------------------------------
 # homogeneous sections
 
 
-@pytest.mark.parametrize("boundary", hz.BOUNDARY_CONDITIONS)
+@pytest.mark.parametrize("boundary", BOUNDS)
 def test_homogeneous_block_returns_its_material_stiffness(boundary):
     """A section of one material with no lumens returns that material's plane-strain C — all nine
     entries, C16 and C26 included (a rotated orthotropic wall) — within 0.5 % (the issue's
@@ -79,7 +84,7 @@ def test_homogeneous_block_returns_its_material_stiffness(boundary):
     assert np.allclose(result.stiffness, C, rtol=5e-3, atol=5e-3 * np.abs(C[0, 2]))
 
 
-@pytest.mark.parametrize("boundary", hz.BOUNDARY_CONDITIONS)
+@pytest.mark.parametrize("boundary", BOUNDS)
 def test_homogeneous_disc_with_section_area(boundary):
     """A disc (curved boundary) of one isotropic material, stress over the enclosed area: C within
     0.5 %; the enclosed area ½∮x·n ds equals πr² to the P2 geometry error (1e-4)."""
@@ -158,7 +163,7 @@ def test_tissue_stiffness_is_symmetric_and_superposes(ew_small):
     the T case within 1 % (the issue's tolerance; Betti's theorem makes them equal to round-off),
     the biaxial case is the sum of the two uniaxial ones (linear law, 1e-8), and the rotated walls
     bring small but non-zero C16, C26."""
-    for boundary in hz.BOUNDARY_CONDITIONS:
+    for boundary in BOUNDS:
         result = hz.homogenize_tissue(ew_small, 0.12, 1.0, boundary=boundary)
         C = result.stiffness
         assert C[0, 1] > 0.05 * C[0, 0]
@@ -266,7 +271,7 @@ def test_sweep_is_normalised_by_dry_intact(ew_small, tmp_path):
 
 
 @pytest.mark.mpi(min_size=2)
-@pytest.mark.parametrize("boundary", hz.BOUNDARY_CONDITIONS)
+@pytest.mark.parametrize("boundary", BOUNDS)
 def test_same_stiffness_on_one_and_several_ranks(repo_root, boundary):
     """The EW test section homogenised on all ranks (partitioned mesh, ghosted vectors, parallel LU)
     and on each rank alone gives the same C within 1e-8 relative (the issue's tolerance)."""

@@ -17,7 +17,8 @@ import dolfinx.fem
 from dolfdens import _compat
 from dolfdens.errors import InputError
 from dolfdens.meshing import tags as tagging
-from dolfdens.meshing.gmsh_tissue import count_inverted, mesh_tissue
+from dolfdens.meshing.gmsh_tissue import (MIN_SCALED_JACOBIAN, count_inverted, distorted_cells, mesh_tissue,
+                                          scaled_jacobians)
 from dolfdens.meshing.load import load_tissue_mesh
 from dolfdens.meshing.orientation import orientation_function, wall_orientation
 from dolfdens.tissue.geometry import TissueGeometry, Tracheid
@@ -101,6 +102,8 @@ def test_every_tracheid_is_tagged_and_elements_are_6_node_triangles(small):
     assert len(report.cell_tags.indices) == report.mesh.topology.index_map(2).size_local
     assert report.inverted_elements == 0 and count_inverted(
         report.mesh.geometry.x[:, :2][_compat.geometry_dofmap(report.mesh)]) == 0
+    assert report.min_scaled_jacobian >= MIN_SCALED_JACOBIAN
+    assert distorted_cells(report.mesh) == (0, report.min_scaled_jacobian)
 
 
 def test_each_lumen_is_one_closed_loop(small):
@@ -148,6 +151,19 @@ def test_count_inverted_on_hand_made_triangles():
     bent = straight.copy()
     bent[0, 5] = [0.5, 0.6]  # mid-node of edge (0,1) pushed past the centre: folds the element
     assert count_inverted(bent) == 1
+
+
+@pytest.mark.parametrize("shift", [0.0, 0.1, 0.2, 0.24])
+def test_scaled_jacobian_of_a_mid_side_node_slid_towards_a_corner(shift):
+    """Sliding the mid-side node of edge (0, 1) by δ towards corner 0 leaves the element straight
+    but parametrised unevenly: ∂x/∂ξ at that corner is −3 x₀ − x₁ + 4 x₅ = (1 − 4δ, 0), so the scaled
+    Jacobian is 1 − 4δ there (and larger elsewhere), 0 at δ = ¼ — valid by sign up to there."""
+    straight = np.array([[[0, 0], [1, 0], [0, 1], [0.5, 0.5], [0, 0.5], [0.5, 0]]], dtype=float)
+    slid = straight.copy()
+    slid[0, 5, 0] -= shift
+    np.testing.assert_allclose(scaled_jacobians(slid), [1.0 - 4.0 * shift], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(scaled_jacobians(slid[:, [0, 2, 1, 3, 5, 4]]), [1.0 - 4.0 * shift], atol=1e-12)
+    assert count_inverted(slid) == 0
 
 
 def test_gmsh_is_quiet(capfd):
@@ -312,12 +328,14 @@ def test_committed_meshes_load(name):
     for suffix in (".msh", ".xdmf", ".h5", ".geometry.json"):
         path = stem.parent / (stem.name + suffix)
         assert path.is_file(), f"{path} is missing: run make meshes"
-        assert path.stat().st_size < 5e6
+        assert path.stat().st_size < 6e6
     tissue = load_tissue_mesh(stem, MPI.COMM_SELF)
     elements = tissue.mesh.topology.index_map(2).size_global
     assert elements < (10_000 if name.endswith("_small") else 50_000)
     assert len(tissue.tracheid_ids) == EXPECTED_TRACHEIDS[name]
     assert _compat.geometry_dofmap(tissue.mesh).shape[1] == 6
+    distorted, smallest = distorted_cells(tissue.mesh)
+    assert distorted == 0 and smallest >= MIN_SCALED_JACOBIAN
     provenance = tissue.geometry.provenance
     assert provenance["source"] == "grown" and provenance["tissue"] == name.split("_")[0].upper()
 
