@@ -395,7 +395,7 @@ def centre_descriptors(centres: np.ndarray, lumen_area: np.ndarray, select: np.n
     select = np.ones(len(centres), dtype=bool) if select is None else np.asarray(select, dtype=bool)
     links = link_files(centres)
     inside = select[links[:, 0]] & select[links[:, 1]] if len(links) else np.zeros(0, dtype=bool)
-    files = [chain for chain in files_from_links(links[inside], len(centres))]
+    files = files_from_links(links[inside], len(centres))
     offsets = neighbour_file_offsets(centres, links)[select]
     return dict(cells=int(select.sum()), links=int(inside.sum()),
                 file_step_angle_sd_deg=_sd(file_step_angles(centres, links[inside])),
@@ -482,12 +482,10 @@ def image_reference(geometry: TissueGeometry, resamples: int = 2000, seed: int =
     n = len(geometry.tracheids)
     rng = np.random.default_rng(seed)
 
-    def measures(mask: np.ndarray) -> dict[str, float]:
-        return _wall_measures(sides, mask)
-
-    value = measures(np.arange(len(sides.tracheid)))
+    value = _wall_measures(sides, np.arange(len(sides.tracheid)))
     members = [np.nonzero(sides.tracheid == k)[0] for k in range(n)]
-    draws = [measures(np.concatenate([members[k] for k in rng.integers(0, n, n)])) for _ in range(resamples)]
+    draws = [_wall_measures(sides, np.concatenate([members[k] for k in rng.integers(0, n, n)]))
+             for _ in range(resamples)]
     tail = 100 * (1 - level) / 2
     return {name: (value[name], *(float(p) for p in np.nanpercentile([d[name] for d in draws], [tail, 100 - tail])))
             for name in value}
