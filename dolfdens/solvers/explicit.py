@@ -259,6 +259,11 @@ class ExplicitSolver:
             self.check_health()  # the motion blew up since the last check: abort, naming where
         J = self.probe.jacobians()
         J_min = J.min(axis=1) if len(J) else np.zeros(0)
+        # the tangent of an inverted element is not finite (ln J): abort here, naming it, rather
+        # than in the eigenvalues of its tangent
+        inverted = bool(len(J_min) and J_min.min() <= self.settings.min_jacobian)
+        if self.comm.allreduce(inverted, op=MPI.LOR):
+            self.check_health()
         self.forces.watch_barrier(J_min)
         self.dt = self.increment.refresh(self.step, J_min)
         return self.dt
