@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import traceback
 
 from dolfdens import __version__
 from dolfdens.errors import InputError, SimulationAborted
@@ -57,6 +58,24 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         _report(f"dolfdens {args.command}: interrupted")
         return 130
+    except Exception:
+        _abort_other_ranks()
+        raise
+
+
+def _abort_other_ranks() -> None:
+    """An unexpected error on one rank of several: print it and abort the whole job.
+
+    The other ranks would otherwise wait in their next collective for ever (mpirun does not stop
+    them while the failing rank's MPI finalisation waits for them too).
+    """
+    from mpi4py import MPI
+
+    if MPI.COMM_WORLD.size > 1:
+        traceback.print_exc()
+        print(f"dolfdens: unexpected error on rank {MPI.COMM_WORLD.rank}; aborting all ranks", file=sys.stderr,
+              flush=True)
+        MPI.COMM_WORLD.Abort(1)
 
 
 def _report(message: str) -> None:

@@ -92,3 +92,40 @@ def test_only_rank_zero_speaks_under_mpi():
     lines = stream.getvalue().splitlines()
     assert len(lines) == (2 if MPI.COMM_WORLD.rank == 0 else 0)
     log.configure()
+
+
+def test_an_unexpected_error_on_one_rank_aborts_every_rank(tmp_path):
+    """Under mpirun, an error that is not a dolfdens error on one rank alone (a bug, a library
+    failure) must end the job: without the collective abort the other rank waits in its next
+    collective for ever. Rank 1 raises, rank 0 waits in a barrier; the job must end within the
+    timeout, non-zero, with the error printed."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    from mpi4py import MPI
+
+    if MPI.COMM_WORLD.size > 1 or shutil.which("mpirun") is None:
+        pytest.skip("starts mpirun itself: serial pass only, with Open MPI's mpirun")
+    script = tmp_path / "one_rank_fails.py"
+    script.write_text(
+        "from mpi4py import MPI\n"
+        "import dolfdens.cli, dolfdens.cli.info\n"
+        "def failing(args):\n"
+        "    if MPI.COMM_WORLD.rank == 1:\n"
+        "        raise RuntimeError('a failure on rank 1 only')\n"
+        "    MPI.COMM_WORLD.barrier()\n"
+        "    return 0\n"
+        "dolfdens.cli.info.run = failing\n"
+        "raise SystemExit(dolfdens.cli.main(['info']))\n")
+    env = dict(os.environ, OMPI_MCA_rmaps_base_oversubscribe="1", OMPI_MCA_btl_tcp_if_include="lo")
+    if os.geteuid() == 0:
+        env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    for key in list(env):  # a child mpirun must not think it is a rank of the pytest process's job
+        if key.startswith(("OMPI_COMM_WORLD", "PMIX_", "OMPI_MCA_ess", "OMPI_MCA_orte", "OMPI_MCA_pmix")):
+            env.pop(key)
+    result = subprocess.run([shutil.which("mpirun"), "--oversubscribe", "-n", "2", sys.executable, str(script)],
+                            env=env, capture_output=True, text=True, timeout=120)
+    assert result.returncode != 0
+    assert "a failure on rank 1 only" in result.stderr and "aborting all ranks" in result.stderr
