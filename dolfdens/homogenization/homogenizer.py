@@ -76,7 +76,8 @@ STRAIN_CASES = {
 }
 
 
-def _voigt_strain_tensor(voigt: np.ndarray) -> np.ndarray:
+def strain_tensor_of_voigt(voigt: np.ndarray) -> np.ndarray:
+    """The 2 × 2 strain tensor of a Voigt strain ``[e11, e22, 2 e12]`` (engineering shear)."""
     return np.array([[voigt[0], 0.5 * voigt[2]], [0.5 * voigt[2], voigt[1]]])
 
 
@@ -175,7 +176,7 @@ class SectionHomogenizer:
     # ---------------------------------------------------------------- affine
     def _affine_values(self, direction: np.ndarray) -> np.ndarray:
         """u = ε̄ (x − x_c) at the boundary dofs (µm) for the strain ``strain · direction``."""
-        gradient = self.strain * _voigt_strain_tensor(direction)
+        gradient = self.strain * strain_tensor_of_voigt(direction)
         return (self.positions @ gradient.T).ravel()[self.boundary_dofs]
 
     def _affine_motion(self, direction: np.ndarray) -> PrescribedMotion:
@@ -304,7 +305,7 @@ class SectionHomogenizer:
         stress_forms = [dolfinx.fem.form(component * dx) for component in (sigma[0, 0], sigma[1, 1], sigma[0, 1])]
         cases, imbalance = [], 0.0
         for name, direction in STRAIN_CASES.items():
-            values, balance = system.solve(self.strain * _voigt_strain_tensor(direction))
+            values, balance = system.solve(self.strain * strain_tensor_of_voigt(direction))
             u.x.array[:] = values
             u.x.scatter_forward()
             imbalance = max(imbalance, balance)

@@ -38,7 +38,7 @@ import dolfinx.mesh
 from dolfdens import _compat
 from dolfdens.errors import InputError
 from dolfdens.log import get_logger
-from dolfdens.homogenization.homogenizer import STRAIN_CASES, _voigt_strain_tensor
+from dolfdens.homogenization.homogenizer import STRAIN_CASES, strain_tensor_of_voigt
 from dolfdens.homogenization.results import EffectiveStiffness, StrainCase
 from dolfdens.meshing import tags as tagging
 from dolfdens.model import materials
@@ -127,7 +127,7 @@ def window_estimate(section: FramedSection, tolerance: float = WINDOW_TOLERANCE,
         solver.update_stiffness()
         mean_stress, mean_strain, cases = np.zeros((3, 3)), np.zeros((3, 3)), []
         for column, name in enumerate(("uniaxial_T", "uniaxial_R", "shear_TR")):
-            gradient = strain_amplitude * _voigt_strain_tensor(STRAIN_CASES[name])
+            gradient = strain_amplitude * strain_tensor_of_voigt(STRAIN_CASES[name])
             values[:] = (positions @ gradient.T).ravel()[frame_dofs]
             solver.solve(1.0, out=u)
             s = [comm.allreduce(dolfinx.fem.assemble_scalar(f), op=MPI.SUM) for f in stress_forms]
