@@ -12,6 +12,7 @@ import pytest
 
 from dolfdens import __version__, log
 from dolfdens.cli import main
+from tests.mpirun_util import child_mpirun_env
 
 
 def test_version(capsys):
@@ -99,11 +100,6 @@ def test_an_unexpected_error_on_one_rank_aborts_every_rank(tmp_path):
     failure) must end the job: without the collective abort the other rank waits in its next
     collective for ever. Rank 1 raises, rank 0 waits in a barrier; the job must end within the
     timeout, non-zero, with the error printed."""
-    import os
-    import shutil
-    import subprocess
-    import sys
-
     from mpi4py import MPI
 
     if MPI.COMM_WORLD.size > 1 or shutil.which("mpirun") is None:
@@ -119,12 +115,7 @@ def test_an_unexpected_error_on_one_rank_aborts_every_rank(tmp_path):
         "    return 0\n"
         "dolfdens.cli.info.run = failing\n"
         "raise SystemExit(dolfdens.cli.main(['info']))\n")
-    env = dict(os.environ, OMPI_MCA_rmaps_base_oversubscribe="1", OMPI_MCA_btl_tcp_if_include="lo")
-    if os.geteuid() == 0:
-        env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
-    for key in list(env):  # a child mpirun must not think it is a rank of the pytest process's job
-        if key.startswith(("OMPI_COMM_WORLD", "PMIX_", "OMPI_MCA_ess", "OMPI_MCA_orte", "OMPI_MCA_pmix")):
-            env.pop(key)
+    env = child_mpirun_env()
     result = subprocess.run([shutil.which("mpirun"), "--oversubscribe", "-n", "2", sys.executable, str(script)],
                             env=env, capture_output=True, text=True, timeout=120)
     assert result.returncode != 0

@@ -22,6 +22,7 @@ from dolfdens.studies import sweep
 from dolfdens.studies.study_table import read_table
 
 from tests.paths import REPO
+from tests.mpirun_util import child_mpirun_env
 
 
 @pytest.fixture(scope="module")
@@ -224,12 +225,7 @@ def test_two_groups_of_one_rank_give_the_serial_results(tiny_mesh, tmp_path_fact
 
 
 def mpirun(n, args, cwd):
-    env = dict(os.environ, OMPI_MCA_rmaps_base_oversubscribe="1", OMPI_MCA_btl_tcp_if_include="lo")
-    if os.geteuid() == 0:
-        env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
-    for key in list(env):  # a child mpirun must not think it is a rank of the pytest process's job
-        if key.startswith(("OMPI_COMM_WORLD", "PMIX_", "OMPI_MCA_ess", "OMPI_MCA_orte", "OMPI_MCA_pmix")):
-            env.pop(key)
+    env = child_mpirun_env()
     # --oversubscribe: more ranks than cores (Open MPI 5 ignores the 4.x MCA variable above)
     command = [shutil.which("mpirun"), "--oversubscribe", "-n", str(n), sys.executable, "-m", "dolfdens", "sweep", *args]
     return subprocess.run(command, cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
