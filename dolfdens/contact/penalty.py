@@ -14,7 +14,14 @@ penetration), the penalty's stiffness enters the stable time increment, and the 
 neighbouring segments (within ``exclusion`` segments along the loop) are never masters, so a
 sharply folded wall does not contact itself across its own hinge. Nor is a segment the master of a
 node that lies just behind it in the undeformed section: that node is on the other face of a thin
-strip of solid.
+strip of solid. And a pair is in contact only when the surfaces face each other: the outward normal
+of one of the slave's own segments must point against the master's (angle above
+:data:`FACING_ANGLE`). Without such an orientation check (node-to-segment search in explicit codes
+has one in some form; Belytschko, Liu & Moran, *Nonlinear Finite Elements for Continua and
+Structures*, 2000, ch. 10, treat contact-impact), a node on a flat stretch of boundary next to a corner that a plate has squeezed square
+projects onto the corner's other face from behind, within the penetration depth, and receives the
+full penalty force of a deep contact at once — an impact that turned an element of a compressed TW
+section inside out.
 
 Pair search: a KD-tree over the segment centres, queried from each slave node with the radius
 ``margin + largest segment radius``. It is refreshed whenever some surface node has moved more than
@@ -30,7 +37,7 @@ import numpy as np
 from mpi4py import MPI
 from scipy.spatial import cKDTree
 
-from dolfdens.contact.projection import project, shape_functions
+from dolfdens.contact.projection import project, segment_normals, shape_functions
 from dolfdens.contact.surfaces import ContactSurface
 from dolfdens.errors import InputError, RunawayMotion
 
@@ -45,6 +52,20 @@ def _surface_node_masses(surface: ContactSurface, mass) -> np.ndarray:
     with mass.vector.localForm() as local:
         nodal = local.array.reshape(-1, 2)[:, 0]
     return surface.gather_node_values(nodal[surface.owned_local_nodes])[:, 0]
+
+
+#: A slave node and its master segment are in contact only if the outward normal of one of the
+#: slave's own segments makes more than this angle with the master's outward normal (surfaces that
+#: touch face each other, normals opposed: 180°; a node beside a corner, seen from behind one of
+#: the corner's faces: about 90°).
+FACING_ANGLE = 120.0  # degrees
+
+
+def facing(slave_normals: np.ndarray, master_normals: np.ndarray) -> np.ndarray:
+    """Whether each slave faces its master: ``slave_normals`` (n, k, 2) are the outward normals of the
+    slave's own segments at the node, ``master_normals`` (n, 2) the master's (:data:`FACING_ANGLE`)."""
+    cosine = np.einsum("nkj,nj->nk", slave_normals, master_normals)
+    return cosine.min(axis=1) < np.cos(np.radians(FACING_ANGLE))
 
 
 #: A node's penalty is capped at this fraction of m_i ω²_material, so that contact raises ω²_max
@@ -100,6 +121,7 @@ class SelfContact:
         self._capped = False
         self.thickness = surface.node_thickness()
         self._slaves = surface.owned_surface_nodes
+        self._node_faces, self._node_face_xi = surface.node_faces()
         X = surface.reference_positions
         self._extent = float(np.ptp(X, axis=0).max()) if len(X) else 1.0
         self._owned_dofs = _owned_dofs(surface)
@@ -170,6 +192,9 @@ class SelfContact:
             depth = self.max_penetration * self.surface.segment_thickness[segs]
             valid = p.inside & (p.gap < 0.0) & (p.gap > -depth)
             if np.any(valid):
+                behind = np.nonzero(valid)[0]
+                valid[behind] = facing(self._slave_face_normals(positions, nodes[behind]), p.normal[behind])
+            if np.any(valid):
                 index = np.nonzero(valid)[0]
                 # one master per slave: the segment with the least penetration
                 order = np.lexsort((-p.gap[index], nodes[index]))
@@ -196,6 +221,13 @@ class SelfContact:
         if self.surface.comm.size > 1:
             self.surface.comm.Allreduce(MPI.IN_PLACE, forces, op=MPI.SUM)
         return self._owned_dofs, forces[self._slaves].ravel()
+
+    def _slave_face_normals(self, positions: np.ndarray, slaves: np.ndarray) -> np.ndarray:
+        """Outward normals (n, 2, 2) of the two segments at each slave node, at the node."""
+        faces, xi = self._node_faces[slaves].ravel(), self._node_face_xi[slaves].ravel()
+        ends = self.surface.segments[faces]
+        normals = segment_normals(xi, positions[ends[:, 0]], positions[ends[:, 1]], positions[ends[:, 2]])
+        return normals.reshape(len(slaves), 2, 2)
 
     def stored_energy(self) -> float:
         """This rank's share of the penalty energy ½ Σ k g² (pJ)."""

@@ -20,6 +20,14 @@ def shape_functions(xi: np.ndarray) -> np.ndarray:
     return np.stack([0.5 * xi * (xi - 1.0), 0.5 * xi * (xi + 1.0), 1.0 - xi * xi], axis=-1)
 
 
+def segment_normals(xi: np.ndarray, A: np.ndarray, B: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """Unit outward normals (n, 2) of the segments (A, B, M), each (n, 2), at the parameters ``xi``
+    (the tangent dx/dξ turned clockwise, as in :func:`project`)."""
+    dx = A * (xi - 0.5)[:, None] + B * (xi + 0.5)[:, None] - 2.0 * M * xi[:, None]
+    length = np.maximum(np.linalg.norm(dx, axis=1), 1e-300)
+    return np.column_stack([dx[:, 1], -dx[:, 0]]) / length[:, None]
+
+
 @dataclasses.dataclass
 class Projection:
     """Closest points of points on segments: parameter, point, unit outward normal, signed gap."""
@@ -55,8 +63,6 @@ def project(points: np.ndarray, A: np.ndarray, B: np.ndarray, M: np.ndarray, ite
     inside = np.abs(xi) <= 1.0 + end_tolerance
     xi = np.clip(xi, -1.0, 1.0)
     x = A * (0.5 * xi * (xi - 1.0))[:, None] + B * (0.5 * xi * (xi + 1.0))[:, None] + M * (1.0 - xi * xi)[:, None]
-    dx = A * (xi - 0.5)[:, None] + B * (xi + 0.5)[:, None] - 2.0 * M * xi[:, None]
-    length = np.maximum(np.linalg.norm(dx, axis=1), 1e-300)
-    normal = np.column_stack([dx[:, 1], -dx[:, 0]]) / length[:, None]
+    normal = segment_normals(xi, A, B, M)
     gap = np.einsum("ij,ij->i", points - x, normal)
     return Projection(xi, x, normal, gap, inside)

@@ -166,6 +166,20 @@ class ContactSurface:
         k += np.bincount(self.segments[:, 2], share * 4 / 6, self.n_nodes)
         return k
 
+    def node_faces(self) -> tuple[np.ndarray, np.ndarray]:
+        """The two segments that meet at each surface node and the node's ξ on each, (n_nodes, 2).
+
+        An end node is the B end (ξ = +1) of one segment and the A end (ξ = −1) of the next; a
+        mid-side node (ξ = 0) has its own segment twice.
+        """
+        faces = np.empty((self.n_nodes, 2), dtype=np.int64)
+        xi = np.empty((self.n_nodes, 2))
+        index = np.arange(self.n_segments)
+        faces[self.segments[:, 1], 0], xi[self.segments[:, 1], 0] = index, 1.0
+        faces[self.segments[:, 0], 1], xi[self.segments[:, 0], 1] = index, -1.0
+        faces[self.segments[:, 2]], xi[self.segments[:, 2]] = index[:, None], 0.0
+        return faces, xi
+
     def node_thickness(self) -> np.ndarray:
         """The thinnest local wall thickness (µm) of the segments at each node (for reports)."""
         t = np.full(self.n_nodes, np.inf)

@@ -38,6 +38,45 @@ def test_projection_on_a_curved_segment():
     assert not far.inside[0]  # beyond the end A: not in front of this segment
 
 
+def stepped_block_geometry(gmsh):
+    """A 10 × 6 block whose bottom edge has a step: flat from x = 0 to 5, a slanted face up to
+    (5.4, 0.9), flat again to x = 10. Cells and the whole boundary tagged 1."""
+    points = [(0, 0), (5, 0), (5.4, 0.9), (10, 0.9), (10, 6), (0, 6)]
+    tags = [gmsh.model.occ.addPoint(x, y, 0) for x, y in points]
+    lines = [gmsh.model.occ.addLine(tags[i], tags[(i + 1) % len(tags)]) for i in range(len(tags))]
+    surface = gmsh.model.occ.addPlaneSurface([gmsh.model.occ.addCurveLoop(lines)])
+    gmsh.model.occ.synchronize()
+    gmsh.model.addPhysicalGroup(2, [surface], 1)
+    gmsh.model.addPhysicalGroup(1, lines, 1)
+
+
+def test_a_node_beside_a_squared_corner_is_not_in_contact_with_the_corner_face():
+    """The stepped block sheared so that its slanted face stands upright, as a plate squares such a
+    step of a section's outline: the bottom-edge nodes next to the corner now lie within the
+    penetration depth behind the upright face and project onto its end — but nothing touches
+    anything, so there must be no contact force. Without the check that contact surfaces face each
+    other the old search put 1 µm of penetration (the distance to the corner) and 2.6e4 µN there,
+    the kick that inverted an element of a compressed TW section."""
+    from dolfdens.solvers.problem import StepState
+
+    comm = MPI.COMM_WORLD
+    mesh, _, facet_tags = gmsh_mesh(comm, stepped_block_geometry, 1.0)
+    V = _compat.vector_function_space(mesh)
+    stiffness = materials.stiffness_function(mesh, isotropic_stiffness())
+    # a thick wall (penetration depth 1.5 µm) and a wide search, so that those pairs are candidates
+    surface = contact_surface(V, facet_tags, [1], stiffness, thickness_by_tag={1: 3.0})
+    contact = SelfContact("outer", surface, margin=2.0)
+    x = V.tabulate_dof_coordinates()[:, :2]
+    u = np.zeros_like(x)
+    u[:, 0] = -0.4 / 0.9 * np.minimum(x[:, 1], 0.9)  # a shear of the bottom layer: the face stands upright
+    state = StepState(0, 0.0, 1e-6, u.ravel(), np.zeros(u.size), x)
+    dofs, values = contact.compute(state)
+    report = contact.report()
+    assert report["candidate_pairs"] > 0
+    assert report["active"] == 0 and report["energy_pJ"] == 0.0
+    assert comm.allreduce(float(np.abs(values).max(initial=0.0)), op=MPI.MAX) == 0.0
+
+
 def block(comm, width=10.0, height=10.0, h=1.0):
     mesh, cell_tags, facet_tags = gmsh_mesh(comm, block_geometry(width, height), h)
     V = _compat.vector_function_space(mesh)
