@@ -1,6 +1,6 @@
 """dolfdens — cell-scale simulation of wood densification on FEniCSx.
 
-Units everywhere (SPEC §1): length µm, time s, stress MPa, force µN, energy pJ;
+Units everywhere (docs/theory.md §1): length µm, time s, stress MPa, force µN, energy pJ;
 see :mod:`dolfdens.units`. Tissue axes: x = 1 = tangential (T), y = 2 = radial (R).
 
 The pipeline is laid out as sub-packages, in the order data flows through them (imports only

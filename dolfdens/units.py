@@ -1,4 +1,4 @@
-"""The one unit system of dolfdens (SPEC §1) and the conversions into it.
+"""The one unit system of dolfdens (docs/theory.md §1) and the conversions into it.
 
 Internal units
 --------------
@@ -37,7 +37,7 @@ MASS = "kg"
 DENSITY = "kg/µm³"
 TEMPERATURE = "°C"
 
-#: Out-of-plane thickness of the plane-strain model, µm (SPEC §1).
+#: Out-of-plane thickness of the plane-strain model, µm (docs/theory.md §1).
 OUT_OF_PLANE_THICKNESS_UM = 1.0
 
 #: Density conversion factor: kg/m³ → kg/µm³.
@@ -106,12 +106,12 @@ def parse_fraction(text: str | float | int, name: str = "value") -> float:
     return number / 100.0 if match.group(2) == "%" else number
 
 
-#: Fibre saturation point of the moisture model (SPEC §2): the largest moisture content accepted.
+#: Fibre saturation point of the moisture model (docs/theory.md §2): the largest moisture content accepted.
 MOISTURE_MAX = 0.30
 
 
 def parse_moisture(text: str | float | int) -> float:
-    """Read a moisture content ω (``0.12`` or ``12%``) and check it lies in 0–30 % (SPEC §2).
+    """Read a moisture content ω (``0.12`` or ``12%``) and check it lies in 0–30 % (docs/theory.md §2).
 
     Returns
     -------
@@ -128,7 +128,7 @@ def check_moisture(omega: float) -> None:
     if not (0.0 <= omega <= MOISTURE_MAX + 1e-12):
         raise InputError(
             f"moisture content ω = {omega!r} ({100 * omega:g} %) is outside the model's range "
-            f"0–{100 * MOISTURE_MAX:g} % (0 to the fibre saturation point, SPEC §2)")
+            f"0–{100 * MOISTURE_MAX:g} % (0 to the fibre saturation point, docs/theory.md §2)")
 
 
 def check_red(red: float) -> None:

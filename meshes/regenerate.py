@@ -3,8 +3,8 @@
 Writes, for each mesh NAME below, ``meshes/NAME.msh``, ``NAME.xdmf`` + ``NAME.h5`` and
 ``NAME.geometry.json``, and the table ``meshes/README.md``. The small meshes (about 4 × 4
 tracheids, a few thousand elements) are for tests; the study meshes (9 × 9 to 10 × 10 tracheids) for the
-runs of the study, at element sizes chosen to stay under 50,000 elements and about 5 MB a file (SPEC
-§6 used about 2 µm in the walls and 1.5 µm in the CML). When the segmentation of the real
+runs of the study, at element sizes chosen to stay under 50,000 elements and about 5 MB a file (the study
+set-up of docs/theory.md §6 used about 2 µm in the walls and 1.5 µm in the CML). When the segmentation of the real
 micrograph has left ``meshes/conifer_earlywood.geometry.json``, it is meshed too.
 
 Run from the repository root: ``.venv/bin/python meshes/regenerate.py [NAME ...]``.

@@ -1,4 +1,4 @@
-"""Shared fixtures. Paths to the real data of ../shared/data are resolved from the repository root."""
+"""Shared fixtures: the repository root, and the real data shipped as package data (dolfdens/data)."""
 from __future__ import annotations
 
 import pathlib
@@ -6,7 +6,6 @@ import pathlib
 import pytest
 
 from tests.paths import REPO
-SHARED_DATA = REPO.parent / "shared" / "data"
 
 
 @pytest.fixture(scope="session")
@@ -15,8 +14,11 @@ def repo_root() -> pathlib.Path:
 
 
 @pytest.fixture(scope="session")
-def shared_data() -> pathlib.Path:
-    """``../shared/data`` (real data nobody here made); tests that need it skip loudly without it."""
-    if not SHARED_DATA.is_dir():
-        pytest.skip(f"shared data folder {SHARED_DATA} not found")
-    return SHARED_DATA
+def real_data() -> pathlib.Path:
+    """The folder of the real micrograph and tracheid measurements (package data, :mod:`dolfdens.data`)."""
+    from dolfdens.data import FILES, data_path
+
+    folder = data_path(FILES[0]).parent
+    missing = [name for name in FILES if not (folder / name).is_file()]
+    assert not missing, f"package data missing from {folder}: {missing}"
+    return folder

@@ -8,5 +8,5 @@ REPO = pathlib.Path(__file__).resolve().parents[1]
 #: The package source, the committed meshes.
 PACKAGE = REPO / "dolfdens"
 MESHES = REPO / "meshes"
-#: Real data nobody here made (a conifer micrograph, tracheid measurements).
-SHARED_DATA = REPO.parent / "shared" / "data"
+#: Real data nobody here made (a conifer micrograph, tracheid measurements), shipped as package data.
+PACKAGE_DATA = PACKAGE / "data"

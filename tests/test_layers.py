@@ -17,7 +17,7 @@ import pytest
 #: itself (``__version__``) is below everything.
 LAYERS = [
     ["dolfdens"],
-    ["errors"],
+    ["errors", "data"],
     ["log", "units"],
     ["_compat"],
     ["versions", "plotting", "p2_element"],

@@ -1,4 +1,4 @@
-"""The unit system of SPEC §1 and its conversions."""
+"""The unit system of docs/theory.md §1 and its conversions."""
 import pytest
 
 from dolfdens import units

@@ -1,4 +1,4 @@
-"""Fluid cavities in the lumens (SPEC §6, P3): volume-controlled pressure as a follower load."""
+"""Fluid cavities in the lumens (docs/theory.md §6, P3): volume-controlled pressure as a follower load."""
 from dolfdens.cavities.fluid import FluidCavities, HydraulicFluid
 
 __all__ = ["FluidCavities", "HydraulicFluid"]

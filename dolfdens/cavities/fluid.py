@@ -1,4 +1,4 @@
-"""Fluid cavities in the lumens: the hydraulic fluid of SPEC §6 (P3 self-densification).
+"""Fluid cavities in the lumens: the hydraulic fluid of docs/theory.md §6 (P3 self-densification).
 
 Each lumen holds a fixed mass of a compressible fluid (ABAQUS "hydraulic" fluid cavity). The
 fluid's own volume at pressure p and temperature T is V_fl = V₀ exp(−p/K + 3α(T − T₀)); the cavity
@@ -25,12 +25,12 @@ from dolfdens.contact.surfaces import GAUSS_3, ContactSurface
 from dolfdens.errors import InputError
 from dolfdens.units import KPA_TO_MPA
 
-#: SPEC §6 fluid: bulk modulus 1e-6 GPa = 1 kPa (MPa), density 500 kg/m³, linear expansion −1000 /°C.
+#: docs/theory.md §6 fluid: bulk modulus 1e-6 GPa = 1 kPa (MPa), density 500 kg/m³, linear expansion −1000 /°C.
 DEFAULT_BULK_MODULUS_MPA = 1.0 * KPA_TO_MPA
 DEFAULT_FLUID_DENSITY_KG_M3 = 500.0
 DEFAULT_THERMAL_EXPANSION_PER_C = -1000.0
 
-#: SPEC §6: pressure of the swollen delignified scaffold = p · (54.5 MPa / 10 GPa).
+#: docs/theory.md §6: pressure of the swollen delignified scaffold = p · (54.5 MPa / 10 GPa).
 SCAFFOLD_MODULUS_MPA = 54.5
 BULK_SPRUCE_MODULUS_MPA = 10.0e3
 SCAFFOLD_PRESSURE_SCALE = SCAFFOLD_MODULUS_MPA / BULK_SPRUCE_MODULUS_MPA
@@ -39,14 +39,14 @@ SCAFFOLD_PRESSURE_SCALE = SCAFFOLD_MODULUS_MPA / BULK_SPRUCE_MODULUS_MPA
 
 @dataclasses.dataclass(frozen=True)
 class HydraulicFluid:
-    """The fluid law of SPEC §6.
+    """The fluid law of docs/theory.md §6.
 
     Attributes
     ----------
     bulk_modulus
-        K, MPa (SPEC: 1e-6 GPa).
+        K, MPa (default 1e-3 MPa = 1 kPa, docs/theory.md §6).
     thermal_expansion
-        Linear thermal expansion α, 1/°C (SPEC: −1000: the fluid contracts on heating).
+        Linear thermal expansion α, 1/°C (default −1000: the fluid contracts on heating; docs/theory.md §6).
     density_kg_m3
         Fluid density, kg/m³ (the fluid's mass is not added to the walls: it is reported only).
     """

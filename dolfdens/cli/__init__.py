@@ -30,7 +30,7 @@ def command_modules() -> list[str]:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="dolfdens",
-        description="Cell-scale simulation of wood densification (units: µm, s, MPa; SPEC §1).")
+        description="Cell-scale simulation of wood densification (units: µm, s, MPa; docs/theory.md §1).")
     parser.add_argument("--version", action="version", version=f"dolfdens {__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in command_modules():

@@ -1,4 +1,4 @@
-"""``dolfdens cellwall``: the cell-wall stiffness at one moisture, lignin factor and wall thickness (SPEC §2).
+"""``dolfdens cellwall``: the cell-wall stiffness at one moisture, lignin factor and wall thickness (docs/theory.md §2).
 
 Prints the S2 layer's engineering constants, the isotropic CML, the equivalent single layer C^S and
 its plane-strain block — what each element of a mesh gets — as a table or one JSON object (GPa):
@@ -15,8 +15,8 @@ import pathlib
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
-        "cellwall", help="cell-wall stiffness from constituents, moisture and lignin content (SPEC §2)",
-        description="Cell-wall micromechanics (SPEC §2): S2 constants, CML, equivalent single layer and "
+        "cellwall", help="cell-wall stiffness from constituents, moisture and lignin content (docs/theory.md §2)",
+        description="Cell-wall micromechanics (docs/theory.md §2): S2 constants, CML, equivalent single layer and "
                     "its plane-strain block, in GPa.")
     parser.add_argument("--moisture", default="0.12",
                         help="moisture content ω, 0.12 or 12%% (0–30 %%; default 0.12)")

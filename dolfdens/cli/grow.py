@@ -1,4 +1,4 @@
-"""``dolfdens grow``: grow a tissue section in silico from the calibrated spruce statistics (SPEC §3)."""
+"""``dolfdens grow``: grow a tissue section in silico from the calibrated spruce statistics (docs/theory.md §3)."""
 from __future__ import annotations
 
 import argparse

@@ -1,4 +1,4 @@
-"""``dolfdens mesh``: mesh a tissue geometry with conforming 6-node triangles (SPEC §3)."""
+"""``dolfdens mesh``: mesh a tissue geometry with conforming 6-node triangles (docs/theory.md §3)."""
 from __future__ import annotations
 
 import argparse

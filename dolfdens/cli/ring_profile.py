@@ -20,7 +20,7 @@ def register(subparsers) -> None:
                     "stress_MPa columns) and its composition (fractions or a CSV profile). Each zone takes the "
                     "strain at which its curve first reaches the pressure; the ring's strain is the thickness-"
                     "weighted mean. Prints a table and draws the profile.")
-    parser.add_argument("--curves", nargs="+", required=True, metavar="SPEC",
+    parser.add_argument("--curves", nargs="+", required=True, metavar="NAME=SOURCE",
                         help="NAME=RUN_DIR or NAME=CURVE.csv per tissue, or one study folder (its finished runs, "
                              "one per tissue type)")
     parser.add_argument("--composition", required=True,

@@ -1,4 +1,4 @@
-"""``dolfdens segment``: a micrograph of a transverse section → tissue geometry (SPEC §3).
+"""``dolfdens segment``: a micrograph of a transverse section → tissue geometry (docs/theory.md §3).
 
 Writes ``geometry.json``, ``cells.csv``, ``lumens.png`` and ``overlay.png`` into ``--out``
 (:mod:`dolfdens.tissue.segment_files` says what each holds).
@@ -13,7 +13,7 @@ def register(subparsers) -> None:
     parser = subparsers.add_parser(
         "segment", help="segment a micrograph of a transverse section into a tissue geometry",
         description="Segment a light micrograph of a transverse wood section (walls stained dark, image rows "
-                    "radial) into tracheids and rebuild them as a tissue geometry (SPEC §3). Lengths in µm.")
+                    "radial) into tracheids and rebuild them as a tissue geometry (docs/theory.md §3). Lengths in µm.")
     parser.add_argument("image", type=pathlib.Path, metavar="IMAGE", help="micrograph (PNG, JPEG, TIFF)")
     parser.add_argument("--pixel-size", type=float, required=True, metavar="UM_PER_PX",
                         help="pixel size in µm per pixel (e.g. 0.441 for 2.2675 px/µm)")

@@ -37,7 +37,7 @@ periodic estimate lies between them.
 
 Normalisation (choose with ``area_basis``)
 ------------------------------------------
-``"bounding_box"`` (default, as the issue asks): A = W · H, the width and height of the
+``"bounding_box"`` (this class's default; the command line defaults to ``"section"``): A = W · H, the width and height of the
 section's bounding box — what force / (width · depth) over a displacement / height on a specimen
 gives. ``"section"``: A = A_Γ, the area enclosed by the outer boundary (lumens included): the Hill
 average. They differ by the fraction of the bounding box that the section's irregular outline
@@ -93,7 +93,7 @@ class SectionHomogenizer:
         mesh, without masked holes: :func:`outline_facets`).
     section_facets
         Facets whose enclosed area is the section area (default ``boundary_facets``; a tissue passes
-        all tag-1 facets so that holes are left out of the section, as SPEC §6 counts porosity).
+        all tag-1 facets so that holes are left out of the section, as docs/theory.md §6 counts porosity).
     boundary
         ``"affine"`` or ``"minimal"`` (module docstring).
     area_basis

@@ -1,6 +1,6 @@
 """What a homogenisation returns: the strain cases, the effective stiffness and its engineering constants.
 
-Engineering constants from the compliance S = C⁻¹ of the symmetrised C, as SPEC §2 does for the
+Engineering constants from the compliance S = C⁻¹ of the symmetrised C, as docs/theory.md §2 does for the
 wall: E_T = 1/S11, E_R = 1/S22, G_RT = 1/S66, ν_TR = −S12 E_T, ν_RT = −S12 E_R. They are
 *plane-strain* apparent constants (the L direction held, ε_L = 0): for an isotropic solid
 E_T = E/(1 − ν²) and ν_TR = ν/(1 − ν).
@@ -32,7 +32,7 @@ class StrainCase:
 def engineering_constants(C: np.ndarray) -> dict[str, float]:
     """Plane-strain apparent constants of a 3 × 3 Voigt stiffness (MPa) in tissue axes (1 = T, 2 = R).
 
-    From S = C⁻¹ (SPEC §2's convention): E_T = 1/S11, E_R = 1/S22, G_RT = 1/S66 (MPa),
+    From S = C⁻¹ (docs/theory.md §2's convention): E_T = 1/S11, E_R = 1/S22, G_RT = 1/S66 (MPa),
     ν_TR = −S12 E_T (contraction along R under a T load), ν_RT = −S12 E_R, and the shear
     couplings η_T6 = S16 G_RT, η_R6 = S26 G_RT that rotated orthotropic walls bring.
     """
@@ -69,7 +69,7 @@ class EffectiveStiffness:
     solid_area
         Area of the mesh (cell walls and CML), µm².
     section_area
-        Area of the section with holes left out, lumens included (µm²; SPEC §6).
+        Area of the section with holes left out, lumens included (µm²; docs/theory.md §6).
     solver
         Details of the solves (method, dofs, iterations).
     """
@@ -90,7 +90,7 @@ class EffectiveStiffness:
 
     @property
     def porosity(self) -> float:
-        """Σ lumen areas / section area = 1 − solid area / section area (SPEC §6)."""
+        """Σ lumen areas / section area = 1 − solid area / section area (docs/theory.md §6)."""
         return 1.0 - self.solid_area / self.section_area
 
     @property

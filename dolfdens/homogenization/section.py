@@ -46,7 +46,7 @@ def enclosed_area(mesh, facets: np.ndarray) -> float:
 def outline_facets(tissue) -> np.ndarray:
     """Local facets of a tissue mesh's outer outline(s): tag-1 facets that do not lie on a masked hole.
 
-    The mesher tags outlines and holes alike as outer boundary (SPEC §3); a hole is an internal
+    The mesher tags outlines and holes alike as outer boundary (docs/theory.md §3); a hole is an internal
     free surface like a lumen, so the homogenisation loads the outlines only. A facet belongs to
     the curve (outline or hole polygon of the geometry) whose points lie nearest its midpoint.
     """

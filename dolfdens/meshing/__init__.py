@@ -1,1 +1,1 @@
-"""Meshing of tissue geometry (SPEC §3): gmsh 6-node triangles with cell and facet tags."""
+"""Meshing of tissue geometry (docs/theory.md §3): gmsh 6-node triangles with cell and facet tags."""

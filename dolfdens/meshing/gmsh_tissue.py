@@ -1,4 +1,4 @@
-"""Mesh a tissue geometry with gmsh: conforming 6-node triangles in walls and CML (SPEC §3).
+"""Mesh a tissue geometry with gmsh: conforming 6-node triangles in walls and CML (docs/theory.md §3).
 
 The geometry is built in gmsh's built-in kernel, where conformity holds by construction: each
 tracheid's outer perimeter is *one* set of gmsh curves, used both as the outer loop of the
@@ -16,8 +16,8 @@ two). The mid-side nodes of the second-order elements lie on these splines.
 Element size. ``size_um`` applies on the lumens and through the walls; ``cml_size_um`` on the
 tracheids' outer perimeters and the outline, so in the CML (the walls grade between the two).
 Defaults: ``size_um`` = (thinnest wall, t_wall − t_CML) / 2, so that there are at least two
-elements across every wall (SPEC §3), and ``cml_size_um`` = 0.75·``size_um``, the ratio of the
-study's 1.5 µm in the CML to 2 µm in the walls (SPEC §6). The CML between two tracheids is
+elements across every wall (docs/theory.md §3), and ``cml_size_um`` = 0.75·``size_um``, the ratio of the
+study's 1.5 µm in the CML to 2 µm in the walls (docs/theory.md §6). The CML between two tracheids is
 2·t_CML = 0.7 µm thick (t_CML on the free surface), so it has at least one element across
 whatever the size.
 
@@ -55,11 +55,11 @@ from dolfdens.meshing import tags as tagging
 from dolfdens.tissue import polygons
 from dolfdens.tissue.geometry import TissueGeometry
 
-#: Elements across the thinnest wall that the default element size gives (SPEC §3).
+#: Elements across the thinnest wall that the default element size gives (docs/theory.md §3).
 DEFAULT_ELEMENTS_ACROSS = 2.0
 #: A wall must be at least this many element sizes thick to be meshed at all.
 RESOLVABLE_ELEMENTS_ACROSS = 0.5
-#: cml_size / size by default: the study's 1.5 µm / 2 µm (SPEC §6).
+#: cml_size / size by default: the study's 1.5 µm / 2 µm (docs/theory.md §6).
 CML_SIZE_RATIO = 0.75
 #: Turning (radians) above which a curve point is a corner that splits the curve.
 CORNER_ANGLE = np.radians(30.0)

@@ -1,4 +1,4 @@
-"""Material axes of the cell walls: the orientation of the nearest lumen wall (SPEC §2).
+"""Material axes of the cell walls: the orientation of the nearest lumen wall (docs/theory.md §2).
 
 Each element of a tracheid wall takes the direction of the tangent of its own tracheid's lumen
 perimeter at the point nearest to the element's midpoint; the wall's stiffness (wall axes:

@@ -1,4 +1,4 @@
-"""Cell-wall micromechanics (SPEC §2): from constituents, moisture and lignin content to the wall stiffness.
+"""Cell-wall micromechanics (docs/theory.md §2): from constituents, moisture and lignin content to the wall stiffness.
 
 Pipeline: constituents (cellulose, hemicelluloses, lignin; Cave's moisture factors, ``red``) →
 two-step Halpin–Tsai composite of each layer, in Hill's moduli → layers rotated by their MFA into
@@ -6,10 +6,10 @@ cell-wall axes → 3-D laminate (Chou, Carleone & Hsu 1972) → equivalent singl
 plane-strain block in wall axes → rotated into tissue axes (T, R) per element. The CML is the
 orientation (Voigt) average of its composite.
 
-Units: stiffness MPa (constituents written in GPa as in SPEC and converted once), thickness µm,
+Units: stiffness MPa (constituents written in GPa as in docs/theory.md §2 and converted once), thickness µm,
 moisture a mass fraction, angles radians unless a name says ``_deg``. Voigt order 11, 22, 33, 23,
 13, 12 (2-D: 11, 22, 12) with engineering shear; see :mod:`.tensors`. The physics as implemented
-and every choice made where SPEC is silent: ``docs/micromechanics.md``. Parameters come from
+and every choice made where the model leaves one open: ``docs/micromechanics.md``. Parameters come from
 :func:`load_parameters` (a JSON/TOML file); :mod:`.report` and :mod:`.plots` give the report and
 the figure of ``dolfdens cellwall``.
 """

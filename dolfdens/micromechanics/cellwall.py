@@ -1,4 +1,4 @@
-"""The cell wall: layer stiffnesses, the isotropic CML and the equivalent single layer C^S (SPEC §2).
+"""The cell wall: layer stiffnesses, the isotropic CML and the equivalent single layer C^S (docs/theory.md §2).
 
 Axes
 ----
@@ -34,7 +34,7 @@ WALL_NORMAL_AXIS = 2
 
 def layer_moduli(layer_name: str, moisture: float, red: float,
                  params: CellWallParameters | None = None) -> HillModuli:
-    """Hill moduli (MPa) of a layer's unidirectional composite (two Halpin–Tsai steps, SPEC §2).
+    """Hill moduli (MPa) of a layer's unidirectional composite (two Halpin–Tsai steps, docs/theory.md §2).
 
     Parameters
     ----------
@@ -81,7 +81,7 @@ def cml_moduli(moisture: float, red: float, params: CellWallParameters | None = 
     """Bulk and shear moduli ``(K, G)`` (MPa) of the compound middle lamella.
 
     The CML composite (fractions of the ``"CML"`` layer) averaged over uniformly distributed
-    orientations in the Voigt sense (uniform strain), SPEC §2.
+    orientations in the Voigt sense (uniform strain), docs/theory.md §2.
     """
     bulk, shear = isotropic_voigt_moduli(layer_stiffness("CML", moisture, red, params))
     return float(bulk), float(shear)
@@ -112,7 +112,7 @@ def ply_stiffness_wall_axes(layer_name: str, moisture: float, red: float,
 def check_wall_thickness(wall_thickness_um, params: CellWallParameters | None = None) -> np.ndarray:
     """Wall thicknesses (µm) as a float array, or InputError naming one that leaves no room for the S2.
 
-    A wall must be thicker than t_CML + t_S1 + t_S3 (0.635 µm with SPEC's layer table) so that
+    A wall must be thicker than t_CML + t_S1 + t_S3 (0.635 µm with the default layer table, docs/theory.md §2) so that
     ``t_S2 = t_wall − (t_CML + t_S1 + t_S3)`` is positive.
     """
     p = params or CellWallParameters()
@@ -125,7 +125,7 @@ def check_wall_thickness(wall_thickness_um, params: CellWallParameters | None = 
         others = f" ({count} of {t.size} walls)" if t.size > 1 else ""
         raise InputError(
             f"wall thickness {first:g} µm is too thin{others}: it must exceed t_CML + t_S1 + t_S3 = "
-            f"{fixed:g} µm to leave room for the S2 (t_S2 = t_wall − {fixed:g} µm, SPEC §2)")
+            f"{fixed:g} µm to leave room for the S2 (t_S2 = t_wall − {fixed:g} µm, docs/theory.md §2)")
     return t
 
 
@@ -144,7 +144,7 @@ def wall_ply_thicknesses(wall_thickness_um, params: CellWallParameters | None = 
 
 def equivalent_single_layer(wall_thickness_um, moisture: float, red: float,
                             params: CellWallParameters | None = None) -> np.ndarray:
-    """C^S: the equivalent single layer of S1(+60°), S1(−60°), S2(15°), S3(75°) (MPa), SPEC §2.
+    """C^S: the equivalent single layer of S1(+60°), S1(−60°), S2(15°), S3(75°) (MPa), docs/theory.md §2.
 
     Each ply is rotated by its MFA into cell-wall axes and the stack (along the wall normal) is
     homogenised by 3-D laminate theory (Chou, Carleone & Hsu 1972), thickness-weighted with
@@ -159,7 +159,7 @@ def equivalent_single_layer(wall_thickness_um, moisture: float, red: float,
     red
         Lignin reduction factor, 0 < red ≤ 1.
     params
-        Layer table and constituent data (SPEC §2 defaults).
+        Layer table and constituent data (docs/theory.md §2 defaults).
 
     Returns
     -------

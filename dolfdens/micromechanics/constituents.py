@@ -1,12 +1,12 @@
-"""Constituents of the cell wall and how moisture and delignification soften them (SPEC §2).
+"""Constituents of the cell wall and how moisture and delignification soften them (docs/theory.md §2).
 
 Cellulose, hemicelluloses and lignin are transversely isotropic about their fibre axis (1), and
 are handled through Hill's moduli (Hill 1964, J. Mech. Phys. Solids 12, 199):
 ``n = C11``, ``l = C12``, ``k = (C22 + C23)/2`` (plane-strain bulk), ``m = (C22 − C23)/2``
 (transverse shear), ``p = C55 = C66`` (axial shear). A stiffness rebuilt from them has
-``C44 = m``, so cellulose's listed C44 = 6.6 GPa becomes 6.5 GPa (SPEC §2).
+``C44 = m``, so cellulose's listed C44 = 6.6 GPa becomes 6.5 GPa (docs/theory.md §2).
 
-Moisture (Cave 1978, after SPEC §2): bound water
+Moisture (Cave 1978, after docs/theory.md §2): bound water
 ``ω_b(ω) = b (1 − exp(−k ω / b)) / (1 − exp(−0.3 k / b))``, shared as ω_b^L = ω_b/3.6 and
 ω_b^H = 2.6 ω_b/3.6; the sites occupied are u = ω_b/b for both polymers (``"sites"``, default) or
 u_b^i = ω_b^i (``"literal"``); then C^H(ω) = α^H(u_H) C^H and C^L(ω) = red · α^L(u_L) C^L with
@@ -82,7 +82,7 @@ class HillModuli:
 
 
 def check_moisture(omega) -> float:
-    """ω as a float, or InputError naming it when outside 0–30 % (SPEC §2)."""
+    """ω as a float, or InputError naming it when outside 0–30 % (docs/theory.md §2)."""
     try:
         omega = float(omega)
         units.check_moisture(omega)
@@ -102,7 +102,7 @@ def check_red(red) -> float:
 
 
 def bound_water(omega, params: CellWallParameters | None = None):
-    """Bound water ω_b(ω) (mass fraction) after Cave, SPEC §2: ω_b(0) = 0, ω_b(ω_FSP = 0.30) = b.
+    """Bound water ω_b(ω) (mass fraction) after Cave, docs/theory.md §2: ω_b(0) = 0, ω_b(ω_FSP = 0.30) = b.
 
     Parameters
     ----------
@@ -142,13 +142,13 @@ def sites_occupied(omega, params: CellWallParameters | None = None):
 
 
 def cave_factor_hemicellulose(u, params: CellWallParameters | None = None):
-    """α^H(u) = h (0.1 + 0.9 (1 − u)) / (1 + a): 3 dry and 0.3 saturated with SPEC's h = 6, a = 1."""
+    """α^H(u) = h (0.1 + 0.9 (1 − u)) / (1 + a): 3 dry and 0.3 saturated with the default h = 6, a = 1."""
     p = params or CellWallParameters()
     return p.cave_h * (0.1 + 0.9 * (1.0 - np.asarray(u, dtype=float))) / (1.0 + p.cave_a)
 
 
 def cave_factor_lignin(u, params: CellWallParameters | None = None):
-    """α^L(u) = (1 + 2 (1 − u)) / (1 + a): 1.5 dry and 0.5 saturated with SPEC's a = 1."""
+    """α^L(u) = (1 + 2 (1 − u)) / (1 + a): 1.5 dry and 0.5 saturated with the default a = 1."""
     p = params or CellWallParameters()
     return (1.0 + 2.0 * (1.0 - np.asarray(u, dtype=float))) / (1.0 + p.cave_a)
 
@@ -160,7 +160,7 @@ def constituent_moduli(moisture: float, red: float, params: CellWallParameters |
     Parameters
     ----------
     moisture
-        ω, mass fraction, 0–0.30. Cellulose does not take up water (SPEC §2).
+        ω, mass fraction, 0–0.30. Cellulose does not take up water (docs/theory.md §2).
     red
         Lignin reduction factor, 0 < red ≤ 1 (1 = intact, 0.2 = strongly delignified); it
         multiplies the lignin stiffness.

@@ -1,4 +1,4 @@
-"""Engineering constants (E, G, ν) from stiffness matrices, through the compliance (SPEC §2).
+"""Engineering constants (E, G, ν) from stiffness matrices, through the compliance (docs/theory.md §2).
 
 Voigt order 11, 22, 33, 23, 13, 12 with engineering shear (see :mod:`.tensors`), so with
 ``S = C⁻¹``: ``E_i = 1/S_ii``, ``G_23 = 1/S_44``, ``G_13 = 1/S_55``, ``G_12 = 1/S_66`` and

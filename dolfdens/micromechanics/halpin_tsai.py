@@ -1,8 +1,8 @@
-"""Halpin–Tsai estimates of a unidirectional fibre composite, in Hill's moduli (SPEC §2).
+"""Halpin–Tsai estimates of a unidirectional fibre composite, in Hill's moduli (docs/theory.md §2).
 
 ``P = P_m (1 + ζ η v_f) / (1 − η v_f)`` with ``η = (P_f/P_m − 1)/(P_f/P_m + ζ)``
 (Halpin & Kardos 1976, Polym. Eng. Sci. 16, 344), applied to the transverse Hill moduli with the
-reinforcement factors of SPEC §2:
+reinforcement factors of docs/theory.md §2:
 
 * k (plane-strain bulk): ζ = m_m / k_m — this is exactly Hill's (1964) and Hashin's composite
   cylinder result ``k = k_m + v_f / (1/(k_f − k_m) + v_m/(k_m + m_m))``;
@@ -12,7 +12,7 @@ reinforcement factors of SPEC §2:
 * E_∥ = n − l²/k and ν_∥ = l/(2k) by the rule of mixtures (ζ → ∞);
 
 then ``l = 2 k ν_∥`` and ``n = E_∥ + l²/k`` close the set. Working in Hill's moduli rather than in
-(E_⊥, ν_⊥) keeps every result positive definite and monotone in the phase moduli (SPEC §2 explains
+(E_⊥, ν_⊥) keeps every result positive definite and monotone in the phase moduli (docs/theory.md §2 explains
 why closing with ν_⊥ = E_⊥/(2G_⊥) − 1 does not).
 """
 from __future__ import annotations
@@ -60,7 +60,7 @@ def unidirectional_composite(fibre: HillModuli, matrix: HillModuli, volume_fract
     Returns
     -------
     HillModuli
-        The composite, with the factors ζ of SPEC §2 (module docstring).
+        The composite, with the factors ζ of docs/theory.md §2 (module docstring).
     """
     v = np.asarray(volume_fraction, dtype=float)
     if np.any(v < 0.0) or np.any(v > 1.0) or not np.all(np.isfinite(v)):
@@ -77,7 +77,7 @@ def unidirectional_composite(fibre: HillModuli, matrix: HillModuli, volume_fract
 
 def two_step_composite(cellulose: HillModuli, hemicellulose: HillModuli, lignin: HillModuli,
                        fractions) -> HillModuli:
-    """The layer composite of SPEC §2: cellulose in hemicellulose, then that aggregate in lignin.
+    """The layer composite of docs/theory.md §2: cellulose in hemicellulose, then that aggregate in lignin.
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""3-D laminate theory: the equivalent single layer of plies stacked along axis 3 (SPEC §2).
+"""3-D laminate theory: the equivalent single layer of plies stacked along axis 3 (docs/theory.md §2).
 
 Chou, Carleone & Hsu (1972), J. Composite Materials 6, 80–93: in a stack of perfectly bonded
 plies normal to x3, the in-plane strains ``ε_A = (ε11, ε22, γ12)`` are the same in every ply

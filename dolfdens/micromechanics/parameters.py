@@ -1,9 +1,9 @@
-"""Every number of the cell-wall model (SPEC §2) in one dataclass, with SPEC's values as defaults.
+"""Every number of the cell-wall model (docs/theory.md §2) in one dataclass, with the defaults of docs/theory.md §2.
 
 A configuration (a JSON/TOML table, or a dict) overrides any of them; unknown keys, wrong types,
 negative thicknesses and fractions that do not add up to 100 % are refused by name;
 :func:`load_parameters` reads one from a file. Constituent
-stiffnesses are written in GPa, as in SPEC §2 and the literature; the library converts them once to
+stiffnesses are written in GPa, as in docs/theory.md §2 and the literature; the library converts them once to
 MPa (:meth:`CellWallParameters.constituent_stiffness_mpa`).
 """
 from __future__ import annotations
@@ -22,13 +22,13 @@ from dolfdens.errors import InputError
 #: Constituent names, in the order the composite is built.
 CONSTITUENTS = ("cellulose", "hemicellulose", "lignin")
 
-#: Moisture models: SPEC §2's reading (sites occupied, u = ω_b/b) and the source read literally (u = ω_b^i).
+#: Moisture models: docs/theory.md §2's reading (sites occupied, u = ω_b/b) and the source read literally (u = ω_b^i).
 MOISTURE_MODELS = ("sites", "literal")
 
 
 @dataclasses.dataclass(frozen=True)
 class Layer:
-    """One layer (or ply) of the cell wall (SPEC §2 layer table).
+    """One layer (or ply) of the cell wall (docs/theory.md §2 layer table).
 
     Attributes
     ----------
@@ -68,7 +68,7 @@ class Layer:
                 "lignin_pct": self.lignin_pct}
 
 
-#: SPEC §2 layer table: the S1 is two plies of ±60°, 0.125 µm each.
+#: docs/theory.md §2 layer table: the S1 is two plies of ±60°, 0.125 µm each.
 DEFAULT_LAYERS = (
     Layer("CML", None, 0.35, 12.0, 26.0, 62.0),
     Layer("S1+", 60.0, 0.125, 35.0, 30.0, 35.0),
@@ -82,16 +82,16 @@ _LAYER_KEYS = ("mfa_deg", "thickness_um", "cellulose_pct", "hemicellulose_pct", 
 
 @dataclasses.dataclass(frozen=True)
 class CellWallParameters:
-    """All parameters of the cell-wall micromechanics, SPEC §2 values by default.
+    """All parameters of the cell-wall micromechanics, docs/theory.md §2 values by default.
 
     Attributes
     ----------
     cellulose_gpa, hemicellulose_gpa, lignin_gpa
         Constituent stiffness, GPa, vector ``[C11, C22, C33, C44, C55, C66, C12, C13, C23]`` with
         1 = fibre direction, transversely isotropic about 1 (C22 = C33, C12 = C13, C55 = C66).
-        C44 is not used: the transverse shear modulus is Hill's ``m = (C22 − C23)/2`` (SPEC §2).
+        C44 is not used: the transverse shear modulus is Hill's ``m = (C22 − C23)/2`` (docs/theory.md §2).
     cave_h, cave_a
-        ``h`` and ``a`` of Cave's moisture factors α^H, α^L (SPEC §2).
+        ``h`` and ``a`` of Cave's moisture factors α^H, α^L (docs/theory.md §2).
     bound_water_b
         ``b``: bound water at the fibre saturation point ω_FSP = 0.30 (mass fraction).
     bound_water_k
@@ -100,7 +100,7 @@ class CellWallParameters:
         How bound water is shared: ω_b^L = ω_b·1/3.6 and ω_b^H = ω_b·2.6/3.6 by default.
     moisture_model
         ``"sites"`` (default; u = portion of sites holding water, u = ω_b/b) or ``"literal"``
-        (u_b^i = ω_b^i, the source read literally; SPEC §2 explains why it is not the default).
+        (u_b^i = ω_b^i, the source read literally; docs/theory.md §2 explains why it is not the default).
     layers
         The layer table (:data:`DEFAULT_LAYERS`). It must contain a randomly oriented ``"CML"`` and
         an ``"S2"`` whose thickness is the rest of the wall; other plies may be added or removed.
@@ -153,7 +153,7 @@ class CellWallParameters:
         return float(sum(layer.thickness_um for layer in self.layers if layer.thickness_um is not None))
 
     def constituent_stiffness_mpa(self, name: str) -> np.ndarray:
-        """Dry, intact 6 × 6 stiffness of a constituent in MPa (converted once from the GPa of SPEC §2)."""
+        """Dry, intact 6 × 6 stiffness of a constituent in MPa (converted once from the GPa of docs/theory.md §2)."""
         from dolfdens.micromechanics.tensors import stiffness_from_vector
 
         if name not in CONSTITUENTS:
@@ -176,7 +176,7 @@ class CellWallParameters:
 
     @classmethod
     def from_dict(cls, config: dict[str, Any] | None) -> "CellWallParameters":
-        """SPEC defaults overridden by ``config``.
+        """The defaults (docs/theory.md §2) overridden by ``config``.
 
         Parameters
         ----------
@@ -224,7 +224,7 @@ class CellWallParameters:
 
 
 def load_parameters(path: str | pathlib.Path | None, moisture_model: str | None = None) -> CellWallParameters:
-    """:class:`CellWallParameters` from a JSON or TOML file (SPEC defaults without one).
+    """:class:`CellWallParameters` from a JSON or TOML file (the defaults without one).
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""Plane-strain stiffness of the wall in the transverse section, and its rotation into tissue axes (SPEC §2).
+"""Plane-strain stiffness of the wall in the transverse section, and its rotation into tissue axes (docs/theory.md §2).
 
 The section is the (tangent, normal) plane of the cell-wall axes with L out of plane. Plane strain
 means ε_LL = γ_Lt = γ_Ln = 0, so the in-plane stresses are given by the (2, 3, 4) block of C^S

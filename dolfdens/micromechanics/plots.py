@@ -70,7 +70,7 @@ def plot_cellwall(path: str | pathlib.Path, params: CellWallParameters, reds=PLO
     for wall, style in zip(walls_um, ("-", "--", ":", "-.")):
         axes[2, 0].plot([], [], style, color="k", label=f"wall {wall:g} µm")
     axes[2, 0].legend(fontsize=8)
-    fig.suptitle(f"Cell-wall micromechanics (SPEC §2), moisture model '{params.moisture_model}'")
+    fig.suptitle(f"Cell-wall micromechanics (docs/theory.md §2), moisture model '{params.moisture_model}'")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

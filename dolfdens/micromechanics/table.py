@@ -1,4 +1,4 @@
-"""Per-tracheid material table: the plane-strain wall stiffness of many tracheids at once (SPEC §2).
+"""Per-tracheid material table: the plane-strain wall stiffness of many tracheids at once (docs/theory.md §2).
 
 Every tracheid gets its own C^S from its own wall thickness (through t_S2); moisture and ``red``
 are the same for the whole tissue. The plies' stiffnesses do not depend on the thickness, so they
@@ -32,7 +32,7 @@ def plane_strain_stiffness_table(wall_thickness_um, moisture: float, red: float,
     red
         Lignin reduction factor, 0 < red ≤ 1.
     params
-        Cell-wall parameters (SPEC §2 defaults).
+        Cell-wall parameters (docs/theory.md §2 defaults).
 
     Returns
     -------

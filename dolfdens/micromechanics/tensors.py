@@ -5,7 +5,7 @@ Conventions (used everywhere in :mod:`dolfdens.micromechanics`)
 * **3-D Voigt order** ``[11, 22, 33, 23, 13, 12]`` with *engineering* shear strains
   ``ε = [ε11, ε22, ε33, 2ε23, 2ε13, 2ε12]``, so ``σ = C ε`` and the entries of the 6 × 6 stiffness
   ``C`` *are* tensor components: ``C[3, 3] = C_2323``, ``C[0, 5] = C_1112``. This is the order of
-  SPEC §2's constituent vectors ``[C11, C22, C33, C44, C55, C66, C12, C13, C23]`` and of ABAQUS'
+  docs/theory.md §2's constituent vectors ``[C11, C22, C33, C44, C55, C66, C12, C13, C23]`` and of ABAQUS'
   ``*ELASTIC, TYPE=ANISOTROPIC`` apart from ABAQUS' shear order (12, 13, 23).
 * **2-D Voigt order** ``[11, 22, 12]``, engineering shear, for plane-strain blocks.
 * **Mandel form** multiplies shear rows and columns by √2 (shear–shear entries by 2); in it a
@@ -54,12 +54,12 @@ def _check_square(C: np.ndarray, sizes=(3, 6)) -> np.ndarray:
 
 
 def stiffness_from_vector(vector) -> np.ndarray:
-    """6 × 6 stiffness from SPEC §2's vector ``[C11, C22, C33, C44, C55, C66, C12, C13, C23]``.
+    """6 × 6 stiffness from docs/theory.md §2's vector ``[C11, C22, C33, C44, C55, C66, C12, C13, C23]``.
 
     Parameters
     ----------
     vector
-        Nine numbers (any stiffness unit; SPEC §2 writes them in GPa); the shape may have leading
+        Nine numbers (any stiffness unit; docs/theory.md §2 writes them in GPa); the shape may have leading
         batch dimensions ``(..., 9)``.
 
     Returns

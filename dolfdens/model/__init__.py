@@ -1,1 +1,1 @@
-"""The mechanical model (SPEC §4): cell-wall materials as UFL forms, and the lumped mass."""
+"""The mechanical model (docs/theory.md §4): cell-wall materials as UFL forms, and the lumped mass."""

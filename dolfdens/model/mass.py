@@ -1,4 +1,4 @@
-"""Lumped (diagonal, positive) mass for 6-node triangles, and mass scaling (SPEC §4).
+"""Lumped (diagonal, positive) mass for 6-node triangles, and mass scaling (docs/theory.md §4).
 
 Row-sum lumping of the consistent P2 mass puts zero (or negative) mass on the corners, so
 dolfdens uses the HRZ diagonal scaling: of an element's mass m_e, 1/19 goes to each corner node

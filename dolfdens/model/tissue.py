@@ -1,4 +1,4 @@
-"""Materials of a tissue mesh: every tracheid's wall stiffness in its own wall axes (SPEC §2, §4).
+"""Materials of a tissue mesh: every tracheid's wall stiffness in its own wall axes (docs/theory.md §2, §4).
 
 Each tracheid gets the plane-strain stiffness of its own wall thickness from the micromechanics
 table, each element rotates it by the local wall orientation (the DG0 field of the tissue mesh)
@@ -15,7 +15,7 @@ from dolfdens.micromechanics import (CellWallParameters, cml_plane_strain_stiffn
                                      plane_strain_stiffness_table, rotate_plane_strain)
 from dolfdens.model import materials
 
-#: Cell-wall density of SPEC §4, kg/m³ (the same for all walls and moisture states).
+#: Cell-wall density of docs/theory.md §4, kg/m³ (the same for all walls and moisture states).
 WALL_DENSITY_KG_M3 = 1500.0
 
 
@@ -31,7 +31,7 @@ def cell_stiffness(tissue, moisture: float, red: float, params: CellWallParamete
     red
         Lignin reduction factor (0 < red ≤ 1).
     params
-        Cell-wall parameters (SPEC §2 defaults).
+        Cell-wall parameters (docs/theory.md §2 defaults).
     """
     wall = plane_strain_stiffness_table(tissue.wall_thickness, moisture, red, params)
     cml = cml_plane_strain_stiffness(moisture, red, params)
@@ -51,5 +51,5 @@ def tissue_stiffness(tissue, moisture: float, red: float, params: CellWallParame
 
 
 def wall_density(density_kg_m3: float = WALL_DENSITY_KG_M3) -> float:
-    """Cell-wall density in internal units (kg/µm³) from kg/m³ (SPEC §1, §4)."""
+    """Cell-wall density in internal units (kg/µm³) from kg/m³ (docs/theory.md §1, §4)."""
     return units.density_to_internal(density_kg_m3)

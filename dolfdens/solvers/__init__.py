@@ -1,1 +1,1 @@
-"""Solvers (SPEC §4): the explicit central-difference stepper and the implicit static solvers."""
+"""Solvers (docs/theory.md §4): the explicit central-difference stepper and the implicit static solvers."""

@@ -1,4 +1,4 @@
-"""Time amplitudes for prescribed motions (SPEC §4: loading follows smooth ramps, no shock).
+"""Time amplitudes for prescribed motions (docs/theory.md §4: loading follows smooth ramps, no shock).
 
 Each is a plain function of time (s) returning a factor; ``smooth_step`` is ABAQUS's SMOOTH STEP.
 """

@@ -1,4 +1,4 @@
-"""Implicit static solvers (SPEC §4): a linear static solve and a Newton quasi-static solve.
+"""Implicit static solvers (docs/theory.md §4): a linear static solve and a Newton quasi-static solve.
 
 Both work on exactly the constitutive forms of :mod:`dolfdens.model.materials` — the internal force
 ``∫ P(u) : ∇w dX`` (Hencky or SVK, with the inversion barrier) or ``∫ σ(u) : ∇w dX`` (linear) over the DG0

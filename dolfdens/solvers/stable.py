@@ -1,4 +1,4 @@
-"""Stable time increment of the central-difference scheme (SPEC §4).
+"""Stable time increment of the central-difference scheme (docs/theory.md §4).
 
 Two estimates of the largest eigenvalue ω²_max of M⁻¹K:
 

@@ -1,4 +1,4 @@
-"""The one tissue geometry format, shared by micrograph segmentation and in-silico growth (SPEC §3).
+"""The one tissue geometry format, shared by micrograph segmentation and in-silico growth (docs/theory.md §3).
 
 A tissue is a set of tracheids inside one or more outlines. Each tracheid has a closed outer perimeter (the
 skeleton boundary shrunk inward by the CML thickness) and a closed lumen perimeter, both given as
@@ -20,7 +20,7 @@ On disk it is one JSON file (``geometry.json``), versioned::
                     "wall_thickness_um": 2.1, "centroid": [x, y], "lumen_area_um2": 812.3,
                     "attributes": {...}}, ...]}
 
-``wall_thickness_um`` is the skeleton-to-lumen thickness t_wall of SPEC §2 (it includes the
+``wall_thickness_um`` is the skeleton-to-lumen thickness t_wall of docs/theory.md §2 (it includes the
 tracheid's share t_CML of the middle lamella); ``lumen_area_um2`` and ``centroid`` are recomputed
 from the lumen polygon when written, so they always agree with it.
 """
@@ -38,7 +38,7 @@ from dolfdens.tissue import polygons
 
 FORMAT_NAME = "dolfdens-tissue-geometry"
 FORMAT_VERSION = 1
-#: CML thickness per tracheid side, µm (SPEC §2 layer table).
+#: CML thickness per tracheid side, µm (docs/theory.md §2 layer table).
 DEFAULT_CML_THICKNESS = 0.35
 
 
@@ -130,7 +130,7 @@ class TissueGeometry:
 
     @property
     def porosity(self) -> float:
-        """Σ lumen areas / section area (SPEC §6)."""
+        """Σ lumen areas / section area (docs/theory.md §6)."""
         return float(self.lumen_areas.sum() / self.section_area)
 
     def tracheid(self, tracheid_id: int) -> Tracheid:

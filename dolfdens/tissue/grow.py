@@ -1,4 +1,4 @@
-"""In-silico growth of spruce tissue from morphometric distributions (SPEC §3).
+"""In-silico growth of spruce tissue from morphometric distributions (docs/theory.md §3).
 
 The tissue is built the way a conifer lays it down: radial files of tracheids side by side along
 x (T), each file a stack of cells along y (R).
@@ -21,7 +21,7 @@ x (T), each file a stack of cells along y (R).
   file, at most ±30 %) so that all files are equally tall: the section's top and bottom are
   ragged by the stagger only (latewood, whose files are mostly wall, a little more).
 * **Perimeters.** Each tracheid's outer perimeter is its skeleton cell shrunk inward by t_CML
-  with rounded corners, its lumen the skeleton cell shrunk by its own t_wall (SPEC §2: t_wall is
+  with rounded corners, its lumen the skeleton cell shrunk by its own t_wall (docs/theory.md §2: t_wall is
   skeleton-to-lumen and includes t_CML) with corners rounded to a radius of ``lumen_rounding``
   times half the smaller lumen width: offset polygons, rounded as Minkowski sums with a disk,
   sampled every ~0.5 µm (finer on tight corners). The outer corner radius never exceeds the
@@ -188,7 +188,7 @@ class GrowthParameters:
                 raise InputError(f"growth parameter {name} must be below 20°, got {getattr(self, name)!r}")
         if not self.wall_thickness_mean > self.cml_thickness:
             raise InputError(f"mean wall thickness {self.wall_thickness_mean!r} µm must exceed the CML thickness "
-                             f"{self.cml_thickness!r} µm (t_wall includes t_CML, SPEC §2)")
+                             f"{self.cml_thickness!r} µm (t_wall includes t_CML, docs/theory.md §2)")
         narrowest = self.file_width_mean - self.file_width_truncation * self.file_width_sd
         if not narrowest > 2 * self.cml_thickness + self.min_lumen_width:
             raise InputError(f"file widths down to {narrowest:.3g} µm leave no room for a lumen "
@@ -516,7 +516,7 @@ def grow_tissue(tissue: str, cells: tuple[int, int], seed: int, params: GrowthPa
     provenance: dict[str, Any] = {
         "source": "grown", "tissue": tissue_name, "cells": [n_t, n_r], "seed": int(seed), "ring": bool(ring),
         "parameters": params.to_dict(), "dolfdens_version": __version__,
-        "calibration": "dolfdens.tissue.morphometry on spruce_tracheid_morphometry.csv (shared data)",
+        "calibration": "dolfdens.tissue.morphometry on spruce_tracheid_morphometry.csv (package data, dolfdens.data)",
         "undulation_phase": float(phase),
     }
     if periodic:

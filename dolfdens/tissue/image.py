@@ -1,4 +1,4 @@
-"""Micrograph → cells: the image-processing steps of SPEC §3, each a plain function over arrays.
+"""Micrograph → cells: the image-processing steps of docs/theory.md §3, each a plain function over arrays.
 
 The steps, in the order :func:`dolfdens.tissue.segment.segment_image` runs them::
 
@@ -15,7 +15,7 @@ Conventions
   light: on the real section ``conifer_earlywood_section.png`` Otsu's two classes are separated
   by 6.8 pooled standard deviations in the green channel, 3.4 in the red and 3.9 in the blue
   (:func:`channel_separation`); segmented in the red channel it keeps 1 of its 13 tracheids,
-  in the green all 13. SPEC §3 names the red channel, which is the right one for stains that
+  in the green all 13. docs/theory.md §3 names the red channel, which is the right one for stains that
   absorb red (toluidine or astra blue); :func:`color_channel` therefore takes the channel by
   name, and ``"auto"`` (the default of the segmentation) picks the one that separates the two
   classes best.
@@ -114,14 +114,14 @@ def color_channel(image: np.ndarray, channel: str = "auto") -> tuple[np.ndarray,
 
 
 def red_channel(image: np.ndarray) -> np.ndarray:
-    """The red channel of an RGB(A) micrograph as floats in [0, 1] (the channel SPEC §3 names)."""
+    """The red channel of an RGB(A) micrograph as floats in [0, 1] (the channel docs/theory.md §3 names)."""
     return color_channel(image, "red")[0]
 
 
 def upsample(image: np.ndarray, factor: int) -> np.ndarray:
     """Bicubic upsampling by an integer ``factor`` (pixel centres stay where they were).
 
-    Upsampling before thresholding puts the skeleton and the distance offsets of SPEC §3 on a
+    Upsampling before thresholding puts the skeleton and the distance offsets of docs/theory.md §3 on a
     finer grid, so that a wall of 4 px is not resolved by a 1 px skeleton and 1 px steps.
     """
     factor = _positive_int(factor, "upsampling factor")
@@ -615,7 +615,7 @@ def cell_contour(distance: np.ndarray, labels: np.ndarray, label: int, level_px:
                  bbox: tuple[slice, slice] | None = None) -> np.ndarray | None:
     """The iso-line ``distance = level_px`` inside one cell: its skeleton boundary moved inward.
 
-    This is the pixel-domain offset of SPEC §3: ``distance`` is :func:`skeleton_distance`, zero
+    This is the pixel-domain offset of docs/theory.md §3: ``distance`` is :func:`skeleton_distance`, zero
     on the skeleton and set to zero outside the cell, so the iso-line is the cell's skeleton
     boundary shrunk by ``level_px`` (sub-pixel, by linear interpolation between pixel centres).
     A cell pinched in two at that depth yields its larger part.
@@ -662,7 +662,7 @@ def area_preserving_depth(depths: np.ndarray, area_px: float) -> float:
 def measure_cells(labels: np.ndarray, skeleton: np.ndarray, lumens: np.ndarray, pixel_size_um: float,
                   distance: np.ndarray | None = None, cell_ids: np.ndarray | None = None
                   ) -> dict[str, np.ndarray]:
-    """Per-cell measurements of SPEC §3, in µm.
+    """Per-cell measurements of docs/theory.md §3, in µm.
 
     For each cell (region between skeleton lines):
 
@@ -675,7 +675,7 @@ def measure_cells(labels: np.ndarray, skeleton: np.ndarray, lumens: np.ndarray, 
       and corrected by Steiner's formula for parallel curves, L = L(δ) + 2πδ (exact for a smooth
       convex cell; a polygonal one with n corners of angle α has 2δΣcot(α/2) instead of 2πδ, a
       difference below 1 px per cell);
-    * ``mean_wall_thickness_um`` = wall area / skeleton length (SPEC §3);
+    * ``mean_wall_thickness_um`` = wall area / skeleton length (docs/theory.md §3);
     * ``area_preserving_wall_thickness_um``: the uniform thickness t for which the part of the
       cell deeper than t from the skeleton has the lumen's area (:func:`area_preserving_depth`):
       a uniform wall of this thickness grown from the skeleton keeps the measured lumen area.

@@ -1,10 +1,10 @@
-"""Morphometric statistics of real Norway spruce tracheids, to calibrate in-silico growth (SPEC §3).
+"""Morphometric statistics of real Norway spruce tracheids, to calibrate in-silico growth (docs/theory.md §3).
 
-The data are 11,685 tracheids measured with ROXAS (``spruce_tracheid_morphometry.csv`` of the
-shared data): lumen area ``CA`` (µm²), mean cell-wall thickness ``CWTALL`` (µm), cell position
-``XCAL`` (tangential) and ``YCAL`` (radial, µm) and the growth ring ``YEAR``. ROXAS measures the
+The data are 11,685 tracheids measured with ROXAS (``spruce_tracheid_morphometry.csv``, package
+data of :mod:`dolfdens.data`): lumen area ``CA`` (µm²), mean cell-wall thickness ``CWTALL`` (µm),
+cell position ``XCAL`` (tangential) and ``YCAL`` (radial, µm) and the growth ring ``YEAR``. ROXAS measures the
 wall from the lumen to the middle of the double wall, so ``CWTALL`` is the skeleton-to-lumen
-thickness t_wall of SPEC §2 (it includes the tracheid's share t_CML of the middle lamella).
+thickness t_wall of docs/theory.md §2 (it includes the tracheid's share t_CML of the middle lamella).
 
 What is computed here, all by plain functions of the CSV so that the grower's defaults can be
 regenerated and tested:
@@ -48,6 +48,7 @@ import pathlib
 import numpy as np
 from scipy.spatial import cKDTree
 
+from dolfdens.data import MORPHOMETRY, data_path
 from dolfdens.errors import InputError
 from dolfdens.tissue import descriptors
 
@@ -68,8 +69,8 @@ RING_STRIP_UM = 100.0
 #: Number of position-in-ring bins of the trend.
 RING_BINS = 10
 
-#: The shared data beside the repository (``../shared/data``), as tests/conftest.py finds it.
-DEFAULT_CSV = pathlib.Path(__file__).resolve().parents[3] / "shared" / "data" / "spruce_tracheid_morphometry.csv"
+#: The spruce tracheid measurements shipped as package data (:mod:`dolfdens.data`).
+DEFAULT_CSV = data_path(MORPHOMETRY)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,7 +137,7 @@ class Calibration:
 
 def read_morphometry(path: str | pathlib.Path = DEFAULT_CSV) -> Morphometry:
     """Read the ROXAS CSV (columns YEAR, CA, XCAL, YCAL, CWTALL); drops rows with a missing or
-    non-positive lumen area or wall thickness (one row of the shared data has no wall thickness)."""
+    non-positive lumen area or wall thickness (one row of the packaged data has no wall thickness)."""
     path = pathlib.Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"morphometry file {str(path)!r} does not exist")

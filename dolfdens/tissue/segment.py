@@ -1,12 +1,12 @@
-"""Micrograph → :class:`~dolfdens.tissue.geometry.TissueGeometry` (SPEC §3, "from images").
+"""Micrograph → :class:`~dolfdens.tissue.geometry.TissueGeometry` (docs/theory.md §3, "from images").
 
 :func:`segment_image` runs the steps of :mod:`dolfdens.tissue.image`, measures every closed cell
 and rebuilds each kept tracheid with a uniform wall grown from the skeleton:
 
-* outer perimeter = the cell's skeleton boundary shrunk inward by t_CML (0.35 µm, SPEC §2);
+* outer perimeter = the cell's skeleton boundary shrunk inward by t_CML (0.35 µm, docs/theory.md §2);
 * lumen perimeter = the skeleton boundary shrunk inward by the cell's own uniform wall
   thickness t_wall: by default the one that keeps the cell's measured wall (and lumen) area;
-  optionally the mean wall thickness of SPEC §3, wall area / skeleton length
+  optionally the mean wall thickness of docs/theory.md §3, wall area / skeleton length
   (:attr:`SegmentationParameters.rebuild_thickness` explains the difference);
 
 both as iso-lines of the distance-to-skeleton field inside the cell (a robust pixel-domain
@@ -60,7 +60,7 @@ class SegmentationParameters:
     ----------
     channel
         Colour channel the walls are dark in: ``"auto"`` (the best-separating one, green for
-        safranin), ``"red"`` (SPEC §3; right for blue stains), ``"green"`` or ``"blue"``.
+        safranin), ``"red"`` (docs/theory.md §3; right for blue stains), ``"green"`` or ``"blue"``.
     illumination_window_um
         Window of the flat-field correction (:func:`~dolfdens.tissue.image.flatten_illumination`),
         µm: about two earlywood cells, so that every window holds a lumen. None skips it.
@@ -70,7 +70,7 @@ class SegmentationParameters:
         Intensity percentiles stretched to 0 and 1 (:func:`~dolfdens.tissue.image.enhance_contrast`).
     equalization
         Histogram equalisation before the threshold: ``"none"`` (default), ``"clahe"`` or
-        ``"global"``. SPEC §3 lists it; it is off by default because it moves lumen edges (on
+        ``"global"``. docs/theory.md §3 lists it; it is off by default because it moves lumen edges (on
         rendered sections CLAHE shrinks lumens by 5–15 % at 0.6–1 µm blur, see
         :func:`~dolfdens.tissue.image.equalize`); the flat-field correction does its job of
         evening out the illumination without that bias.
@@ -107,12 +107,12 @@ class SegmentationParameters:
     ray_max_width_ratio, ray_min_aspect, ray_min_cells, ray_min_column_overlap
         Its criterion (see there).
     cml_thickness_um
-        t_CML, µm: the outer perimeter is the skeleton boundary shrunk by it (SPEC §2: 0.35).
+        t_CML, µm: the outer perimeter is the skeleton boundary shrunk by it (docs/theory.md §2: 0.35).
     rebuild_thickness
         Which uniform wall thickness each cell is rebuilt with (and which the geometry stores as
         its ``wall_thickness``): ``"area_preserving"`` (default) grows from the skeleton the
         uniform wall that has the cell's measured wall area, so the rebuilt lumen has the
-        measured lumen area; ``"mean"`` uses the mean wall thickness of SPEC §3, wall area /
+        measured lumen area; ``"mean"`` uses the mean wall thickness of docs/theory.md §3, wall area /
         skeleton length, literally. The mean is smaller by the corner term ≈ 4t²/L, so rebuilding
         with it enlarges every lumen: by 2–4 % in earlywood and by a third in latewood (a
         20 × 30 µm cell with 5 µm walls), which would falsify the porosity. Both thicknesses are
@@ -200,7 +200,7 @@ class SegmentationResult:
         rebuilt lumen, ``wall_thickness_um`` (the uniform thickness it was rebuilt with, see
         :attr:`SegmentationParameters.rebuild_thickness`), and the measurements of
         :func:`~dolfdens.tissue.image.measure_cells` (``mean_wall_thickness_um`` = wall area /
-        skeleton length of SPEC §3, ``area_preserving_wall_thickness_um``, ``wall_area_um2``,
+        skeleton length of docs/theory.md §3, ``area_preserving_wall_thickness_um``, ``wall_area_um2``,
         ...), with suffix ``_measured`` where a rebuilt value has the same name
         (``lumen_area_measured_um2``, ``centroid_x_measured_um``, ...).
     labels
@@ -358,7 +358,7 @@ def _rebuild_cell(distance, labels, label, box, t_cml_px, t_wall_px, pixel_size_
 # ------------------------------------------------------------------------------------ pipeline
 def segment_image(image: np.ndarray | str | pathlib.Path, pixel_size_um: float, mask: np.ndarray | str | pathlib.Path | None = None,
                   params: SegmentationParameters | None = None) -> SegmentationResult:
-    """Segment a transverse micrograph into tracheids and rebuild them as a tissue geometry (SPEC §3).
+    """Segment a transverse micrograph into tracheids and rebuild them as a tissue geometry (docs/theory.md §3).
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""Closed smooth curves for tissue geometry: periodic cubic splines through boundary points (SPEC §3).
+"""Closed smooth curves for tissue geometry: periodic cubic splines through boundary points (docs/theory.md §3).
 
 Both geometry sources end here: segmentation fits a spline through the boundary pixels of a cell,
 growth through the corners of a generated cell. The result is sampled densely and stored as a

@@ -1,4 +1,4 @@
-"""Fluid cavities (SPEC §6): the hydraulic-fluid law, exact cavity volumes on quadratic boundaries,
+"""Fluid cavities (docs/theory.md §6): the hydraulic-fluid law, exact cavity volumes on quadratic boundaries,
 and pressure loads that are in equilibrium and do the work p dV."""
 from __future__ import annotations
 

@@ -23,8 +23,8 @@ def captured_log():
     log.configure()
 
 
-def test_segment_writes_geometry_table_lumens_and_overlay(shared_data, tmp_path, captured_log):
-    image = shared_data / "conifer_earlywood_section.png"
+def test_segment_writes_geometry_table_lumens_and_overlay(real_data, tmp_path, captured_log):
+    image = real_data / "conifer_earlywood_section.png"
     out = tmp_path / "seg"
     assert main(["segment", str(image), "--pixel-size", PIXEL_SIZE, "--out", str(out)]) == 0
     for name in ("geometry.json", "cells.csv", "lumens.png", "overlay.png"):
@@ -57,8 +57,8 @@ def test_segment_writes_geometry_table_lumens_and_overlay(shared_data, tmp_path,
     assert f"mean wall thickness {geometry.wall_thicknesses.mean():.3f} µm" in summary
 
 
-def test_segment_reports_bad_input_cleanly(shared_data, tmp_path, capsys):
-    image = str(shared_data / "conifer_earlywood_section.png")
+def test_segment_reports_bad_input_cleanly(real_data, tmp_path, capsys):
+    image = str(real_data / "conifer_earlywood_section.png")
     assert main(["segment", image, "--pixel-size", "0", "--out", str(tmp_path)]) == 2
     assert "--pixel-size must be a positive number" in capsys.readouterr().err
     assert main(["segment", str(tmp_path / "missing.png"), "--pixel-size", PIXEL_SIZE, "--out", str(tmp_path)]) == 2

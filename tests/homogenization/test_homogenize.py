@@ -73,7 +73,7 @@ BOUNDS = tuple(boundary for boundary in hz.BOUNDARY_CONDITIONS if boundary != "p
 @pytest.mark.parametrize("boundary", BOUNDS)
 def test_homogeneous_block_returns_its_material_stiffness(boundary):
     """A section of one material with no lumens returns that material's plane-strain C — all nine
-    entries, C16 and C26 included (a rotated orthotropic wall) — within 0.5 % (the issue's
+    entries, C16 and C26 included (a rotated orthotropic wall) — within 0.5 % (the asked
     tolerance; the affine field is exact in P2, so the error is round-off)."""
     mesh, _, facet_tags = gmsh_mesh(MPI.COMM_SELF, block_geometry(12.0, 8.0), 1.5)
     C = rotate_plane_strain(orthotropic_wall_stiffness(), 0.35)
@@ -160,7 +160,7 @@ def test_square_lattice_against_gibson_ashby():
 
 def test_tissue_stiffness_is_symmetric_and_superposes(ew_small):
     """On the EW test section (rotated orthotropic walls, CML): C12 from the R case equals C21 from
-    the T case within 1 % (the issue's tolerance; Betti's theorem makes them equal to round-off),
+    the T case within 1 % (the asked tolerance; Betti's theorem makes them equal to round-off),
     the biaxial case is the sum of the two uniaxial ones (linear law, 1e-8), and the rotated walls
     bring small but non-zero C16, C26."""
     for boundary in BOUNDS:
@@ -198,7 +198,7 @@ def test_affine_bounds_minimal_kinematic(ew_small):
 
 
 def test_moisture_and_delignification_soften_the_tissue(ew_small):
-    """The wall stiffness falls as ω rises and red falls (SPEC §2) and the homogenised stiffness is
+    """The wall stiffness falls as ω rises and red falls (docs/theory.md §2) and the homogenised stiffness is
     monotone in it, so C(dry, intact) − C(24 %, red 0.6) is positive definite; the SVK secant
     stiffness at a strain of 1e-4 equals the small-strain one within 1e-3 (SVK linearises to it)."""
     homogenizer = hz.tissue_homogenizer(ew_small, 0.0, 1.0)
@@ -211,7 +211,7 @@ def test_moisture_and_delignification_soften_the_tissue(ew_small):
 
 def test_porosity_and_areas_match_the_geometry(ew_small):
     """The porosity from the mesh (1 − solid / section area) matches the geometry's Σ lumen / section
-    (SPEC §6) within 0.005 — the mesher's spline-to-P2 error; the bounding box is the mesh's."""
+    (docs/theory.md §6) within 0.005 — the mesher's spline-to-P2 error; the bounding box is the mesh's."""
     result = hz.homogenize_tissue(ew_small, 0.12, 1.0)
     assert result.porosity == pytest.approx(ew_small.geometry.porosity, abs=5e-3)
     assert result.section_area == pytest.approx(ew_small.section_area, rel=5e-3)
@@ -274,7 +274,7 @@ def test_sweep_is_normalised_by_dry_intact(ew_small, tmp_path):
 @pytest.mark.parametrize("boundary", BOUNDS)
 def test_same_stiffness_on_one_and_several_ranks(repo_root, boundary):
     """The EW test section homogenised on all ranks (partitioned mesh, ghosted vectors, parallel LU)
-    and on each rank alone gives the same C within 1e-8 relative (the issue's tolerance)."""
+    and on each rank alone gives the same C within 1e-8 relative (the asked tolerance)."""
     from dolfdens.meshing.load import load_tissue_mesh
 
     stem = repo_root / "meshes" / "ew_small"

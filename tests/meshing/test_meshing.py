@@ -131,7 +131,7 @@ def test_each_lumen_is_one_closed_loop(small):
 
 def test_elements_across_walls_follow_the_size():
     """A square tracheid with 3 µm walls (outer 40 µm, lumen 34 µm): at the default size (half
-    the wall) the rays see at least two elements across (SPEC §3); at twice the wall, fewer (near
+    the wall) the rays see at least two elements across (docs/theory.md §3); at twice the wall, fewer (near
     the outline the thin outer CML skin is meshed finer, so this single-cell wall keeps ~1.5)."""
     cell = Tracheid(1, rectangle(40, 40), rectangle(34, 34), wall_thickness=3.35)
     geometry = TissueGeometry([cell], rectangle(40.7, 40.7))

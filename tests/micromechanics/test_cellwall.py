@@ -1,4 +1,4 @@
-"""Layers, CML, equivalent single layer and engineering constants of the cell wall (SPEC §2)."""
+"""Layers, CML, equivalent single layer and engineering constants of the cell wall (docs/theory.md §2)."""
 from __future__ import annotations
 
 import numpy as np

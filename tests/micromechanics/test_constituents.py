@@ -1,6 +1,6 @@
-"""Constituents, Cave's moisture model and the parameter table (SPEC §2).
+"""Constituents, Cave's moisture model and the parameter table (docs/theory.md §2).
 
-The reference values are SPEC §2's own closed forms evaluated by hand: ω_b(0) = 0, ω_b(0.3) = b,
+The reference values are docs/theory.md §2's own closed forms evaluated by hand: ω_b(0) = 0, ω_b(0.3) = b,
 α^H(0) = h/(1 + a) = 3, α^H(1) = 0.1 h/(1 + a) = 0.3, α^L(0) = 3/(1 + a) = 1.5, α^L(1) = 0.5.
 """
 from __future__ import annotations
@@ -24,7 +24,7 @@ def test_bound_water_ends_and_shape():
     assert bound_water(0.30) == pytest.approx(DEFAULTS.bound_water_b, rel=1e-14)
     wb = bound_water(OMEGA)
     assert np.all(np.diff(wb) > 0) and np.all(np.diff(wb, 2) < 0)  # rising, saturating
-    # initial slope k / (1 − exp(−0.3 k / b)) from the derivative of SPEC's formula at ω = 0
+    # initial slope k / (1 − exp(−0.3 k / b)) from the derivative of the bound-water formula (docs/theory.md §2) at ω = 0
     b, k = DEFAULTS.bound_water_b, DEFAULTS.bound_water_k
     slope = (bound_water(1e-7) - bound_water(0.0)) / 1e-7
     assert slope == pytest.approx(k / (1 - np.exp(-0.3 * k / b)), rel=1e-5)
@@ -43,7 +43,7 @@ def test_sites_occupied_run_from_zero_to_one():
 def test_literal_reading_never_exceeds_the_bound_water_shares():
     literal = CellWallParameters(moisture_model="literal")
     u_h, u_l = sites_occupied(OMEGA, literal)
-    # SPEC §2: read literally, u never exceeds 0.15 (2.6 b / 3.6 = 0.144 at the FSP)
+    # docs/theory.md §2: read literally, u never exceeds 0.15 (2.6 b / 3.6 = 0.144 at the FSP)
     assert u_h.max() == pytest.approx(2.6 * 0.2 / 3.6, rel=1e-12) and u_h.max() < 0.15
     assert u_l.max() == pytest.approx(0.2 / 3.6, rel=1e-12)
     # so the literal wall stays much stiffer at fibre saturation than the default one
@@ -61,7 +61,7 @@ def test_cave_factors_at_dry_and_saturated():
 
 def test_constituents_rebuilt_from_hill_moduli():
     cellulose = constituent_stiffness("cellulose", 0.12, 1.0)
-    # SPEC §2: m = (C22 − C23)/2 = 6.5 GPa for cellulose, and the rebuilt C44 is m, not the listed 6.6
+    # docs/theory.md §2: m = (C22 − C23)/2 = 6.5 GPa for cellulose, and the rebuilt C44 is m, not the listed 6.6
     assert cellulose[3, 3] == pytest.approx(6500.0, rel=1e-14)
     assert cellulose[0, 0] == pytest.approx(137e3) and cellulose[1, 2] == pytest.approx(14e3)
     assert cellulose[4, 4] == pytest.approx(6600.0)

@@ -1,4 +1,4 @@
-"""SPEC §2's two global properties over the whole grid of states a study uses.
+"""docs/theory.md §2's two global properties over the whole grid of states a study uses.
 
 ω ∈ {0, 6, 12, 18, 24, 30} %, red ∈ {0.2, 0.4, 0.6, 0.8, 1} and walls from 1 to 8 µm:
 every stiffness produced is symmetric positive definite, and none stiffens when ω rises or red

@@ -1,4 +1,4 @@
-"""Halpin–Tsai in Hill's moduli (SPEC §2): limits, and the exact composite-cylinder results it reproduces.
+"""Halpin–Tsai in Hill's moduli (docs/theory.md §2): limits, and the exact composite-cylinder results it reproduces.
 
 References: Hill (1964) J. Mech. Phys. Solids 12, 199 and Hashin (1979) J. Appl. Mech. 46, 543:
 for aligned fibres ``k = k_m + v_f / (1/(k_f − k_m) + v_m/(k_m + m_m))`` (exact for the composite

@@ -19,7 +19,7 @@ from dolfdens.micromechanics import laminate_stiffness, rotate_stiffness, rotati
 from dolfdens.micromechanics.constituents import HillModuli
 from dolfdens.micromechanics.tensors import isotropic_stiffness
 
-#: A transversely isotropic ply (fibre along 1), MPa: the S2 of SPEC §2 at 12 % moisture, rounded.
+#: A transversely isotropic ply (fibre along 1), MPa: the S2 of docs/theory.md §2 at 12 % moisture, rounded.
 PLY = HillModuli(n=68e3, l=4.4e3, k=6.5e3, m=2.3e3, p=2.5e3).stiffness()
 
 

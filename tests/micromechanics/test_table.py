@@ -1,4 +1,4 @@
-"""Plane-strain reduction, rotation into tissue axes and the per-tracheid material table (SPEC §2)."""
+"""Plane-strain reduction, rotation into tissue axes and the per-tracheid material table (docs/theory.md §2)."""
 from __future__ import annotations
 
 import time

@@ -1,4 +1,4 @@
-"""P1 on the small EW section to 50 % radial strain (issue 7): the stress–strain and porosity curves,
+"""P1 on the small EW section to 50 % radial strain: the stress–strain and porosity curves,
 monotone porosity, contact penetration within tolerance, kinetic energy small against internal.
 
 This is the suite's one full densification (about 35 000 increments on 7000 elements, with the

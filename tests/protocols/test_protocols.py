@@ -1,4 +1,4 @@
-"""Densification protocols P1–P3 and the run folder (SPEC §6, §7).
+"""Densification protocols P1–P3 and the run folder (docs/theory.md §6, §7).
 
 The runs here are short (a small section, a fraction of the step or a coarse output grid) so the
 suite stays fast; the full P1 on meshes/ew_small is in test_protocol_p1_full.py."""
@@ -140,7 +140,7 @@ def single_cell_mesh(directory: pathlib.Path) -> pathlib.Path:
 
 def test_p3_free_cell_collapses_as_the_fluid_contracts(tmp_path):
     """A single free tracheid with a fluid cavity: as T ramps to 15 °C the fluid pulls the walls in
-    (SPEC §6 law, checked exactly at every output), and the lumen closes."""
+    (docs/theory.md §6 law, checked exactly at every output), and the lumen closes."""
     mesh = single_cell_mesh(tmp_path)
     config = run_config(mesh, protocol={"name": "P3", "temperature_start": "0 C", "temperature_end": "15 C"},
                         material={"moisture": "30%", "red": 0.2},
@@ -189,10 +189,10 @@ def test_p1_on_two_ranks_matches_one(tiny_ew, tmp_path_factory):
     assert [r["step"] for r in parallel.history] == [r["step"] for r in serial.history]
 
 
-def test_image_to_simulation_segments_meshes_and_runs(shared_data, tmp_path):
+def test_image_to_simulation_segments_meshes_and_runs(real_data, tmp_path):
     """A run straight from the real micrograph: segmented, meshed (into the run folder) and loaded."""
     config = config_from_dict({
-        "tissue": {"image": str(shared_data / "conifer_earlywood_section.png"), "pixel_size": "0.441 um",
+        "tissue": {"image": str(real_data / "conifer_earlywood_section.png"), "pixel_size": "0.441 um",
                    "mesh_size": "3 um"},
         "protocol": {"strain": 0.001},
         "numerics": {"step_time": "0.003 s", "outputs": 2, "target_time_increment": "6e-5 s"},

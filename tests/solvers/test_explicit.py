@@ -1,4 +1,4 @@
-"""Explicit central-difference dynamics (SPEC §4): waves, energy, stability, buckling, health
+"""Explicit central-difference dynamics (docs/theory.md §4): waves, energy, stability, buckling, health
 checks, restart and MPI — each against an independent reference named in its docstring."""
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Implicit static solvers (SPEC §4): linear KSP solve and SNES Newton on the shared material forms,
+"""Implicit static solvers (docs/theory.md §4): linear KSP solve and SNES Newton on the shared material forms,
 each checked against something independent — exact polynomial solutions, closed-form SVK stresses,
 frame indifference, the convergence order of Newton, a bar's natural frequency — and the explicit
 stepper against the implicit static solve on a real EW section."""
@@ -273,7 +273,7 @@ def test_slow_explicit_compression_matches_implicit_static_solve(repo_root):
     smooth step over one lowest period, mass damping at the critical value of the lowest mode,
     held for half a period, elements below 3 × the critical increment mass-scaled — gives the same
     plate-like reaction (force on the upper half of the boundary, i.e. σ_R · width) as the SVK
-    static solve with Newton, within 2 % (the issue's tolerance). Measured: a few 1e-4."""
+    static solve with Newton, within 2 % (the tolerance asked of the quasi-static solve). Measured: a few 1e-4."""
     from dolfdens.homogenization import outline_facets
     from dolfdens.meshing.load import load_tissue_mesh
     from dolfdens.model.tissue import tissue_stiffness, wall_density

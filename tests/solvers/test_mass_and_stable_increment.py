@@ -1,4 +1,4 @@
-"""Lumped HRZ mass, mass scaling and the stable-increment estimates (SPEC §4).
+"""Lumped HRZ mass, mass scaling and the stable-increment estimates (docs/theory.md §4).
 
 References: the HRZ split of a straight 6-node triangle (1/19 per corner, 16/57 per mid-side node,
 Hinton, Rock & Zienkiewicz 1976); the element stiffness assembled by dolfinx from the same UFL

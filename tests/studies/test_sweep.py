@@ -110,7 +110,7 @@ def test_study_files_are_refused_naming_the_key(tiny_mesh, tmp_path, change, mes
     ("p1_moisture_red", 30, "P1"), ("p2_frequency_amplitude", 16, "P2"), ("p3_tissues", 3, "P3"),
     ("p1_ew_small", 6, "P1"), ("p1_tissues_small", 3, "P1")])
 def test_the_study_files_of_the_spec_table_are_valid(name, runs, protocol):
-    """demos/studies: SPEC §6 table (ω and red of P1, ω 24 %/red 0.8 and the (freq, amp) grid of P2,
+    """demos/studies: docs/theory.md §6 table (ω and red of P1, ω 24 %/red 0.8 and the (freq, amp) grid of P2,
     ω 30 %/red 0.2 and each tissue with its own end temperature in P3)."""
     study = sweep.load_study(REPO / "demos" / "studies" / f"{name}.toml")
     assert len(study.points) == runs and study.protocol == protocol

@@ -126,12 +126,12 @@ def test_table_groups_are_linked_apart():
 # the references and the grown tissue against them
 
 
-def test_the_frozen_references_are_what_the_data_give(shared_data):
+def test_the_frozen_references_are_what_the_data_give(real_data):
     """TABLE_REFERENCE and IMAGE_REFERENCE are recomputed from the tracheid table and the
     committed segmentation of the micrograph (to their 4 stored decimals)."""
     from dolfdens.tissue import morphometry
 
-    m = morphometry.read_morphometry(shared_data / "spruce_tracheid_morphometry.csv")
+    m = morphometry.read_morphometry(real_data / "spruce_tracheid_morphometry.csv")
     classes = morphometry.classify(m)
     centres = np.column_stack([m.x, m.y])
     for k, name in enumerate(morphometry.TISSUES):

@@ -1,4 +1,4 @@
-"""The image-processing steps of SPEC §3 (dolfdens.tissue.image), each on small synthetic images.
+"""The image-processing steps of docs/theory.md §3 (dolfdens.tissue.image), each on small synthetic images.
 
 References are the construction of the synthetic image itself: a grid of bright square lumens
 with walls of known width, so lumen areas, wall thicknesses and cell counts are known exactly.
@@ -262,7 +262,7 @@ def test_coordinates_are_not_mirrored():
 
 def test_wall_thickness_of_square_cells_is_the_known_wall():
     """3×3 square cells: lumens a = 40 px, double walls 2t = 8 px, so the skeleton square of the
-    centre cell has side S = a + 2t = 48 px. Its mean wall thickness (SPEC §3, wall area /
+    centre cell has side S = a + 2t = 48 px. Its mean wall thickness (docs/theory.md §3, wall area /
     skeleton length) is (S² − a²)/(4S) = t(a + t)/(a + 2t) = 3.667 px, and the uniform wall grown
     from the skeleton that keeps the lumen area is t = 4 px (the inward offset of a square by t
     is the square of side S − 2t = a)."""

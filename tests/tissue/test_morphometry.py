@@ -16,8 +16,8 @@ from dolfdens.tissue import grow, morphometry
 
 
 @pytest.fixture(scope="module")
-def csv_path(shared_data):
-    return shared_data / "spruce_tracheid_morphometry.csv"
+def csv_path(real_data):
+    return real_data / "spruce_tracheid_morphometry.csv"
 
 
 @pytest.fixture(scope="module")

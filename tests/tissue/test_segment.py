@@ -1,4 +1,4 @@
-"""Micrograph → tissue geometry (dolfdens.tissue.segment, SPEC §3): round trips through rendered
+"""Micrograph → tissue geometry (dolfdens.tissue.segment, docs/theory.md §3): round trips through rendered
 micrographs of known tissue, and the real earlywood section measured by hand."""
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from dolfdens.tissue.geometry import TissueGeometry, Tracheid
 from dolfdens.tissue.render import render_micrograph
 from dolfdens.tissue.segment import SegmentationParameters, lumen_mask, segment_image
 
-REAL_PIXEL_SIZE = 1 / 2.2675  # µm/px, from the source's metadata (shared/data/README.md)
+REAL_PIXEL_SIZE = 1 / 2.2675  # µm/px, from the source's metadata (dolfdens/data/README.md)
 
 
 # ------------------------------------------------------------------------------------ fixtures
@@ -83,7 +83,7 @@ def test_round_trip_recovers_every_interior_tracheid(wall):
     """Render a mildly disordered 5 × 5 grid of tracheids of known lumen areas and wall thickness as a
     micrograph (0.441 µm/px like the real section, 0.6 µm blur, 3 % noise, 25 % uneven
     illumination), segment it and compare every interior tracheid with its truth: lumen area
-    within 5 %, wall thickness within 10 % (the tolerances of the issue; the errors found are
+    within 5 %, wall thickness within 10 % (the tolerances asked of the segmentation; the errors found are
     below 1 % and 3 %). The outer ring of cells has a single wall against the white outside, so
     its skeleton is not a cell boundary: those cells are not compared."""
     truth = disordered_grid(wall, seed=int(10 * wall))
@@ -96,7 +96,7 @@ def test_round_trip_recovers_every_interior_tracheid(wall):
         assert k is not None, f"interior tracheid {cell.id} not recovered"
         assert result.cells["lumen_area_um2"][k] == pytest.approx(cell.lumen_area, rel=0.05)
         assert result.cells["wall_thickness_um"][k] == pytest.approx(wall, rel=0.10)
-        # SPEC §3's mean wall thickness against its closed form for the cell's skeleton rectangle:
+        # docs/theory.md §3's mean wall thickness against its closed form for the cell's skeleton rectangle:
         # (w·h − lumen area) / (2(w + h))
         w, h = cell.attributes["w"], cell.attributes["h"]
         assert result.cells["mean_wall_thickness_um"][k] == pytest.approx((w * h - cell.lumen_area) / (2 * (w + h)),
@@ -196,8 +196,8 @@ def test_bad_input_is_refused(tmp_path):
 
 # ------------------------------------------------------------------------------------ real section
 @pytest.fixture(scope="module")
-def real_section(shared_data):
-    path = shared_data / "conifer_earlywood_section.png"
+def real_section(real_data):
+    path = real_data / "conifer_earlywood_section.png"
     return path, io.imread(str(path)), segment_image(path, REAL_PIXEL_SIZE)
 
 
@@ -218,7 +218,7 @@ def chord(polygon_px, row=None, col=None, through=None):
 
 
 def test_real_section_against_hand_measurements(real_section, tmp_path):
-    """The real earlywood section (shared/data/conifer_earlywood_section.png, 2.2675 px/µm).
+    """The real earlywood section (dolfdens/data/conifer_earlywood_section.png, 2.2675 px/µm).
 
     Hand measurements, made once on the image with numpy (not with this code):
 
@@ -249,7 +249,7 @@ def test_real_section_against_hand_measurements(real_section, tmp_path):
     assert result.kept == 13
     assert geometry.porosity == pytest.approx(0.742, abs=0.04)
     assert geometry.wall_thicknesses.mean() == pytest.approx(3.4, rel=0.15)
-    # SPEC §3's mean thickness (wall area / skeleton length) is below the uniform wall by the
+    # docs/theory.md §3's mean thickness (wall area / skeleton length) is below the uniform wall by the
     # corner term ≈ 4t²/L (L ≈ 190 µm): about 0.2–0.3 µm here
     corner_term = geometry.wall_thicknesses.mean() - np.mean(result.cells["mean_wall_thickness_um"])
     assert 0.1 < corner_term < 0.5
