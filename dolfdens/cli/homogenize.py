@@ -1,8 +1,10 @@
 """``dolfdens homogenize``: effective plane-strain stiffness of a tissue section (GPa).
 
 ``dolfdens homogenize MESH --moisture 12% --red 1 --json`` prints one JSON object with C11, C22,
-C12, C66, E_T, E_R, G_RT (GPa), nu_TR, nu_RT and the porosity (a fraction), plus C16, C26 and the
-details of the computation; ``--sweep`` does the same over the study's grid of moisture contents
+C12, C66, E_T, E_R, G_RT (GPa), nu_TR, nu_RT and the porosity (a fraction), plus C16, C26, the
+boundary condition and area basis used and the details of the computation; by default that is the
+estimate between Hill's bounds (periodic on a tile, the window method on a section), with the
+affine and minimal bounds under ``"bounds"``; ``--sweep`` does the same over the study's grid of moisture contents
 and lignin factors, normalised by the dry intact values, and ``--plot FILE.png`` draws it. Tissue
 axes: 1 = T (x), 2 = R (y). The method: :mod:`dolfdens.homogenization` and ``docs/homogenization.md``.
 """
@@ -23,13 +25,16 @@ def register(subparsers) -> None:
                              "must be beside it)")
     parser.add_argument("--moisture", default="0.12", help="moisture content ω, 0.12 or 12%% (0–30 %%; default 0.12)")
     parser.add_argument("--red", default="1", help="lignin reduction factor, 0 < red ≤ 1 (1 = intact; default 1)")
-    parser.add_argument("--boundary", choices=("affine", "minimal", "periodic"), default="affine",
-                        help="affine displacement on the outer boundary (default; upper bound), the minimal "
-                             "kinematic condition (uniform traction; lower bound) or, on a tile grown with "
-                             "--periodic, periodic conditions (the estimate between them; one rank)")
-    parser.add_argument("--area", choices=("bounding-box", "section"), default="bounding-box",
-                        help="normalise the stress by the bounding box W·H (default) or by the area the outer "
-                             "boundary encloses")
+    parser.add_argument("--boundary", choices=("estimate", "affine", "minimal", "periodic", "window"),
+                        default="estimate",
+                        help="estimate (default): the periodic estimate on a tile grown with --periodic, the window "
+                             "method on any other section, with Hill's bounds computed beside it; or one condition "
+                             "alone: affine displacement on the outer boundary (upper bound), the minimal kinematic "
+                             "condition (uniform traction; lower bound), periodic (tiles; one rank) or window (the "
+                             "section meshed again inside a frame of its own effective medium)")
+    parser.add_argument("--area", choices=("section", "bounding-box"), default="section",
+                        help="normalise the stress by the area the outer boundary encloses (default; Hill's "
+                             "average) or by the bounding box W·H (force per width, as the explicit runs report)")
     parser.add_argument("--law", choices=("linear", "hencky", "svk"), default="linear",
                         help="small-strain stiffness (default) or the secant stiffness of the Hencky or SVK law "
                              "at --strain")
@@ -91,6 +96,41 @@ def format_report(result, mesh: pathlib.Path, moisture: float, red: float) -> st
     return "\n".join(lines)
 
 
+#: The keys of a bound in the JSON and the readable report (GPa).
+BOUND_KEYS = ("C11", "C22", "C12", "C66", "E_T", "E_R", "G_RT")
+
+
+def compute_bounds(tissue, moisture: float, red: float, params, options: dict) -> dict:
+    """Hill's affine (upper) and minimal-kinematic (lower) bounds beside an estimate: name →
+    :class:`~dolfdens.homogenization.EffectiveStiffness`, or the reason it was skipped (str)."""
+    from dolfdens import homogenization as hz
+
+    bounds = {}
+    for name in ("affine", "minimal"):
+        if name == "minimal" and len(tissue.geometry.outlines) > 1:
+            bounds[name] = (f"the section has {len(tissue.geometry.outlines)} separate outlines; the minimal "
+                            "condition needs one connected section")
+            continue
+        bounds[name] = hz.homogenize_tissue(tissue, moisture, red, params, **dict(options, boundary=name))
+    return bounds
+
+
+def bound_summary(result) -> dict:
+    s = result.summary()
+    return {key: s[key] for key in (*BOUND_KEYS, "boundary", "area_basis")}
+
+
+def format_bounds(bounds: dict) -> str:
+    lines = ["", "Hill's bounds on the same section and basis (GPa):"]
+    for name, result in bounds.items():
+        if isinstance(result, str):
+            lines.append(f"  {name:8s} skipped: {result}")
+            continue
+        s = result.summary()
+        lines.append(f"  {name:8s} " + "   ".join(f"{key} = {s[key]:.4f}" for key in BOUND_KEYS))
+    return "\n".join(lines)
+
+
 def run(args: argparse.Namespace) -> int:
     from mpi4py import MPI
 
@@ -115,14 +155,23 @@ def run(args: argparse.Namespace) -> int:
                "model": MaterialModel(law=args.law), "linear": LinearSolverSettings(method=args.solver)}
     tissue = load_tissue_mesh(args.mesh, comm)
     rank0 = comm.rank == 0
+    if args.boundary == "estimate" and args.law != "linear":
+        raise InputError(f"the estimates between the bounds are linear; --law {args.law} needs --boundary affine "
+                         "or minimal")
     if not args.sweep:
         result = hz.homogenize_tissue(tissue, moisture, red, params, **options)
+        bounds = compute_bounds(tissue, moisture, red, params, options) if args.boundary == "estimate" else None
         if rank0:
             if args.json:
-                print(json.dumps({"mesh": str(args.mesh), "moisture": moisture, "red": red, **result.summary()}),
-                      flush=True)
+                record = {"mesh": str(args.mesh), "moisture": moisture, "red": red, **result.summary()}
+                if bounds is not None:
+                    record["bounds"] = {name: (bound_summary(b) if not isinstance(b, str) else {"skipped": b})
+                                        for name, b in bounds.items()}
+                print(json.dumps(record), flush=True)
             else:
                 print(format_report(result, args.mesh, moisture, red), flush=True)
+                if bounds is not None:
+                    print(format_bounds(bounds), flush=True)
         return 0
     moistures = _parse_list(args.moistures, "moistures", percent=True)
     reds = _parse_list(args.reds, "reds", percent=False)

@@ -9,10 +9,10 @@ import numpy as np
 
 from dolfdens import units
 from dolfdens.homogenization.results import STIFFNESS_KEYS, EffectiveStiffness
-from dolfdens.homogenization.tissue import tissue_homogenizer
+from dolfdens.homogenization.tissue import check_window_options, estimate_boundary, tissue_homogenizer
 from dolfdens.model import materials
 
-#: Moisture contents and lignin factors of the study's table (SPEC §6), for :func:`sweep_tissue`.
+#: Moisture contents and lignin factors of the study's table (docs/theory.md §6), for :func:`sweep_tissue`.
 STUDY_MOISTURES = (0.0, 0.06, 0.12, 0.18, 0.24, 0.30)
 STUDY_REDS = (0.2, 0.4, 0.6, 0.8, 1.0)
 
@@ -62,12 +62,26 @@ def sweep_tissue(tissue, moistures: Sequence[float] = STUDY_MOISTURES, reds: Seq
         units.check_moisture(m)
     for r in reds:
         units.check_red(r)
-    homogenizer = tissue_homogenizer(tissue, 0.0, 1.0, params, **options)
-    stiffness = homogenizer.stiffness
+    if options.get("boundary") == "estimate":
+        options = dict(options, boundary=estimate_boundary(tissue))
+    if options.get("boundary") == "window":
+        # the section is framed and meshed once; only its cells' stiffness changes between points
+        from dolfdens.homogenization.window import frame_tissue, section_stiffness, window_estimate
 
-    def at(moisture: float, red: float) -> EffectiveStiffness:
-        materials.assign_stiffness(stiffness, cell_stiffness(tissue, moisture, red, params))
-        return homogenizer.compute()
+        check_window_options(options)
+        section = frame_tissue(tissue, 0.0, 1.0, params)
+
+        def at(moisture: float, red: float) -> EffectiveStiffness:
+            section.section_stiffness = section_stiffness(section, moisture, red, params)
+            return window_estimate(section, linear=options.get("linear"),
+                                   area_basis=options.get("area_basis", "section"))
+    else:
+        homogenizer = tissue_homogenizer(tissue, 0.0, 1.0, params, **options)
+        stiffness = homogenizer.stiffness
+
+        def at(moisture: float, red: float) -> EffectiveStiffness:
+            materials.assign_stiffness(stiffness, cell_stiffness(tissue, moisture, red, params))
+            return homogenizer.compute()
 
     reference = at(0.0, 1.0)
     results = []

@@ -35,6 +35,49 @@ def tissue_homogenizer(tissue, moisture: float, red: float, params=None, **optio
     return SectionHomogenizer(stiffness, outline_facets(tissue), all_outer, **options)
 
 
+#: ``boundary`` values of :func:`homogenize_tissue`: Hill's two bounds, and the estimates between them.
+TISSUE_BOUNDARY_CONDITIONS = ("estimate", "affine", "minimal", "periodic", "window")
+
+
+def is_periodic_tile(tissue) -> bool:
+    """Whether a tissue mesh is a periodic tile (grown with ``dolfdens grow --periodic``)."""
+    return bool(tissue.geometry.provenance.get("periodic"))
+
+
+def estimate_boundary(tissue) -> str:
+    """The estimate between the bounds for a tissue: ``"periodic"`` on a periodic tile, ``"window"``
+    (the window method, :mod:`dolfdens.homogenization.window`) on any other section."""
+    return "periodic" if is_periodic_tile(tissue) else "window"
+
+
 def homogenize_tissue(tissue, moisture: float, red: float, params=None, **options) -> EffectiveStiffness:
-    """Effective stiffness (MPa) of a tissue mesh at moisture ω (mass fraction) and lignin factor ``red``."""
+    """Effective stiffness (MPa) of a tissue mesh at moisture ω (mass fraction) and lignin factor ``red``.
+
+    ``boundary`` (default ``"affine"``) is one of :data:`TISSUE_BOUNDARY_CONDITIONS`:
+    ``"estimate"`` takes :func:`estimate_boundary`; ``"window"`` meshes the section again inside a
+    frame (:func:`~dolfdens.homogenization.window.frame_tissue`) and takes the window method's
+    estimate, linear law only; the others are :class:`SectionHomogenizer`'s.
+    """
+    boundary = options.get("boundary", "affine")
+    if boundary not in TISSUE_BOUNDARY_CONDITIONS:
+        raise InputError(f"boundary condition {boundary!r}: choose one of {', '.join(TISSUE_BOUNDARY_CONDITIONS)}")
+    if boundary == "estimate":
+        boundary = estimate_boundary(tissue)
+        options = dict(options, boundary=boundary)
+    if boundary == "window":
+        from dolfdens.homogenization.window import frame_tissue, window_estimate
+
+        check_window_options(options)
+        units.check_moisture(moisture)
+        units.check_red(red)
+        return window_estimate(frame_tissue(tissue, moisture, red, params), linear=options.get("linear"),
+                               area_basis=options.get("area_basis", "section"))
     return tissue_homogenizer(tissue, moisture, red, params, **options).compute()
+
+
+def check_window_options(options: dict) -> None:
+    """Refuse options the window estimate cannot honour (it is linear)."""
+    model = options.get("model")
+    if model is not None and getattr(model, "law", "linear") != "linear":
+        raise InputError(f"the window estimate is linear (small strain); got the {model.law!r} law — "
+                         "use the affine or minimal bound for a secant stiffness")

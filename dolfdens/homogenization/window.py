@@ -57,19 +57,39 @@ WINDOW_MAX_ITERATIONS = 30
 @dataclasses.dataclass
 class FramedSection:
     """A section meshed inside its frame: the dolfinx mesh and tags, the section's stiffness on
-    every local cell (n, 3, 3; MPa; frame cells ignored) and the section's enclosed area (µm²)."""
+    every local cell (n, 3, 3; MPa; frame cells ignored), the section's enclosed area (µm²), its
+    bounding box ((2, 2) µm) and the framed mesh as a tissue mesh (for the stiffness at another
+    moisture or lignin factor: :func:`section_stiffness`)."""
 
     mesh: object
     cell_tags: object
     facet_tags: object
     section_stiffness: np.ndarray
     window_area: float
+    bounding_box: np.ndarray
+    frame_um: float
+    framed_tissue: object
+
+
+def section_stiffness(section: FramedSection, moisture: float, red: float, params=None) -> np.ndarray:
+    """The framed section's cell stiffness (MPa) at moisture ω (mass fraction) and lignin factor ``red``;
+    assign it to ``section.section_stiffness`` to estimate another state on the same framed mesh."""
+    from dolfdens.model.tissue import cell_stiffness
+
+    return cell_stiffness(section.framed_tissue, moisture, red, params)
 
 
 def window_estimate(section: FramedSection, tolerance: float = WINDOW_TOLERANCE,
                     max_iterations: int = WINDOW_MAX_ITERATIONS,
-                    linear: LinearSolverSettings | None = None) -> EffectiveStiffness:
-    """The windowed effective stiffness (MPa, Voigt, over the window's area) of a framed section."""
+                    linear: LinearSolverSettings | None = None, area_basis: str = "section") -> EffectiveStiffness:
+    """The windowed effective stiffness (MPa, Voigt) of a framed section.
+
+    ``area_basis`` ``"section"`` (default) gives the stress averaged over the window, the area its
+    outline encloses (Hill's average); ``"bounding_box"`` rescales it to the section's bounding box
+    W · H, as the other boundary conditions do on that basis.
+    """
+    if area_basis not in ("section", "bounding_box"):
+        raise InputError(f"area basis {area_basis!r}: choose 'section' or 'bounding_box'")
     from dolfdens.meshing.load import cell_values
 
     mesh = section.mesh
@@ -147,13 +167,20 @@ def window_estimate(section: FramedSection, tolerance: float = WINDOW_TOLERANCE,
     else:
         raise InputError(f"the window estimate did not settle in {max_iterations} iterations "
                          f"(last relative change {history[-1]:.2g}); the section may be too small for it")
-    cases = [StrainCase(name, strain_amplitude * d, C @ (strain_amplitude * d)) for name, d in STRAIN_CASES.items()]
-    low, high = x.min(axis=0), x.max(axis=0)
+    low, high = section.bounding_box
+    width, height = float(high[0] - low[0]), float(high[1] - low[1])
+    area = section.window_area if area_basis == "section" else width * height
+    C_basis = C * (section.window_area / area)  # the same force over another area
+    cases = [StrainCase(name, strain_amplitude * d, C_basis @ (strain_amplitude * d))
+             for name, d in STRAIN_CASES.items()]
+    solid_area = comm.allreduce(dolfinx.fem.assemble_scalar(dolfinx.fem.form(
+        dolfinx.fem.Constant(mesh, 1.0) * window_dx)), op=MPI.SUM)
     info = {"method": solver.method, "iterations": len(history), "relative_changes": history,
-            "frame_stiffness_MPa": C.tolist(), "dofs": V.dofmap.index_map.size_global * 2}
-    return EffectiveStiffness(C, cases, "window", "section", "linear", strain_amplitude, section.window_area,
-                              float(high[0] - low[0]), float(high[1] - low[1]), section.window_area, np.nan,
-                              section.window_area, info)
+            "frame_stiffness_MPa": C.tolist(), "dofs": V.dofmap.index_map.size_global * 2,
+            "frame_um": section.frame_um}
+    return EffectiveStiffness(C_basis, cases, "window", area_basis, "linear", strain_amplitude, area,
+                              width, height, section.window_area, float(solid_area), section.window_area, info)
+
 
 
 def sum_measures(measure, tags):
@@ -200,7 +227,8 @@ def frame_tissue(tissue, moisture: float, red: float, params=None, frame_fractio
                         cell_tracheid_ids=ids, bounding_box=tissue.bounding_box, path=tissue.path)
     window_area = sum(abs(float(_signed_area(o))) for o in geometry.outlines)
     return FramedSection(report.mesh, report.cell_tags, report.facet_tags,
-                         cell_stiffness(framed, moisture, red, params), window_area)
+                         cell_stiffness(framed, moisture, red, params), window_area, np.asarray(box, dtype=float),
+                         frame, framed)
 
 
 def _signed_area(points: np.ndarray) -> float:

@@ -1,5 +1,5 @@
-"""The window method (dolfdens.homogenization.window): exact on a homogeneous section, between
-Hill's bounds on a lattice section, and the input it refuses."""
+"""The window method (dolfdens.homogenization.window): exact on a homogeneous section, on either
+area basis, and the input it refuses."""
 from __future__ import annotations
 
 import numpy as np
@@ -39,10 +39,30 @@ def test_a_homogeneous_section_gives_its_own_stiffness():
     C = rotate_plane_strain(orthotropic_wall_stiffness(), 0.4)
     mesh, cell_tags, facet_tags = gmsh_mesh(MPI.COMM_SELF, framed_block(20.0, 10.0), 2.0)
     n_cells = len(cell_values(mesh, cell_tags))
-    section = FramedSection(mesh, cell_tags, facet_tags, np.broadcast_to(C, (n_cells, 3, 3)).copy(), 400.0)
+    box = np.array([[0.0, 0.0], [20.0, 20.0]])
+    section = FramedSection(mesh, cell_tags, facet_tags, np.broadcast_to(C, (n_cells, 3, 3)).copy(), 400.0, box,
+                            10.0, None)
     result = window_estimate(section)
     assert np.abs(result.stiffness - C).max() < 1e-8 * np.abs(C).max()
     assert result.solver["iterations"] <= 2 and result.boundary == "window"
+    assert result.porosity == pytest.approx(0.0, abs=1e-12)  # a solid window
+    assert (result.width, result.height, result.area) == (20.0, 20.0, 400.0)
+
+
+def test_the_bounding_box_basis_spreads_the_same_force_over_the_box():
+    """A 20 × 20 window whose bounding box is stated as 20 × 40: the stress on the box basis is half
+    the window's (the same force over twice the area), as for the other boundary conditions."""
+    C = rotate_plane_strain(orthotropic_wall_stiffness(), 0.4)
+    mesh, cell_tags, facet_tags = gmsh_mesh(MPI.COMM_SELF, framed_block(20.0, 10.0), 2.0)
+    n_cells = len(cell_values(mesh, cell_tags))
+    box = np.array([[0.0, 0.0], [20.0, 40.0]])
+    section = FramedSection(mesh, cell_tags, facet_tags, np.broadcast_to(C, (n_cells, 3, 3)).copy(), 400.0, box,
+                            10.0, None)
+    result = window_estimate(section, area_basis="bounding_box")
+    assert np.abs(result.stiffness - 0.5 * C).max() < 1e-8 * np.abs(C).max()
+    assert result.area_basis == "bounding_box" and result.area == 800.0
+    with pytest.raises(InputError, match="area basis"):
+        window_estimate(section, area_basis="box")
 
 
 def test_a_section_without_a_frame_is_refused():
@@ -50,6 +70,7 @@ def test_a_section_without_a_frame_is_refused():
 
     mesh, cell_tags, facet_tags = gmsh_mesh(MPI.COMM_SELF, block_geometry(10.0, 10.0), 2.0)
     n_cells = len(cell_values(mesh, cell_tags))
-    section = FramedSection(mesh, cell_tags, facet_tags, np.zeros((n_cells, 3, 3)), 100.0)
+    section = FramedSection(mesh, cell_tags, facet_tags, np.zeros((n_cells, 3, 3)), 100.0,
+                            np.array([[0.0, 0.0], [10.0, 10.0]]), 0.0, None)
     with pytest.raises(InputError, match="no frame cells"):
         window_estimate(section)
