@@ -28,7 +28,8 @@ def contact_benchmark(mesh: str | pathlib.Path = "meshes/ew", run: str | pathlib
     ``mesh`` and ``squash`` are not used); without it the default P1 set-up of the tissue mesh
     ``mesh`` is squashed radially by the strain ``squash``. The set-up writes to ``out``. Returns
     the mesh, the state, ranks, steps, elements, the step time without and with contact (s), the
-    overhead (a fraction), candidate pairs, active lumen contacts, lumen surface nodes and searches.
+    overhead (a fraction) — with the compiled contact kernel and, timed on the same state before it,
+    with its numpy reference —, candidate pairs, active lumen contacts, lumen surface nodes and searches.
     """
     from dolfdens.protocols import setup
     from dolfdens.protocols.config import config_from_dict
@@ -60,7 +61,18 @@ def contact_benchmark(mesh: str | pathlib.Path = "meshes/ew", run: str | pathlib
             return timed_steps(solver, steps)
         return timed_frozen_steps(solver, steps, contacts, SEARCH_EVERY)
 
-    with_contact = timed([dens.lumen_contact, dens.outer_contact])
+    contacts = [dens.lumen_contact, dens.outer_contact]
+    kernel = dens.lumen_contact.kernel
+    numpy_path = None
+    if kernel == "native":  # the numpy reference on the same state, for the kernel's gain
+        for contact in contacts:
+            contact.use_kernel("numpy")
+        state = solver.state()
+        numpy_path = timed(contacts)
+        solver.load_state(state)
+        for contact in contacts:
+            contact.use_kernel("native")
+    with_contact = timed(contacts)
     report = dens.lumen_contact.report()
     outer = dens.outer_contact.report()
     searches = dens.lumen_contact.searches
@@ -71,7 +83,9 @@ def contact_benchmark(mesh: str | pathlib.Path = "meshes/ew", run: str | pathlib
     return {"mesh": str(dens.tissue.path), "state": source, "ranks": comm.size, "steps": steps,
             "elements": comm.allreduce(solver.n_cells, op=MPI.SUM),
             "step_s_without_contact": without / steps, "step_s_with_contact": with_contact / steps,
-            "overhead": with_contact / without - 1.0,
+            "overhead": with_contact / without - 1.0, "contact_kernel": kernel,
+            "step_s_with_contact_numpy": None if numpy_path is None else numpy_path / steps,
+            "overhead_numpy": None if numpy_path is None else numpy_path / without - 1.0,
             "candidate_pairs": report["candidate_pairs"] + outer["candidate_pairs"],
             "active_lumen_contacts": report["active"], "lumen_surface_nodes": dens.lumens.n_nodes,
             "searches": searches}

@@ -1,4 +1,4 @@
-"""Penalty contact (SPEC §5): lumen and outer-boundary self-contact, rigid plates."""
+"""Penalty contact (docs/theory.md §5): lumen and outer-boundary self-contact, rigid plates."""
 from dolfdens.contact.penalty import RigidPlate, SelfContact
 from dolfdens.contact.surfaces import ContactSurface, contact_surface
 

@@ -1,4 +1,4 @@
-"""Penalty contact hooks for the explicit stepper: self-contact of a surface and rigid plates (SPEC §5).
+"""Penalty contact hooks for the explicit stepper: self-contact of a surface and rigid plates (docs/theory.md §5).
 
 Discretisation: node-to-segment over the quadratic facets, applied symmetrically — every node of
 a surface is a slave against every (non-neighbouring) segment of the same surface, so both sides
@@ -26,8 +26,9 @@ section inside out.
 Pair search: a KD-tree over the segment centres, queried from each slave node with the radius
 ``margin + largest segment radius``. It is refreshed whenever some surface node has moved more than
 ``margin / 2`` since the last search, so no pair that comes into contact can have been farther
-apart than the search radius: no contact is missed at any velocity. Per step only vectorised
-numpy over candidate pairs.
+apart than the search radius: no contact is missed at any velocity. Per step one pass over the
+candidate pairs: the compiled kernel of :mod:`dolfdens.native.contact`, or its numpy reference
+(:meth:`SelfContact._numpy_forces`; the two agree to round-off).
 
 Units: µm, µN, pJ.
 """
@@ -37,9 +38,13 @@ import numpy as np
 from mpi4py import MPI
 from scipy.spatial import cKDTree
 
-from dolfdens.contact.projection import project, segment_normals, shape_functions
+from dolfdens.contact.projection import END_TOLERANCE, NEWTON_ITERATIONS, project, segment_normals, shape_functions
 from dolfdens.contact.surfaces import ContactSurface
 from dolfdens.errors import InputError, RunawayMotion
+from dolfdens.log import get_logger
+from dolfdens.native.contact import CompiledSelfContact, NativeKernelUnavailable
+
+logger = get_logger("contact")
 
 _RUNAWAY = 100.0  # node travel, in section sizes, beyond which the motion has clearly blown up
 
@@ -85,6 +90,26 @@ def cap_penalty(penalty: np.ndarray, masses: np.ndarray, omega2_material: float,
     return np.where(capped, limit, penalty), int(capped.sum())
 
 
+def choose_kernel(kernel: str, comm: MPI.Comm):
+    """The compiled self-contact kernel, or None for the numpy path; the same choice on every rank."""
+    if kernel not in ("auto", "native", "numpy"):
+        raise InputError(f"contact kernel {kernel!r}: choose 'auto', 'native' or 'numpy'")
+    if kernel == "numpy":
+        return None
+    try:
+        compiled, reason = CompiledSelfContact.load(), ""
+    except NativeKernelUnavailable as error:
+        compiled, reason = None, str(error)
+    everywhere = comm.allreduce(compiled is not None, op=MPI.LAND)
+    if kernel == "native" and not everywhere:
+        raise NativeKernelUnavailable(f"the compiled self-contact kernel is not available on every rank: "
+                                      f"{reason or 'another rank failed to build it'}")
+    if not everywhere:
+        logger.warning(f"self-contact runs in numpy: {reason or 'another rank cannot build the kernel'}")
+        return None
+    return compiled
+
+
 class SelfContact:
     """Frictionless penalty self-contact of one surface (a lumen, or the outer boundary).
 
@@ -103,10 +128,15 @@ class SelfContact:
         on the other side of the wall, not in contact with it.
     penalty_cap
         Cap of a node's penalty as a fraction of m_i ω²_material (:func:`cap_penalty`).
+    kernel
+        ``"native"`` (the compiled kernel of :mod:`dolfdens.native.contact`; an error if it cannot be
+        built), ``"numpy"`` (the reference) or ``"auto"`` (native where every rank can build it,
+        else numpy on all ranks — the choice is collective, so the ranks never take different
+        paths).
     """
 
     def __init__(self, name: str, surface: ContactSurface, margin: float | None = None, exclusion: float = 1.0,
-                 max_penetration: float = 0.5, penalty_cap: float = DEFAULT_PENALTY_CAP):
+                 max_penetration: float = 0.5, penalty_cap: float = DEFAULT_PENALTY_CAP, kernel: str = "auto"):
         self.name = name
         self.surface = surface
         lengths = surface.reference_lengths()
@@ -120,6 +150,8 @@ class SelfContact:
         self.capped_nodes = 0
         self._capped = False
         self.thickness = surface.node_thickness()
+        self._depth = self.max_penetration * surface.segment_thickness
+        self._native = choose_kernel(kernel, surface.comm)
         self._slaves = surface.owned_surface_nodes
         self._node_faces, self._node_face_xi = surface.node_faces()
         X = surface.reference_positions
@@ -161,9 +193,19 @@ class SelfContact:
         segment_nodes = self.surface.segments[segs]
         ref = project(X[nodes], X[segment_nodes[:, 0]], X[segment_nodes[:, 1]], X[segment_nodes[:, 2]])
         across = ref.inside & (ref.gap < 0.0) & (ref.gap > -2.0 * self.surface.segment_thickness[segs])
+        # grouped by slave, in the order of the slaves (the compiled kernel relies on it)
         self._candidate_nodes, self._candidate_segments = nodes[~across], segs[~across]
         self._search_positions = positions.copy()
         self.searches += 1
+
+    @property
+    def kernel(self) -> str:
+        """``"native"`` or ``"numpy"``: the path the per-step work takes."""
+        return "numpy" if self._native is None else "native"
+
+    def use_kernel(self, kernel: str) -> None:
+        """Take the per-step work on ``kernel`` (as the constructor's argument) from now on; collective."""
+        self._native = choose_kernel(kernel, self.surface.comm)
 
     def request_search(self) -> None:
         """Search for pairs again at the next step, whatever the motion since the last search
@@ -183,44 +225,51 @@ class SelfContact:
             self.search(positions)
         forces = self._forces
         forces[:] = 0.0
-        self._energy = 0.0
-        nodes, segs = self._candidate_nodes, self._candidate_segments
-        if len(nodes):
-            segment_nodes = self.surface.segments[segs]
-            p = project(positions[nodes], positions[segment_nodes[:, 0]], positions[segment_nodes[:, 1]],
-                        positions[segment_nodes[:, 2]])
-            depth = self.max_penetration * self.surface.segment_thickness[segs]
-            valid = p.inside & (p.gap < 0.0) & (p.gap > -depth)
-            if np.any(valid):
-                behind = np.nonzero(valid)[0]
-                valid[behind] = facing(self._slave_face_normals(positions, nodes[behind]), p.normal[behind])
-            if np.any(valid):
-                index = np.nonzero(valid)[0]
-                # one master per slave: the segment with the least penetration
-                order = np.lexsort((-p.gap[index], nodes[index]))
-                index = index[order]
-                first = np.concatenate([[True], nodes[index][1:] != nodes[index][:-1]])
-                index = index[first]
-                slave = nodes[index]
-                gap = p.gap[index]
-                k = self.penalty[slave]
-                force = (-k * gap)[:, None] * p.normal[index]
-                weights = shape_functions(p.xi[index])
-                masters = segment_nodes[index]
-                n = self.surface.n_nodes
-                for c in range(2):
-                    forces[:, c] += np.bincount(slave, force[:, c], n)
-                    for j in range(3):
-                        forces[:, c] -= np.bincount(masters[:, j], force[:, c] * weights[:, j], n)
-                self._energy = float(0.5 * np.sum(k * gap * gap))
-                self._active, self._gaps = slave, gap
-            else:
-                self._active, self._gaps = np.zeros(0, dtype=np.int64), np.zeros(0)
+        if self._native is not None:
+            self._active, self._gaps, self._energy = self._native.forces(
+                self._candidate_nodes, self._candidate_segments, self.surface.segments, positions, self.penalty,
+                self._depth, self._node_faces, self._node_face_xi, np.cos(np.radians(FACING_ANGLE)), END_TOLERANCE,
+                NEWTON_ITERATIONS, forces)
         else:
-            self._active, self._gaps = np.zeros(0, dtype=np.int64), np.zeros(0)
+            self._active, self._gaps, self._energy = self._numpy_forces(positions, forces)
         if self.surface.comm.size > 1:
             self.surface.comm.Allreduce(MPI.IN_PLACE, forces, op=MPI.SUM)
         return self._owned_dofs, forces[self._slaves].ravel()
+
+    def _numpy_forces(self, positions: np.ndarray, forces: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """The reference of the compiled kernel: add the candidate pairs' forces into ``forces``;
+        returns the active slaves, their gaps and the penalty energy."""
+        nodes, segs = self._candidate_nodes, self._candidate_segments
+        none = (np.zeros(0, dtype=np.int64), np.zeros(0), 0.0)
+        if not len(nodes):
+            return none
+        segment_nodes = self.surface.segments[segs]
+        p = project(positions[nodes], positions[segment_nodes[:, 0]], positions[segment_nodes[:, 1]],
+                    positions[segment_nodes[:, 2]])
+        valid = p.inside & (p.gap < 0.0) & (p.gap > -self._depth[segs])
+        if np.any(valid):
+            behind = np.nonzero(valid)[0]
+            valid[behind] = facing(self._slave_face_normals(positions, nodes[behind]), p.normal[behind])
+        if not np.any(valid):
+            return none
+        index = np.nonzero(valid)[0]
+        # one master per slave: the segment with the least penetration
+        order = np.lexsort((-p.gap[index], nodes[index]))
+        index = index[order]
+        first = np.concatenate([[True], nodes[index][1:] != nodes[index][:-1]])
+        index = index[first]
+        slave = nodes[index]
+        gap = p.gap[index]
+        k = self.penalty[slave]
+        force = (-k * gap)[:, None] * p.normal[index]
+        weights = shape_functions(p.xi[index])
+        masters = segment_nodes[index]
+        n = self.surface.n_nodes
+        for c in range(2):
+            forces[:, c] += np.bincount(slave, force[:, c], n)
+            for j in range(3):
+                forces[:, c] -= np.bincount(masters[:, j], force[:, c] * weights[:, j], n)
+        return slave, gap, float(0.5 * np.sum(k * gap * gap))
 
     def _slave_face_normals(self, positions: np.ndarray, slaves: np.ndarray) -> np.ndarray:
         """Outward normals (n, 2, 2) of the two segments at each slave node, at the node."""
@@ -287,15 +336,26 @@ class RigidPlate:
         Couple the horizontal motion of the nodes in contact to the plate's (P1 holds them, P2
         oscillates them): a penalty spring, of the same stiffness as the normal one, to the point
         of the plate where the node first touched it. Otherwise frictionless.
+    tie_depth
+        With ``tie_tangential``: only the nodes that lie within this distance (µm) of the plate's
+        initial position in the undeformed section — the node row the plate starts on — are tied;
+        every other node that touches the plate later slides on it without friction. ``None``
+        ties every node that touches. A tie is a grip, not friction: on a node that reaches the
+        plate late, at a corner the crush has rolled onto it, the spring's pull can exceed the
+        normal force (twice, at the corner of the TW demo where an element turned inside out) and
+        shears the corner.
     penalty_cap
         Cap of a node's penalty as a fraction of m_i ω²_material (the normal and the tangential
         spring together stay within 2 × this fraction, as for self-contact).
     """
 
     def __init__(self, name: str, surface: ContactSurface, position: float, side: str, motion,
-                 tie_tangential: bool = False, penalty_cap: float = DEFAULT_PENALTY_CAP):
+                 tie_tangential: bool = False, penalty_cap: float = DEFAULT_PENALTY_CAP,
+                 tie_depth: float | None = None):
         if side not in ("top", "bottom"):
             raise InputError(f"plate side {side!r} must be 'top' or 'bottom'")
+        if tie_depth is not None and not tie_depth >= 0:
+            raise InputError(f"tie depth {tie_depth!r} must be a distance ≥ 0 (µm), or None to tie every node")
         self.name = name
         self.surface = surface
         self.position = float(position)
@@ -310,6 +370,9 @@ class RigidPlate:
         self._nodes = surface.owned_local_nodes
         self._dofs = _owned_dofs(surface)
         self._anchor = np.full(len(self._nodes), np.nan)  # x of the node relative to the plate at first touch
+        start_gap = self.sign * (surface.reference_positions[surface.owned_surface_nodes, 1] - self.position)
+        self._tieable = np.ones(len(self._nodes), dtype=bool) if tie_depth is None else start_gap <= tie_depth
+        self.tie_depth = tie_depth
         self._energy = 0.0
         self._force = np.zeros(2)
         self._active = 0
@@ -330,10 +393,10 @@ class RigidPlate:
         values[:, 1] = np.where(touching, -k * gap * self.sign, 0.0)
         energy = 0.5 * np.sum(np.where(touching, k * gap * gap, 0.0))
         if self.tie_tangential:
-            new = touching & np.isnan(self._anchor)
+            new = touching & np.isnan(self._anchor) & self._tieable
             self._anchor[new] = x[new, 0] - dx
             self._anchor[~touching] = np.nan
-            slip = np.where(touching, x[:, 0] - dx - self._anchor, 0.0)
+            slip = np.where(touching & self._tieable, x[:, 0] - dx - self._anchor, 0.0)
             values[:, 0] = -k * slip
             energy += 0.5 * np.sum(k * slip * slip)
         self._energy = float(energy)

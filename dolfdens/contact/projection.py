@@ -1,4 +1,4 @@
-"""Closest-point projection onto quadratic segments, vectorised over node–segment pairs (SPEC §5).
+"""Closest-point projection onto quadratic segments, vectorised over node–segment pairs (docs/theory.md §5).
 
 A segment with ends A (ξ = −1), B (ξ = +1) and mid-side node M (ξ = 0) is the curve
 
@@ -39,8 +39,15 @@ class Projection:
     inside: np.ndarray  # the closest point lies within the segment (not clamped at an end)
 
 
-def project(points: np.ndarray, A: np.ndarray, B: np.ndarray, M: np.ndarray, iterations: int = 4,
-            end_tolerance: float = 0.02) -> Projection:
+#: Newton iterations of :func:`project` (from the chord projection; converged to round-off on
+#: segments as curved as a wall's).
+NEWTON_ITERATIONS = 4
+#: How far beyond an end (in ξ) a closest point still counts as within the segment.
+END_TOLERANCE = 0.02
+
+
+def project(points: np.ndarray, A: np.ndarray, B: np.ndarray, M: np.ndarray, iterations: int = NEWTON_ITERATIONS,
+            end_tolerance: float = END_TOLERANCE) -> Projection:
     """Project ``points`` (n, 2) on the segments (A, B, M), each (n, 2), pairwise.
 
     The outward normal is the tangent dx/dξ turned clockwise (solid on the left of A→B); the gap

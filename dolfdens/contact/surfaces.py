@@ -1,4 +1,4 @@
-"""Contact surfaces from facet tags: quadratic segments, their loops, and the MPI bookkeeping (SPEC §5).
+"""Contact surfaces from facet tags: quadratic segments, their loops, and the MPI bookkeeping (docs/theory.md §5).
 
 A contact surface is a set of tagged boundary facets of the 6-node triangle mesh. Each facet is a
 3-node quadratic segment (end A, end B, mid-side node M) of the displacement space, oriented so

@@ -24,6 +24,8 @@ fit the key is refused. Defaults reproduce the study's set-up (docs/running.md):
     strain = 0.5                  # P1/P2: final radial strain (plate travel / initial height)
     amplitude = "0 um"            # P2 only
     frequency = "0 Hz"            # P2 only
+    tie_row_depth = "1 um"        # P1/P2: outer-boundary nodes within this of a plate's start are the
+                                  # node row tied to it horizontally; later contacts are frictionless
     temperature_start = "0 C"     # P3 only
     temperature_end = "15 C"      # P3 only (the study: 15 EW, 35 TW, 85 LW)
 
@@ -140,6 +142,7 @@ class ProtocolConfig:
     strain: float = 0.5
     amplitude_um: float = 0.0
     frequency_hz: float = 0.0
+    tie_row_depth_um: float = 1.0
     temperature_start_c: float = 0.0
     temperature_end_c: float = 15.0
     fluid_bulk_modulus_mpa: float = 1e-3
@@ -161,7 +164,7 @@ class NumericsConfig:
     outputs: int = 1000
     health_interval: int = 100
     energy_tolerance: float = 0.25
-    checkpoint_outputs: int = 100
+    checkpoint_outputs: int = 20
 
 
 @dataclasses.dataclass(frozen=True)
@@ -353,6 +356,7 @@ def schema(base: pathlib.Path) -> dict[str, dict[str, tuple[str, Any]]]:
         "protocol": {"name": ("name", _choice(PROTOCOLS)), "strain": ("strain", _strain),
                      "amplitude": ("amplitude_um", _nonnegative("length")),
                      "frequency": ("frequency_hz", _nonnegative("frequency")),
+                     "tie_row_depth": ("tie_row_depth_um", _nonnegative("length")),
                      "temperature_start": ("temperature_start_c", _plain("temperature")),
                      "temperature_end": ("temperature_end_c", _plain("temperature")),
                      "fluid_bulk_modulus": ("fluid_bulk_modulus_mpa", _positive("stress")),
@@ -374,7 +378,7 @@ def schema(base: pathlib.Path) -> dict[str, dict[str, tuple[str, Any]]]:
 
 
 #: Keys that only make sense for some protocols.
-_PROTOCOL_ONLY = {"strain": ("P1", "P2"), "amplitude": ("P2",), "frequency": ("P2",),
+_PROTOCOL_ONLY = {"strain": ("P1", "P2"), "amplitude": ("P2",), "frequency": ("P2",), "tie_row_depth": ("P1", "P2"),
                   "temperature_start": ("P3",), "temperature_end": ("P3",),
                   "fluid_bulk_modulus": ("P3",), "fluid_thermal_expansion": ("P3",)}
 

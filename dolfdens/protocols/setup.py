@@ -1,8 +1,9 @@
-"""Assemble a densification run from its configuration: tissue, materials, contact, protocol (SPEC §6).
+"""Assemble a densification run from its configuration: tissue, materials, contact, protocol (docs/theory.md §6).
 
 P1  rigid plates above and below the section move towards each other under smooth-step
-    displacement control to the target radial strain; the nodes touching a plate are tied to it
-    horizontally (held).
+    displacement control to the target radial strain; the top and bottom node rows (outer-boundary
+    nodes within ``tie_row_depth`` of a plate's start) are tied to it horizontally once they touch
+    (held); every later contact with a plate is frictionless.
 P2  P1 plus u_T = amp · sin(2π · freq · t) on both plates, transmitted through the same tie.
 P3  no plates; a fluid cavity in every lumen contracts as the temperature ramps (smooth step).
 
@@ -82,7 +83,7 @@ class Densification:
         return self.lumens.enclosed_areas(self.lumens.gather_positions(self.solver.positions()))
 
     def porosity(self, areas: np.ndarray | None = None) -> float:
-        """Σ current lumen areas / initial section area (SPEC §6)."""
+        """Σ current lumen areas / initial section area (docs/theory.md §6)."""
         areas = self.lumen_areas() if areas is None else areas
         return float(areas.sum() / self.tissue.section_area)
 
@@ -153,10 +154,10 @@ def build(config: RunConfig, out: pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,
         top_y, bottom_y = tissue.bounding_box[1, 1], tissue.bounding_box[0, 1]
         plates["top"] = RigidPlate("top", outer, top_y, "top",
                                    lambda t: (shake(t), -travel * amplitudes.smooth_step(t, 0.0, ramp_end)),
-                                   tie_tangential=True)
+                                   tie_tangential=True, tie_depth=protocol.tie_row_depth_um)
         plates["bottom"] = RigidPlate("bottom", outer, bottom_y, "bottom",
                                       lambda t: (shake(t), travel * amplitudes.smooth_step(t, 0.0, ramp_end)),
-                                      tie_tangential=True)
+                                      tie_tangential=True, tie_depth=protocol.tie_row_depth_um)
         hooks = list(plates.values()) + hooks
     elif protocol.name == "P3":
         fluid = HydraulicFluid(protocol.fluid_bulk_modulus_mpa, protocol.fluid_thermal_expansion)

@@ -1,4 +1,4 @@
-"""Penalty contact (SPEC §5): plate on block, ring crush, folding without interpenetration, energy in
+"""Penalty contact (docs/theory.md §5): plate on block, ring crush, folding without interpenetration, energy in
 an elastic impact, and the same reactions on 1 and 2 ranks. References are stated per test."""
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ import dolfinx.fem
 from dolfdens import _compat
 from dolfdens.contact import RigidPlate, SelfContact, contact_surface
 from dolfdens.contact.projection import project
+from dolfdens.errors import InputError
 from dolfdens.model import materials
 from dolfdens.solvers import amplitudes
 from dolfdens.solvers.explicit import ExplicitSettings, ExplicitSolver
@@ -75,6 +76,38 @@ def test_a_node_beside_a_squared_corner_is_not_in_contact_with_the_corner_face()
     assert report["candidate_pairs"] > 0
     assert report["active"] == 0 and report["energy_pJ"] == 0.0
     assert comm.allreduce(float(np.abs(values).max(initial=0.0)), op=MPI.MAX) == 0.0
+
+
+@pytest.mark.parametrize("tie_depth", [0.5, None])
+def test_only_the_starting_node_row_is_tied_to_a_plate(tie_depth):
+    """A bottom plate at the stepped block's lowest edge (y = 0), pushed 1 µm up so that it touches
+    both the row it starts on and the step's row at y = 0.9, then the block moved 0.1 µm sideways:
+    with tie_depth = 0.5 µm only the starting row is held back (a tangential force −k · 0.1 on each
+    of its touching nodes), the step's row slides freely; with tie_depth = None both rows are held."""
+    from dolfdens.solvers.problem import StepState
+
+    comm = MPI.COMM_WORLD
+    mesh, _, facet_tags = gmsh_mesh(comm, stepped_block_geometry, 1.0)
+    V = _compat.vector_function_space(mesh)
+    stiffness = materials.stiffness_function(mesh, isotropic_stiffness())
+    surface = contact_surface(V, facet_tags, [1], stiffness)
+    plate = RigidPlate("bottom", surface, 0.0, "bottom", lambda t: (0.0, 1.0), tie_tangential=True,
+                       tie_depth=tie_depth)
+    x = V.tabulate_dof_coordinates()[:, :2]
+    u = np.zeros_like(x)
+    plate.compute(StepState(0, 0.0, 1e-6, u.ravel(), np.zeros(u.size), x))  # first touch: the anchors
+    u[:, 0] = 0.1
+    dofs, values = plate.compute(StepState(1, 1e-6, 1e-6, u.ravel(), np.zeros(u.size), x))
+    force = values.reshape(-1, 2)
+    y = surface.reference_positions[surface.owned_surface_nodes, 1]
+    k = plate.penalty
+    start_row, step_row = np.abs(y) < 1e-9, np.abs(y - 0.9) < 1e-9
+    assert comm.allreduce(int(start_row.sum()), op=MPI.SUM) > 3 and comm.allreduce(int(step_row.sum()), op=MPI.SUM) > 3
+    assert np.allclose(force[start_row, 0], -k[start_row] * 0.1, rtol=1e-12)
+    expected_step = 0.0 if tie_depth is not None else -k[step_row] * 0.1
+    assert np.allclose(force[step_row, 0], expected_step, rtol=1e-12, atol=0.0)
+    with pytest.raises(InputError, match="tie depth"):
+        RigidPlate("bottom", surface, 0.0, "bottom", lambda t: (0.0, 0.0), tie_tangential=True, tie_depth=-1.0)
 
 
 def block(comm, width=10.0, height=10.0, h=1.0):

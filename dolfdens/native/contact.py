@@ -1,0 +1,71 @@
+"""Penalty self-contact in C (``self_contact.c``): projection, gap, force and its scatter in one pass.
+
+:class:`dolfdens.contact.penalty.SelfContact` does per step, over its candidate (slave node,
+segment) pairs, a closest-point projection on the quadratic segments, the contact conditions, the
+choice of one master per slave and the scatter of the penalty forces to the slave and the
+segment's nodes. In numpy that is some twenty whole-array passes and a sort; this kernel does it
+in one loop over the pairs, in the same arithmetic order, so the two agree to round-off (the tests
+compare them on overlapping states). The numpy code stays the reference and the fallback.
+Units: µm, µN/µm, µN, pJ.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from dolfdens.native.loader import NativeKernelUnavailable, load
+
+#: The kernel's name: ``self_contact.c`` with its declarations in ``self_contact.h``.
+KERNEL = "self_contact"
+
+
+def _check(array: np.ndarray, dtype, shape: tuple, name: str) -> None:
+    if array.dtype != dtype or not array.flags.c_contiguous or array.shape != shape:
+        raise TypeError(f"{name}: expected a contiguous {np.dtype(dtype).name} array of shape {shape}, "
+                        f"got {array.dtype} {array.shape}")
+
+
+class CompiledSelfContact:
+    """The per-step work of self-contact, compiled (:func:`load` builds it)."""
+
+    def __init__(self, module):
+        self._lib, self._ffi = module.lib, module.ffi
+
+    @classmethod
+    def load(cls) -> "CompiledSelfContact":
+        """The compiled kernel; raises :class:`NativeKernelUnavailable` if it cannot be built."""
+        return cls(load(KERNEL))
+
+    def forces(self, pair_nodes: np.ndarray, pair_segments: np.ndarray, segments: np.ndarray, positions: np.ndarray,
+               penalty: np.ndarray, depth: np.ndarray, node_faces: np.ndarray, node_face_xi: np.ndarray,
+               facing_cosine: float, end_tolerance: float, iterations: int,
+               forces: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """Add the contact forces (µN) of the candidate pairs into ``forces`` (n_nodes, 2).
+
+        ``pair_nodes`` must list each slave's pairs consecutively. Returns the active slaves, their
+        gaps (µm, negative) and the penalty energy ½ Σ k g² (pJ).
+        """
+        n_nodes, n_pairs = len(positions), len(pair_nodes)
+        _check(pair_nodes, np.int64, (n_pairs,), "pair_nodes")
+        _check(pair_segments, np.int64, (n_pairs,), "pair_segments")
+        _check(segments, np.int64, (len(segments), 3), "segments")
+        _check(positions, np.float64, (n_nodes, 2), "positions")
+        _check(penalty, np.float64, (n_nodes,), "penalty")
+        _check(depth, np.float64, (len(segments),), "depth")
+        _check(node_faces, np.int64, (n_nodes, 2), "node_faces")
+        _check(node_face_xi, np.float64, (n_nodes, 2), "node_face_xi")
+        _check(forces, np.float64, (n_nodes, 2), "forces")
+        active_nodes = np.empty(n_pairs, dtype=np.int64)
+        active_gaps = np.empty(n_pairs)
+        energy = np.zeros(1)
+        ffi = self._ffi
+        cast = lambda kind, a: ffi.cast(kind, a.ctypes.data)  # noqa: E731
+        n_active = self._lib.self_contact_forces(
+            n_pairs, cast("int64_t *", pair_nodes), cast("int64_t *", pair_segments), cast("int64_t *", segments),
+            cast("double *", positions), cast("double *", penalty), cast("double *", depth),
+            cast("int64_t *", node_faces), cast("double *", node_face_xi), float(facing_cosine), float(end_tolerance),
+            int(iterations), cast("double *", forces), cast("int64_t *", active_nodes),
+            cast("double *", active_gaps), cast("double *", energy))
+        return active_nodes[:n_active].copy(), active_gaps[:n_active].copy(), float(energy[0])
+
+
+__all__ = ["CompiledSelfContact", "NativeKernelUnavailable"]

@@ -1,0 +1,151 @@
+/* Node-to-segment penalty self-contact over quadratic segments: the per-step work of
+ * dolfdens.contact.penalty.SelfContact.compute in one pass over the candidate pairs.
+ *
+ * For each (slave node, segment) candidate: the closest point on the quadratic segment by
+ * Newton's method from the chord projection (as dolfdens.contact.projection.project), the signed
+ * gap along the outward normal, and the conditions of a contact — the closest point within the
+ * segment, the node behind it but less than the penetration depth, and the surfaces facing each
+ * other (some own segment of the slave with a normal whose cosine with the master's is below
+ * facing_cosine). Of a slave's valid masters the one with the least penetration acts; the penalty
+ * force -k g n goes to the slave and, weighted by the segment's shape functions, with the opposite
+ * sign to the segment's nodes. Pairs must come grouped by slave (all pairs of a slave
+ * consecutive), as the search lists them. Units: µm, µN/µm, µN, pJ.
+ *
+ * Arithmetic in the order of the numpy reference, so the two agree to round-off; a NaN position
+ * makes its pairs invalid (comparisons with NaN are false), as there. */
+#include <math.h>
+#include <stdint.h>
+
+#include "self_contact.h"
+
+static inline double clip(double value, double low, double high)
+{
+    /* written with comparisons so that NaN stays NaN (fmin/fmax would drop it) */
+    return value < low ? low : (value > high ? high : value);
+}
+
+/* x(xi) and dx/dxi of the segment (A, B, M) */
+static inline void segment_point(const double *A, const double *B, const double *M, double xi, double *x,
+                                 double *dx)
+{
+    const double wa = 0.5 * xi * (xi - 1.0), wb = 0.5 * xi * (xi + 1.0), wm = 1.0 - xi * xi;
+    for (int c = 0; c < 2; ++c) {
+        x[c] = A[c] * wa + B[c] * wb + M[c] * wm;
+        dx[c] = A[c] * (xi - 0.5) + B[c] * (xi + 0.5) - 2.0 * M[c] * xi;
+    }
+}
+
+static inline void unit_normal(const double *dx, double *normal)
+{
+    double length = sqrt(dx[0] * dx[0] + dx[1] * dx[1]);
+    if (!(length > 1e-300))
+        length = length != length ? length : 1e-300; /* keep NaN, floor zero */
+    normal[0] = dx[1] / length;
+    normal[1] = -dx[0] / length;
+}
+
+/* closest point of p on the segment: xi (clamped to [-1, 1]), normal, gap; returns whether the
+ * unclamped xi lies within the segment up to end_tolerance */
+static int project(const double *p, const double *A, const double *B, const double *M, int iterations,
+                   double end_tolerance, double *xi_out, double *normal, double *gap)
+{
+    const double chord[2] = {B[0] - A[0], B[1] - A[1]};
+    double chord2 = chord[0] * chord[0] + chord[1] * chord[1];
+    if (!(chord2 > 1e-300))
+        chord2 = chord2 != chord2 ? chord2 : 1e-300;
+    double xi = 2.0 * ((p[0] - A[0]) * chord[0] + (p[1] - A[1]) * chord[1]) / chord2 - 1.0;
+    xi = clip(xi, -1.5, 1.5);
+    const double curvature[2] = {A[0] + B[0] - 2.0 * M[0], A[1] + B[1] - 2.0 * M[1]};
+    double x[2], dx[2];
+    for (int k = 0; k < iterations; ++k) {
+        segment_point(A, B, M, xi, x, dx);
+        const double r[2] = {x[0] - p[0], x[1] - p[1]};
+        const double g1 = r[0] * dx[0] + r[1] * dx[1];
+        const double g2 = (dx[0] * dx[0] + dx[1] * dx[1]) + (r[0] * curvature[0] + r[1] * curvature[1]);
+        const double step = g2 > 1e-300 ? g1 / g2 : 0.0;
+        xi = clip(xi - step, -1.5, 1.5);
+    }
+    const int inside = fabs(xi) <= 1.0 + end_tolerance;
+    xi = clip(xi, -1.0, 1.0);
+    segment_point(A, B, M, xi, x, dx);
+    unit_normal(dx, normal);
+    *gap = (p[0] - x[0]) * normal[0] + (p[1] - x[1]) * normal[1];
+    *xi_out = xi;
+    return inside;
+}
+
+/* whether one of the slave's own segments faces the master (normal cosine below the limit) */
+static int facing(int64_t slave, const double *master_normal, const int64_t *segments, const double *positions,
+                  const int64_t *node_faces, const double *node_face_xi, double facing_cosine)
+{
+    double smallest = INFINITY;
+    for (int f = 0; f < 2; ++f) {
+        const int64_t *s = segments + 3 * node_faces[2 * slave + f];
+        double x[2], dx[2], normal[2];
+        segment_point(positions + 2 * s[0], positions + 2 * s[1], positions + 2 * s[2], node_face_xi[2 * slave + f],
+                      x, dx);
+        unit_normal(dx, normal);
+        const double cosine = normal[0] * master_normal[0] + normal[1] * master_normal[1];
+        if (cosine != cosine)
+            return 0; /* a NaN neighbour: no contact (numpy's min propagates the NaN) */
+        if (cosine < smallest)
+            smallest = cosine;
+    }
+    return smallest < facing_cosine;
+}
+
+int64_t self_contact_forces(int64_t n_pairs, const int64_t *pair_nodes, const int64_t *pair_segments,
+                            const int64_t *segments, const double *positions, const double *penalty,
+                            const double *depth, const int64_t *node_faces, const double *node_face_xi,
+                            double facing_cosine, double end_tolerance, int iterations, double *forces,
+                            int64_t *active_nodes, double *active_gaps, double *energy)
+{
+    int64_t n_active = 0;
+    double stored = 0.0;
+    int64_t k = 0;
+    while (k < n_pairs) {
+        const int64_t slave = pair_nodes[k];
+        const double *p = positions + 2 * slave;
+        int found = 0;
+        double best_gap = 0.0, best_xi = 0.0, best_normal[2] = {0.0, 0.0};
+        int64_t best_segment = -1;
+        for (; k < n_pairs && pair_nodes[k] == slave; ++k) {
+            const int64_t segment = pair_segments[k];
+            const int64_t *s = segments + 3 * segment;
+            double xi, normal[2], gap;
+            const int inside = project(p, positions + 2 * s[0], positions + 2 * s[1], positions + 2 * s[2],
+                                       iterations, end_tolerance, &xi, normal, &gap);
+            if (!(inside && gap < 0.0 && gap > -depth[segment]))
+                continue;
+            if (!facing(slave, normal, segments, positions, node_faces, node_face_xi, facing_cosine))
+                continue;
+            if (!found || gap > best_gap) { /* the least penetration; the first of equals */
+                found = 1;
+                best_gap = gap;
+                best_xi = xi;
+                best_normal[0] = normal[0];
+                best_normal[1] = normal[1];
+                best_segment = segment;
+            }
+        }
+        if (!found)
+            continue;
+        const double stiffness = penalty[slave];
+        const double magnitude = -stiffness * best_gap;
+        const double force[2] = {magnitude * best_normal[0], magnitude * best_normal[1]};
+        const double weights[3] = {0.5 * best_xi * (best_xi - 1.0), 0.5 * best_xi * (best_xi + 1.0),
+                                   1.0 - best_xi * best_xi};
+        const int64_t *s = segments + 3 * best_segment;
+        for (int c = 0; c < 2; ++c) {
+            forces[2 * slave + c] += force[c];
+            for (int j = 0; j < 3; ++j)
+                forces[2 * s[j] + c] -= force[c] * weights[j];
+        }
+        stored += stiffness * best_gap * best_gap;
+        active_nodes[n_active] = slave;
+        active_gaps[n_active] = best_gap;
+        ++n_active;
+    }
+    *energy = 0.5 * stored;
+    return n_active;
+}

@@ -1,0 +1,8 @@
+/* Declarations of self_contact.c: read by the C compiler (the source includes this file) and by
+ * cffi, which builds the Python binding from the same text. */
+
+int64_t self_contact_forces(int64_t n_pairs, const int64_t *pair_nodes, const int64_t *pair_segments,
+                            const int64_t *segments, const double *positions, const double *penalty,
+                            const double *depth, const int64_t *node_faces, const double *node_face_xi,
+                            double facing_cosine, double end_tolerance, int iterations, double *forces,
+                            int64_t *active_nodes, double *active_gaps, double *energy);

@@ -1,0 +1,101 @@
+"""The compiled self-contact kernel (dolfdens.native.contact) against its numpy reference
+(SelfContact's own numpy path), on states where many pairs overlap: the same forces at every
+surface node and the same penalty energy to round-off, the same active slaves and gaps, the same
+answer where positions are NaN; and the collective choice of the kernel."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from dolfdens import _compat
+from dolfdens.contact import SelfContact, contact_surface
+from dolfdens.contact.penalty import choose_kernel
+from dolfdens.errors import InputError
+from dolfdens.model import materials
+from dolfdens.solvers.problem import StepState
+
+from tests.mechanics_util import gmsh_mesh, hollow_square_geometry, isotropic_stiffness, ring_geometry
+
+#: Two summation orders of a few forces per node, relative to the largest force.
+RTOL = 1e-12
+
+
+def squeezed(build, h: float, squeeze, tags, comm=MPI.COMM_SELF, then=None):
+    """Both paths' contact on the mesh of ``build`` with the displacement ``squeeze(x)`` (and, if
+    given, at a second state ``then(x)`` with the pairs of the first search)."""
+    mesh, _, facet_tags = gmsh_mesh(comm, build, h)
+    V = _compat.vector_function_space(mesh)
+    stiffness = materials.stiffness_function(mesh, isotropic_stiffness())
+    surface = contact_surface(V, facet_tags, tags, stiffness)
+    x = V.tabulate_dof_coordinates()[:, :2]
+    state = StepState(0, 0.0, 1e-6, squeeze(x).ravel(), np.zeros(x.size), x)
+    results = {}
+    for kernel in ("native", "numpy"):
+        contact = SelfContact("lumen", surface, kernel=kernel)
+        dofs, values = contact.compute(state)
+        if then is not None:
+            dofs, values = contact.compute(StepState(1, 1e-6, 1e-6, then(x).ravel(), np.zeros(x.size), x))
+        results[kernel] = (values, contact.stored_energy(), contact._active.copy(), contact._gaps.copy(),
+                           contact.candidate_pairs)
+    return results
+
+
+def ring_squeeze(x):
+    """The middle of a ring pushed together until its lumen walls overlap by about 0.1 µm."""
+    u = np.zeros_like(x)
+    weight = np.clip((3.0 - np.abs(x[:, 0])) / 0.5, 0.0, 1.0)
+    u[:, 1] = -np.sign(x[:, 1]) * 3.25 * weight
+    return u
+
+
+def square_fold(x):
+    """The top half of a hollow square (lumen from 1 to 9 µm) moved down by 8.1 µm with a wiggle and
+    a sideways shift: its lumen walls overlap by 0.05–0.15 µm along their length, at varying angles."""
+    u = np.zeros_like(x)
+    t = np.clip(x[:, 1] - 4.5, 0.0, 1.0)
+    weight = t * t * (3.0 - 2.0 * t)
+    u[:, 1] = -weight * (8.1 + 0.05 * np.sin(1.3 * x[:, 0]))
+    u[:, 0] = 0.2 * weight
+    return u
+
+
+@pytest.mark.parametrize("case", ["ring", "square"])
+def test_the_kernel_gives_the_numpy_forces_on_overlapping_walls(case):
+    if case == "ring":
+        results = squeezed(ring_geometry(4.0, 3.2), 0.4, ring_squeeze, [1001])
+    else:
+        results = squeezed(hollow_square_geometry(10.0, 1.0, 1.0), 0.5, square_fold, [1001])
+    native, reference = results["native"], results["numpy"]
+    assert native[4] == reference[4] > 0  # the same candidates
+    assert len(reference[2]) > 5, "the state must have contacts to compare"
+    scale = np.abs(reference[0]).max()
+    assert np.abs(native[0] - reference[0]).max() <= RTOL * scale
+    assert native[1] == pytest.approx(reference[1], rel=RTOL)
+    order_native, order_reference = np.argsort(native[2]), np.argsort(reference[2])
+    assert np.array_equal(native[2][order_native], reference[2][order_reference])
+    assert np.allclose(native[3][order_native], reference[3][order_reference], rtol=RTOL, atol=0.0)
+
+
+def test_nan_positions_are_treated_alike():
+    """A state in which some lumen nodes are NaN (a run blowing up between two health checks): no
+    pair with a NaN node is a contact in either path, and the rest agrees — the kernel does not turn
+    NaN into a finite position by clamping."""
+    def nan_squeeze(x):
+        u = ring_squeeze(x)
+        u[(x[:, 0] > 0.15) & (x[:, 0] < 0.4)] = np.nan
+        return u
+
+    results = squeezed(ring_geometry(4.0, 3.2), 0.4, ring_squeeze, [1001], then=nan_squeeze)
+    native, reference = results["native"], results["numpy"]
+    assert np.array_equal(np.isnan(native[0]), np.isnan(reference[0]))
+    finite = np.isfinite(reference[0])
+    assert np.abs(native[0][finite] - reference[0][finite]).max() <= RTOL * np.abs(reference[0][finite]).max()
+    assert len(native[2]) == len(reference[2]) > 0
+
+
+def test_the_kernel_choice_is_checked_and_collective():
+    assert choose_kernel("numpy", MPI.COMM_WORLD) is None
+    assert choose_kernel("auto", MPI.COMM_WORLD) is not None  # the machine has a compiler
+    with pytest.raises(InputError, match="contact kernel"):
+        choose_kernel("fast", MPI.COMM_WORLD)
