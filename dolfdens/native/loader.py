@@ -9,6 +9,13 @@ version, and loaded from there afterwards. Flags are portable: ``-O3`` without `
 themselves, chosen at run time) and without ``-ffast-math`` (NaN must stay NaN for the health
 checks, and sums keep their order).
 
+One process compiles, the others wait: whoever first creates ``TARGET.lock`` in the cache (an
+exclusive create, atomic on local and network file systems alike) builds the kernel, the others
+poll until the shared object is there, so the ranks of a node — of every node that shares a
+cache — compile once instead of once each. A lock older than :data:`STALE_LOCK_S` (a process
+killed while compiling) is taken over; if the holder's compile fails, the waiters try themselves
+and report their own error.
+
 Anything that keeps a kernel from loading — no compiler, no cffi, a source missing from an
 installation — raises :class:`NativeKernelUnavailable`, on which callers fall back to their
 numpy or dolfinx path.
@@ -24,10 +31,15 @@ import pathlib
 import sys
 import sysconfig
 import tempfile
+import time
 
 import numpy as np
 
 COMPILE_ARGS = ("-O3", "-std=c99")
+#: Seconds after which another process's compile lock counts as abandoned.
+STALE_LOCK_S = 300.0
+#: Seconds between two looks for a kernel another process is compiling.
+POLL_S = 0.1
 
 
 class NativeKernelUnavailable(RuntimeError):
@@ -63,8 +75,9 @@ def kernel_sources(name: str) -> tuple[str, str]:
 def load(name: str):
     """The compiled module (``.lib``, ``.ffi``) of kernel ``name``; compiled on first use, then cached.
 
-    Several MPI ranks may compile at once: each builds in a directory of its own and moves the
-    finished shared object into place atomically (the same bytes whichever rank wins).
+    Of several processes that need it at once one compiles (the holder of the cache's lock file)
+    and the others wait for the shared object; each build happens in a scratch directory of its
+    own and moves into place atomically.
     """
     try:
         import cffi
@@ -79,18 +92,74 @@ def load(name: str):
     if not target.exists():
         try:
             directory.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=directory) as scratch:
-                # the header sits beside the source in the scratch directory, for its #include
-                pathlib.Path(scratch, f"{name}.h").write_text(header)
-                ffi = cffi.FFI()
-                ffi.cdef(header)
-                ffi.set_source(module_name, source, extra_compile_args=list(COMPILE_ARGS), libraries=["m"],
-                               include_dirs=[scratch])
-                built = pathlib.Path(ffi.compile(tmpdir=scratch))
-                os.replace(built, target)
-        except Exception as error:  # compiler missing or failing: say so, the caller may fall back
-            raise NativeKernelUnavailable(f"compiling {name}.c failed: {error}") from error
+        except OSError as error:
+            raise NativeKernelUnavailable(f"cannot create the kernel cache {directory}: {error}") from error
+        lock = target.with_name(target.name + ".lock")
+        held = _take_lock(lock)
+        if not held:
+            _wait_while_locked(lock, target)
+            held = not target.exists() and _take_lock(lock)  # the holder failed: compile ourselves
+        try:
+            if not target.exists():
+                # even without the lock (a waiter that lost the race again) the build is safe: it
+                # happens in a scratch directory of its own and lands atomically
+                _compile(name, module_name, source, header, directory, target)
+        finally:
+            if held:
+                _release_lock(lock)
     spec = importlib.util.spec_from_file_location(module_name, target)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def _compile(name: str, module_name: str, source: str, header: str, directory: pathlib.Path,
+             target: pathlib.Path) -> None:
+    import cffi
+
+    try:
+        with tempfile.TemporaryDirectory(dir=directory) as scratch:
+            # the header sits beside the source in the scratch directory, for its #include
+            pathlib.Path(scratch, f"{name}.h").write_text(header)
+            ffi = cffi.FFI()
+            ffi.cdef(header)
+            ffi.set_source(module_name, source, extra_compile_args=list(COMPILE_ARGS), libraries=["m"],
+                           include_dirs=[scratch])
+            built = pathlib.Path(ffi.compile(tmpdir=scratch))
+            os.replace(built, target)  # atomic: a reader sees no object or the whole one
+    except Exception as error:  # compiler missing or failing: say so, the caller may fall back
+        raise NativeKernelUnavailable(f"compiling {name}.c failed: {error}") from error
+
+
+def _take_lock(lock: pathlib.Path) -> bool:
+    """Create ``lock`` exclusively (True), or find another process's (False); an abandoned one is taken over."""
+    for _ in range(2):
+        try:
+            os.close(os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+            return True
+        except FileExistsError:
+            try:
+                age = time.time() - lock.stat().st_mtime
+            except FileNotFoundError:
+                continue  # released just now: try again
+            if age < STALE_LOCK_S:
+                return False
+            lock.unlink(missing_ok=True)  # abandoned
+        except OSError:
+            return True  # a cache that cannot hold a lock: compile without one, as before
+    return False
+
+
+def _wait_while_locked(lock: pathlib.Path, target: pathlib.Path) -> None:
+    """Wait until ``target`` exists, or ``lock`` is released or abandoned."""
+    while not target.exists() and lock.exists():
+        try:
+            if time.time() - lock.stat().st_mtime >= STALE_LOCK_S:
+                return
+        except FileNotFoundError:
+            return
+        time.sleep(POLL_S)
+
+
+def _release_lock(lock: pathlib.Path) -> None:
+    lock.unlink(missing_ok=True)

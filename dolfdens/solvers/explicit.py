@@ -185,7 +185,7 @@ class ExplicitSolver:
         self.forces = wall_forces(settings.force_kernel, body, self.u, self.v, self.force, self.cell_nodes,
                                   self.reference_positions, self.damping)
         #: the compiled central-difference update (None: numpy does it, to the same bits)
-        self.compiled_update = _compiled_update() if self.forces.kernel == "native" else None
+        self.compiled_update = _compiled_update(self.comm) if self.forces.kernel == "native" else None
         self.probe = diagnostics.DeformationProbe(
             self.u, body.model.quadrature_degree, self.n_cells,
             body.model.barrier_quadrature_degree if materials.has_barrier(body.model) else None)
@@ -538,10 +538,15 @@ class ExplicitSolver:
         return records
 
 
-def _compiled_update() -> CompiledUpdate | None:
-    """The compiled update, or None (numpy does it) if it cannot be compiled."""
+def _compiled_update(comm: MPI.Comm) -> CompiledUpdate | None:
+    """The compiled update, or None (numpy does it, to the same bits) if it cannot be compiled on
+    every rank (a collective choice, like the force path's)."""
     try:
-        return CompiledUpdate.load()
+        update, reason = CompiledUpdate.load(), ""
     except NativeKernelUnavailable as error:
-        logger.warning(f"{error}; the central-difference update runs in numpy")
-        return None
+        update, reason = None, str(error)
+    if comm.allreduce(update is not None, op=MPI.LAND):
+        return update
+    logger.warning(f"{reason or 'the update kernel cannot be built on another rank'}; the central-difference "
+                   "update runs in numpy")
+    return None

@@ -382,12 +382,21 @@ class AssembledForces(WallForces):
         return float(np.dot(self._damping_vec.array, v_mid[: self.n_owned]))
 
 
-def wall_forces(kernel: str, *args, **kwargs) -> WallForces:
+def wall_forces(kernel: str, body, *args, **kwargs) -> WallForces:
     """The force path ``kernel`` (``"native"`` or ``"ufl"``) for the arguments of :class:`WallForces`;
-    ``"native"`` falls back to ``"ufl"`` with a warning when its kernel cannot be built."""
+    ``"native"`` falls back to ``"ufl"`` with a warning when its kernel cannot be built.
+
+    The choice is collective: if the kernel cannot be built on some rank, every rank assembles
+    from UFL, so that no two ranks take different paths into the collectives of a step.
+    """
     if kernel == "native":
         try:
-            return CompiledForces(*args, **kwargs)
+            native_forces.library()
+            reason = ""
         except native_forces.NativeKernelUnavailable as error:
-            logger.warning(f"{error}; the internal force is assembled from UFL instead (force_kernel='ufl')")
-    return AssembledForces(*args, **kwargs)
+            reason = str(error)
+        if body.V.mesh.comm.allreduce(not reason, op=MPI.LAND):
+            return CompiledForces(body, *args, **kwargs)
+        logger.warning(f"{reason or 'the force kernel cannot be built on another rank'}; the internal force is "
+                       "assembled from UFL instead (force_kernel='ufl')")
+    return AssembledForces(body, *args, **kwargs)

@@ -99,3 +99,37 @@ def test_the_kernel_choice_is_checked_and_collective():
     assert choose_kernel("auto", MPI.COMM_WORLD) is not None  # the machine has a compiler
     with pytest.raises(InputError, match="contact kernel"):
         choose_kernel("fast", MPI.COMM_WORLD)
+
+
+@pytest.mark.mpi(min_size=2)
+def test_a_rank_without_the_kernels_takes_every_rank_off_them(monkeypatch):
+    """Rank 1 cannot build any kernel (a missing compiler on one node): every rank then assembles
+    the internal force from UFL, updates in numpy and does contact in numpy — no rank is left on a
+    path the others do not take, which would hang the collectives of a step."""
+    from dolfdens.contact import penalty
+    from dolfdens.native import forces as native_forces
+    from dolfdens.native.loader import NativeKernelUnavailable
+    from dolfdens.solvers import explicit
+    from dolfdens.solvers.explicit import ExplicitSettings, ExplicitSolver
+    from dolfdens.solvers.problem import Body
+
+    from tests.mechanics_util import RHO_TEST, rectangle
+
+    comm = MPI.COMM_WORLD
+
+    def unavailable(*args, **kwargs):
+        raise NativeKernelUnavailable("no C compiler on this node (test)")
+
+    if comm.rank == 1:
+        monkeypatch.setattr(native_forces, "library", unavailable)
+        monkeypatch.setattr(explicit.CompiledUpdate, "load", classmethod(lambda cls: unavailable()))
+        monkeypatch.setattr(penalty.CompiledSelfContact, "load", classmethod(lambda cls: unavailable()))
+    mesh = rectangle(comm, 4.0, 2.0, 4, 2)
+    body = Body(_compat.vector_function_space(mesh), materials.stiffness_function(mesh, isotropic_stiffness()),
+                RHO_TEST * 1e12, materials.MaterialModel("hencky"))
+    solver = ExplicitSolver(body, settings=ExplicitSettings(time_increment=1e-6))
+    assert comm.allgather(solver.force_kernel) == ["ufl"] * comm.size
+    assert comm.allgather(solver.compiled_update is None) == [True] * comm.size
+    assert comm.allgather(choose_kernel("auto", comm) is None) == [True] * comm.size
+    with pytest.raises(Exception, match="not available on every rank"):
+        choose_kernel("native", comm)
