@@ -422,7 +422,8 @@ def _build_model(gmsh, geometry: TissueGeometry, size: float, cml_size: float,
         gmsh.model.addPhysicalGroup(1, curves, tagging.tracheid_tag(tid))
         gmsh.model.setPhysicalName(1, tagging.tracheid_tag(tid), f"lumen {tid}")
     return {"walls": walls, "cml": cml_surfaces, "outer_curves": outline_curves + hole_curves,
-            "periodic_pairs": periodic_pairs}
+            "periodic_pairs": periodic_pairs, "frame_surfaces": frame_surfaces,
+            "frame_size": frame_size if frame_surfaces else None, "outline_curves": outline_curves}
 
 
 def _set_field_number(gmsh, field: int, names: tuple[str, ...], value) -> None:
@@ -437,12 +438,60 @@ def _set_field_number(gmsh, field: int, names: tuple[str, ...], value) -> None:
     raise RuntimeError(f"gmsh field option {names[0]!r} is not known to this gmsh")
 
 
-def _refine_outer_skin(gmsh, curves: list[int], skin: float, size: float) -> None:
+def _restricted(gmsh, field: int, surfaces: list[int], curves: list[int]) -> int:
+    """``field`` on the given surfaces and curves only (elsewhere it does not constrain the size)."""
+    restrict = gmsh.model.mesh.field.add("Restrict")
+    _set_field_number(gmsh, restrict, ("InField", "IField"), field)
+    _set_field_number(gmsh, restrict, ("SurfacesList", "FacesList"), [float(s) for s in surfaces])
+    _set_field_number(gmsh, restrict, ("CurvesList", "EdgesList"), [float(c) for c in curves])
+    return restrict
+
+
+def _size_fields(gmsh, entities: dict, geometry: TissueGeometry, size: float, cml_size: float) -> None:
+    """The background size: the outline's skin refinement (:func:`_refine_outer_skin`) and, around a
+    framed section, a frame whose elements grow from the section's size at the outline to the
+    frame's size at its outer edge — the frame is homogeneous and needs no wall-size elements (at
+    the section's size everywhere it had 20 times the section's elements)."""
+    field = gmsh.model.mesh.field
+    skin = 3.0 * geometry.cml_thickness < cml_size
+    frame = entities["frame_surfaces"]
+    if not frame:
+        if skin:
+            field.setAsBackgroundMesh(_refine_outer_skin(gmsh, entities["outer_curves"], geometry.cml_thickness,
+                                                         cml_size))
+        return
+    section = list(entities["walls"].values()) + list(entities["cml"])
+    gmsh.option.setNumber("Mesh.MeshSizeMax", entities["frame_size"])
+    # sizes extended from the outline's fine segments would fill the frame: the fields decide instead
+    gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
+    cap = field.add("MathEval")
+    field.setString(cap, "F", repr(float(max(size, cml_size))))
+    parts = [_restricted(gmsh, cap, section, [])]
+    if skin:
+        parts.append(_restricted(gmsh, _refine_outer_skin(gmsh, entities["outer_curves"], geometry.cml_thickness,
+                                                          cml_size), section, entities["outer_curves"]))
+    distance = field.add("Distance")
+    _set_field_number(gmsh, distance, ("CurvesList", "EdgesList"), [float(c) for c in entities["outline_curves"]])
+    _set_field_number(gmsh, distance, ("Sampling", "NumPointsPerCurve"), 200)
+    growth = field.add("Threshold")
+    _set_field_number(gmsh, growth, ("InField", "IField"), distance)
+    _set_field_number(gmsh, growth, ("SizeMin", "LcMin"), float(max(size, cml_size)))
+    _set_field_number(gmsh, growth, ("SizeMax", "LcMax"), float(entities["frame_size"]))
+    _set_field_number(gmsh, growth, ("DistMin",), 0.0)
+    _set_field_number(gmsh, growth, ("DistMax",), 2.0 * float(entities["frame_size"]))
+    parts.append(_restricted(gmsh, growth, frame, []))
+    smallest = field.add("Min")
+    _set_field_number(gmsh, smallest, ("FieldsList",), [float(f) for f in parts])
+    field.setAsBackgroundMesh(smallest)
+
+
+def _refine_outer_skin(gmsh, curves: list[int], skin: float, size: float) -> int:
     """Small elements along the outer boundary, where the CML is only t_CML thick.
 
     Between the outline and the outermost tracheids the CML is a skin of t_CML (0.35 µm); elements
     of the CML size there are slivers that a plate or a shaking tie turns inside out. A distance
-    field makes the size ``3 · skin`` on the boundary (triangles of aspect ≲ 3), growing to ``size`` one size away.
+    field makes the size ``3 · skin`` on the boundary (triangles of aspect ≲ 3), growing to ``size`` one size away;
+    returns the field.
     """
     field = gmsh.model.mesh.field
     distance = field.add("Distance")
@@ -454,7 +503,7 @@ def _refine_outer_skin(gmsh, curves: list[int], skin: float, size: float) -> Non
     _set_field_number(gmsh, threshold, ("SizeMax", "LcMax"), size)
     _set_field_number(gmsh, threshold, ("DistMin",), skin)
     _set_field_number(gmsh, threshold, ("DistMax",), skin + size)
-    field.setAsBackgroundMesh(threshold)
+    return threshold
 
 
 def _set_options(gmsh, size: float, cml_size: float, algorithm: int) -> None:
@@ -768,8 +817,7 @@ def mesh_tissue(geometry: TissueGeometry, size_um: float | None = None, cml_size
                 entities = _build_model(gmsh, geometry, size, cml_size,
                                         None if frame_um is None else _positive("frame width", frame_um))
                 _set_options(gmsh, size, cml_size, int(algorithm))
-                if 3.0 * geometry.cml_thickness < cml_size:
-                    _refine_outer_skin(gmsh, entities["outer_curves"], geometry.cml_thickness, cml_size)
+                _size_fields(gmsh, entities, geometry, size, cml_size)
                 gmsh.model.mesh.generate(2)
                 left = _untangle(gmsh)
                 if geometry.provenance.get("periodic"):

@@ -74,3 +74,23 @@ def test_a_section_without_a_frame_is_refused():
                             np.array([[0.0, 0.0], [10.0, 10.0]]), 0.0, None)
     with pytest.raises(InputError, match="no frame cells"):
         window_estimate(section)
+
+
+
+@pytest.mark.slow
+def test_hills_intervals_of_grown_and_real_earlywood_overlap(repo_root):
+    """The calibrated grower's earlywood section (meshes/ew) and the segmented micrograph
+    (meshes/conifer_earlywood), ω = 12 %, red = 1, section basis: their intervals [minimal, affine]
+    overlap in C11, C22 and C66 — the bounds do not tell them apart. (Their estimates do: see
+    docs/homogenization.md, "Grown and real earlywood".)"""
+    from dolfdens.homogenization.tissue import homogenize_tissue
+    from dolfdens.meshing.load import load_tissue_mesh
+
+    sections = {name: load_tissue_mesh(repo_root / "meshes" / name, MPI.COMM_SELF)
+                for name in ("conifer_earlywood", "ew")}
+    bounds = {name: {b: homogenize_tissue(t, 0.12, 1.0, boundary=b, area_basis="section").symmetric
+                     for b in ("minimal", "affine")} for name, t in sections.items()}
+    for k in (0, 1, 2):
+        low = max(bounds[name]["minimal"][k, k] for name in bounds)
+        high = min(bounds[name]["affine"][k, k] for name in bounds)
+        assert low < high, (k, {n: (b["minimal"][k, k], b["affine"][k, k]) for n, b in bounds.items()})
