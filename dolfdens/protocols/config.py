@@ -24,8 +24,9 @@ fit the key is refused. Defaults reproduce the study's set-up (docs/running.md):
     strain = 0.5                  # P1/P2: final radial strain (plate travel / initial height)
     amplitude = "0 um"            # P2 only
     frequency = "0 Hz"            # P2 only
-    tie_row_depth = "1 um"        # P1/P2: outer-boundary nodes within this of a plate's start are the
-                                  # node row tied to it horizontally; later contacts are frictionless
+    tie_row_depth = "1 um"        # P1/P2, optional: tie only the outer-boundary nodes within this of a
+                                  # plate's start (the node rows), later contacts frictionless; without
+                                  # it every node that touches a plate is tied (rough plates)
     temperature_start = "0 C"     # P3 only
     temperature_end = "15 C"      # P3 only (the study: 15 EW, 35 TW, 85 LW)
 
@@ -142,7 +143,7 @@ class ProtocolConfig:
     strain: float = 0.5
     amplitude_um: float = 0.0
     frequency_hz: float = 0.0
-    tie_row_depth_um: float = 1.0
+    tie_row_depth_um: float | None = None
     temperature_start_c: float = 0.0
     temperature_end_c: float = 15.0
     fluid_bulk_modulus_mpa: float = 1e-3

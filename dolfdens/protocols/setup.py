@@ -1,9 +1,9 @@
 """Assemble a densification run from its configuration: tissue, materials, contact, protocol (docs/theory.md §6).
 
 P1  rigid plates above and below the section move towards each other under smooth-step
-    displacement control to the target radial strain; the top and bottom node rows (outer-boundary
-    nodes within ``tie_row_depth`` of a plate's start) are tied to it horizontally once they touch
-    (held); every later contact with a plate is frictionless.
+    displacement control to the target radial strain; the nodes touching a plate are tied to it
+    horizontally (held) — with ``tie_row_depth`` only the top and bottom node rows (outer-boundary
+    nodes within it of a plate's start), every later contact then frictionless.
 P2  P1 plus u_T = amp · sin(2π · freq · t) on both plates, transmitted through the same tie.
 P3  no plates; a fluid cavity in every lumen contracts as the temperature ramps (smooth step).
 
