@@ -33,15 +33,22 @@ def framed_block(section: float, frame: float):
     return build
 
 
-def test_a_homogeneous_section_gives_its_own_stiffness():
-    """A window of the same (anisotropic, rotated) material as its surroundings: the fixed point is
-    the material's stiffness, reached from the solid average at once (to 1e-8 relative)."""
+def rotated_wall_section(box_height: float):
+    """A 20 × 20 window of one rotated orthotropic wall material in a 10 µm frame, its bounding box
+    stated as 20 × ``box_height``; returns (section, C)."""
     C = rotate_plane_strain(orthotropic_wall_stiffness(), 0.4)
     mesh, cell_tags, facet_tags = gmsh_mesh(MPI.COMM_SELF, framed_block(20.0, 10.0), 2.0)
     n_cells = len(cell_values(mesh, cell_tags))
-    box = np.array([[0.0, 0.0], [20.0, 20.0]])
+    box = np.array([[0.0, 0.0], [20.0, box_height]])
     section = FramedSection(mesh, cell_tags, facet_tags, np.broadcast_to(C, (n_cells, 3, 3)).copy(), 400.0, box,
                             10.0, None)
+    return section, C
+
+
+def test_a_homogeneous_section_gives_its_own_stiffness():
+    """A window of the same (anisotropic, rotated) material as its surroundings: the fixed point is
+    the material's stiffness, reached from the solid average at once (to 1e-8 relative)."""
+    section, C = rotated_wall_section(20.0)
     result = window_estimate(section)
     assert np.abs(result.stiffness - C).max() < 1e-8 * np.abs(C).max()
     assert result.solver["iterations"] <= 2 and result.boundary == "window"
@@ -52,12 +59,7 @@ def test_a_homogeneous_section_gives_its_own_stiffness():
 def test_the_bounding_box_basis_spreads_the_same_force_over_the_box():
     """A 20 × 20 window whose bounding box is stated as 20 × 40: the stress on the box basis is half
     the window's (the same force over twice the area), as for the other boundary conditions."""
-    C = rotate_plane_strain(orthotropic_wall_stiffness(), 0.4)
-    mesh, cell_tags, facet_tags = gmsh_mesh(MPI.COMM_SELF, framed_block(20.0, 10.0), 2.0)
-    n_cells = len(cell_values(mesh, cell_tags))
-    box = np.array([[0.0, 0.0], [20.0, 40.0]])
-    section = FramedSection(mesh, cell_tags, facet_tags, np.broadcast_to(C, (n_cells, 3, 3)).copy(), 400.0, box,
-                            10.0, None)
+    section, C = rotated_wall_section(40.0)
     result = window_estimate(section, area_basis="bounding_box")
     assert np.abs(result.stiffness - 0.5 * C).max() < 1e-8 * np.abs(C).max()
     assert result.area_basis == "bounding_box" and result.area == 800.0
