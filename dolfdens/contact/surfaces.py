@@ -58,6 +58,10 @@ class ContactSurface:
         Position of each node along its loop, in half-segments (ends even, mid-side nodes odd).
     loop_length
         Length of each loop in half-segments.
+    space
+        The displacement space the surface lies on. Held because ``comm`` is its mesh's
+        communicator, which the mesh frees with itself: a surface that outlived its mesh would
+        call MPI on a freed communicator (a segmentation fault, not an error).
     """
 
     segments: np.ndarray
@@ -74,6 +78,7 @@ class ContactSurface:
     reference_positions: np.ndarray
     segment_penalty: np.ndarray
     segment_thickness: np.ndarray
+    space: object = dataclasses.field(default=None, repr=False)
 
     @property
     def n_nodes(self) -> int:
@@ -348,6 +353,6 @@ def contact_surface(V: dolfinx.fem.FunctionSpace, facet_tags, tag_values, stiffn
     loop, position, lengths = _loops(segments, len(node_global))
     surface = ContactSurface(segments, all_tags, node_global, owned.astype(np.int64), owned_surface.astype(np.int64),
                              gather_order.astype(np.int64), counts, loop, position, lengths, comm,
-                             np.zeros((len(node_global), 2)), all_penalty, all_thickness)
+                             np.zeros((len(node_global), 2)), all_penalty, all_thickness, V)
     surface.reference_positions = surface.gather_positions(x)
     return surface
