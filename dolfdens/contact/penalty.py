@@ -23,6 +23,18 @@ projects onto the corner's other face from behind, within the penetration depth,
 full penalty force of a deep contact at once — an impact that turned an element of a compressed TW
 section inside out.
 
+A contact found deep takes hold gradually. The depth a node's penalty acts on may grow by at most
+:data:`ENGAGEMENT_RATE` of the local wall thickness per increment: d = min(penetration, d_previous
++ ENGAGEMENT_RATE · thickness). A node that approaches a surface penetrates it by its closing speed
+times the increment, a few thousandths of the wall at the speeds of a crush, so the limit does not
+act on it; but node-to-segment contact can also find a node already deep, when its projection
+passes from one face of a notch onto the other or a face it lies behind turns to face it. The
+full penalty of such a depth at once is an impact — a kick of 10⁴ µN on one node of a compressed
+TW section inverted its element within a few increments. Taken up over tens of increments, several
+periods of the node's penalty oscillation, the overlap is resolved quasi-statically into elastic
+strain of the walls around it. The limit only ever lowers a force, and the energy reported is the
+penalty energy of the depth the force acts on.
+
 Pair search: a KD-tree over the segment centres, queried from each slave node with the radius
 ``margin + largest segment radius``. It is refreshed whenever some surface node has moved more than
 ``margin / 2`` since the last search, so no pair that comes into contact can have been farther
@@ -64,6 +76,8 @@ def _surface_node_masses(surface: ContactSurface, mass) -> np.ndarray:
 #: touch face each other, normals opposed: 180°; a node beside a corner, seen from behind one of
 #: the corner's faces: about 90°).
 FACING_ANGLE = 120.0  # degrees
+#: Growth of a contact's acting depth per increment, as a fraction of the local wall thickness.
+ENGAGEMENT_RATE = 0.01
 
 
 def facing(slave_normals: np.ndarray, master_normals: np.ndarray) -> np.ndarray:
@@ -128,6 +142,9 @@ class SelfContact:
         on the other side of the wall, not in contact with it.
     penalty_cap
         Cap of a node's penalty as a fraction of m_i ω²_material (:func:`cap_penalty`).
+    engagement_rate
+        Growth of the depth a node's force acts on per increment, as a fraction of the local wall
+        thickness (:data:`ENGAGEMENT_RATE`); ``inf`` applies the full penalty of any depth at once.
     kernel
         ``"native"`` (the compiled kernel of :mod:`dolfdens.native.contact`; an error if it cannot be
         built), ``"numpy"`` (the reference) or ``"auto"`` (native where every rank can build it,
@@ -136,7 +153,8 @@ class SelfContact:
     """
 
     def __init__(self, name: str, surface: ContactSurface, margin: float | None = None, exclusion: float = 1.0,
-                 max_penetration: float = 0.5, penalty_cap: float = DEFAULT_PENALTY_CAP, kernel: str = "auto"):
+                 max_penetration: float = 0.5, penalty_cap: float = DEFAULT_PENALTY_CAP,
+                 engagement_rate: float = ENGAGEMENT_RATE, kernel: str = "auto"):
         self.name = name
         self.surface = surface
         lengths = surface.reference_lengths()
@@ -166,6 +184,18 @@ class SelfContact:
         self._active = np.zeros(0, dtype=np.int64)
         self._gaps = np.zeros(0)
         self._forces = np.zeros((surface.n_nodes, 2))
+        # the depth each slave's force acted on at the last step (0 without contact), and its growth limit
+        self._engaged = np.zeros(surface.n_nodes)
+        self._engaged_next = np.zeros(surface.n_nodes)
+        if not engagement_rate > 0:
+            raise InputError(f"contact engagement rate {engagement_rate!r} must be positive (a fraction of the "
+                             f"wall thickness per increment; inf for none)")
+        self.engagement_rate = float(engagement_rate)
+        self._engagement_step = self.engagement_rate * self.thickness
+        self._previous = None  # surface positions at the last step
+        self._displacement = np.zeros((surface.n_nodes, 2))
+        self._motion = np.zeros(surface.n_nodes)
+        self.engaging = 0
 
     # ---------------------------------------------------------------- search
     def search(self, positions: np.ndarray) -> None:
@@ -225,22 +255,42 @@ class SelfContact:
             self.search(positions)
         forces = self._forces
         forces[:] = 0.0
+        # a contact that lapses for an increment (its slave passing to another master, a pair turning
+        # invalid for a step in a tight fold) keeps its hold, which fades at the rate it grows
+        engaged = self._engaged_next
+        if self._engaged is None:  # resumed from a checkpoint without holds: its contacts hold as they are
+            self._engaged = np.full(self.surface.n_nodes, np.inf)
+            engaged[:] = 0.0
+        else:
+            np.subtract(self._engaged, self._engagement_step, out=engaged)
+            np.maximum(engaged, 0.0, out=engaged)
+        if self._previous is None:
+            self._previous = positions.copy()
+        motion = self._motion
+        np.subtract(positions, self._previous, out=self._displacement)
+        np.hypot(self._displacement[:, 0], self._displacement[:, 1], out=motion)
+        self._previous[:] = positions
         if self._native is not None:
-            self._active, self._gaps, self._energy = self._native.forces(
+            self._active, self._gaps, self._energy, self.engaging = self._native.forces(
                 self._candidate_nodes, self._candidate_segments, self.surface.segments, positions, self.penalty,
                 self._depth, self._node_faces, self._node_face_xi, np.cos(np.radians(FACING_ANGLE)), END_TOLERANCE,
-                NEWTON_ITERATIONS, forces)
+                NEWTON_ITERATIONS, self._engaged, self._engagement_step, motion, forces, engaged)
         else:
-            self._active, self._gaps, self._energy = self._numpy_forces(positions, forces)
+            self._active, self._gaps, self._energy, self.engaging = self._numpy_forces(positions, forces, engaged,
+                                                                                       motion)
+        self._engaged, self._engaged_next = engaged, self._engaged
         if self.surface.comm.size > 1:
             self.surface.comm.Allreduce(MPI.IN_PLACE, forces, op=MPI.SUM)
         return self._owned_dofs, forces[self._slaves].ravel()
 
-    def _numpy_forces(self, positions: np.ndarray, forces: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        """The reference of the compiled kernel: add the candidate pairs' forces into ``forces``;
-        returns the active slaves, their gaps and the penalty energy."""
+    def _numpy_forces(self, positions: np.ndarray, forces: np.ndarray, engaged: np.ndarray,
+                      motion: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, int]:
+        """The reference of the compiled kernel: add the candidate pairs' forces into ``forces`` and
+        the depths they act on into ``engaged`` (``motion``: each node's travel since the last
+        step); returns the active slaves, their gaps, the penalty energy and how many slaves'
+        depths the engagement limit held back."""
         nodes, segs = self._candidate_nodes, self._candidate_segments
-        none = (np.zeros(0, dtype=np.int64), np.zeros(0), 0.0)
+        none = (np.zeros(0, dtype=np.int64), np.zeros(0), 0.0, 0)
         if not len(nodes):
             return none
         segment_nodes = self.surface.segments[segs]
@@ -261,15 +311,20 @@ class SelfContact:
         slave = nodes[index]
         gap = p.gap[index]
         k = self.penalty[slave]
-        force = (-k * gap)[:, None] * p.normal[index]
-        weights = shape_functions(p.xi[index])
         masters = segment_nodes[index]
+        relative_motion = motion[slave] + motion[masters].max(axis=1)
+        limit = self._engaged[slave] + self._engagement_step[slave] + 2.0 * relative_motion
+        limited = -gap > limit
+        held = np.minimum(-gap, limit)
+        engaged[slave] = held
+        force = (k * held)[:, None] * p.normal[index]
+        weights = shape_functions(p.xi[index])
         n = self.surface.n_nodes
         for c in range(2):
             forces[:, c] += np.bincount(slave, force[:, c], n)
             for j in range(3):
                 forces[:, c] -= np.bincount(masters[:, j], force[:, c] * weights[:, j], n)
-        return slave, gap, float(0.5 * np.sum(k * gap * gap))
+        return slave, gap, float(0.5 * np.sum(k * held * held)), int(limited.sum())
 
     def _slave_face_normals(self, positions: np.ndarray, slaves: np.ndarray) -> np.ndarray:
         """Outward normals (n, 2, 2) of the two segments at each slave node, at the node."""
@@ -292,7 +347,8 @@ class SelfContact:
         return float(2.0 * np.max(self.penalty / masses))
 
     def report(self) -> dict:
-        """Active contacts, deepest penetration (µm and fraction of the local wall), on all ranks."""
+        """Active contacts, deepest penetration (µm and fraction of the local wall), candidate pairs and
+        contacts whose acting depth the engagement limit held back (``engaging``), on all ranks."""
         comm = self.surface.comm
         active = comm.allreduce(len(self._active), op=MPI.SUM)
         depth = float(-self._gaps.min()) if len(self._gaps) else 0.0
@@ -300,16 +356,24 @@ class SelfContact:
         return {"active": active, "max_penetration_um": comm.allreduce(depth, op=MPI.MAX),
                 "max_penetration_fraction": comm.allreduce(relative, op=MPI.MAX),
                 "energy_pJ": comm.allreduce(self._energy, op=MPI.SUM),
-                "candidate_pairs": comm.allreduce(self.candidate_pairs, op=MPI.SUM)}
+                "candidate_pairs": comm.allreduce(self.candidate_pairs, op=MPI.SUM),
+                "engaging": comm.allreduce(self.engaging, op=MPI.SUM)}
 
     def state_dict(self) -> dict:
+        held = {} if self._engaged is None else {"engaged": self._engaged}
+        if self._previous is not None:
+            held["previous_positions"] = self._previous
         if self._search_positions is None:
-            return {}
+            return held
         return {"search_positions": self._search_positions, "candidate_nodes": self._candidate_nodes,
-                "candidate_segments": self._candidate_segments}
+                "candidate_segments": self._candidate_segments, **held}
 
     def load_state_dict(self, state: dict) -> None:
-        if not state:
+        # a checkpoint written before the engagement limit existed: its contacts are taken as fully held
+        self._engaged = np.array(state["engaged"], dtype=float) if "engaged" in state else None
+        previous = state.get("previous_positions")
+        self._previous = None if previous is None else np.array(previous, dtype=float)
+        if "search_positions" not in state:
             self._search_positions = None
             return
         self._search_positions = np.asarray(state["search_positions"], dtype=float)
@@ -340,10 +404,15 @@ class RigidPlate:
         With ``tie_tangential``: only the nodes that lie within this distance (µm) of the plate's
         initial position in the undeformed section — the node row the plate starts on — are tied;
         every other node that touches the plate later slides on it without friction. ``None``
-        ties every node that touches. A tie is a grip, not friction: on a node that reaches the
-        plate late, at a corner the crush has rolled onto it, the spring's pull can exceed the
-        normal force (twice, at the corner of the TW demo where an element turned inside out) and
-        shears the corner.
+        ties every node that touches.
+    tie_friction
+        With ``tie_tangential``: the tie holds a node up to this many times its normal force
+        (a Coulomb coefficient μ); beyond it the node slides, its anchor following so that the
+        pull stays at μ × the normal force. ``None``: the tie holds whatever the pull. Without a
+        limit a tie is a grip, not friction: on a node that reaches the plate late, at a corner the
+        crush has rolled onto it, or a node of the first row that the section spreading beneath
+        it drags sideways, the spring's pull exceeds the normal force (2–5 times, at the corners
+        of the compressed TW section where elements turned inside out) and shears the corner.
     penalty_cap
         Cap of a node's penalty as a fraction of m_i ω²_material (the normal and the tangential
         spring together stay within 2 × this fraction, as for self-contact).
@@ -351,7 +420,7 @@ class RigidPlate:
 
     def __init__(self, name: str, surface: ContactSurface, position: float, side: str, motion,
                  tie_tangential: bool = False, penalty_cap: float = DEFAULT_PENALTY_CAP,
-                 tie_depth: float | None = None):
+                 tie_depth: float | None = None, tie_friction: float | None = None):
         if side not in ("top", "bottom"):
             raise InputError(f"plate side {side!r} must be 'top' or 'bottom'")
         if tie_depth is not None and not tie_depth >= 0:
@@ -373,6 +442,12 @@ class RigidPlate:
         start_gap = self.sign * (surface.reference_positions[surface.owned_surface_nodes, 1] - self.position)
         self._tieable = np.ones(len(self._nodes), dtype=bool) if tie_depth is None else start_gap <= tie_depth
         self.tie_depth = tie_depth
+        if tie_friction is not None and not tie_friction > 0:
+            raise InputError(f"tie friction coefficient {tie_friction!r} must be positive, or None for a tie "
+                             f"without a limit")
+        self.tie_friction = None if tie_friction is None else float(tie_friction)
+        self._friction_work = 0.0  # energy the sliding of tied nodes has dissipated (pJ per µm)
+        self._sliding = 0
         self._energy = 0.0
         self._force = np.zeros(2)
         self._active = 0
@@ -397,6 +472,18 @@ class RigidPlate:
             self._anchor[new] = x[new, 0] - dx
             self._anchor[~touching] = np.nan
             slip = np.where(touching & self._tieable, x[:, 0] - dx - self._anchor, 0.0)
+            if self.tie_friction is not None:
+                # Coulomb: the tie holds up to μ × the normal force; beyond it the node slides and its
+                # anchor follows, so that the spring's pull stays at the limit
+                limit = self.tie_friction * np.maximum(-gap, 0.0)
+                sliding = np.abs(slip) > limit
+                if np.any(sliding):
+                    held = np.sign(slip[sliding]) * limit[sliding]
+                    self._friction_work += float(np.sum(k[sliding] * limit[sliding]
+                                                        * np.abs(slip[sliding] - held)))
+                    self._anchor[sliding] += slip[sliding] - held
+                    slip[sliding] = held
+                self._sliding = int(sliding.sum())
             values[:, 0] = -k * slip
             energy += 0.5 * np.sum(k * slip * slip)
         self._energy = float(energy)
@@ -428,11 +515,14 @@ class RigidPlate:
         return {"active": comm.allreduce(self._active, op=MPI.SUM), "force_x_uN": float(force[0]),
                 "force_y_uN": float(force[1]), "max_penetration_um": comm.allreduce(self._depth, op=MPI.MAX),
                 "max_penetration_fraction": comm.allreduce(self._relative_depth, op=MPI.MAX),
-                "energy_pJ": comm.allreduce(self._energy, op=MPI.SUM)}
+                "energy_pJ": comm.allreduce(self._energy, op=MPI.SUM),
+                "sliding": comm.allreduce(self._sliding, op=MPI.SUM),
+                "friction_pJ": comm.allreduce(self._friction_work, op=MPI.SUM)}
 
     def state_dict(self) -> dict:
-        return {"anchor": self._anchor}
+        return {"anchor": self._anchor, "friction_work": self._friction_work}
 
     def load_state_dict(self, state: dict) -> None:
         if "anchor" in state:
             self._anchor = np.asarray(state["anchor"], dtype=float)
+        self._friction_work = float(state.get("friction_work", 0.0))

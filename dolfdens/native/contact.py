@@ -37,12 +37,16 @@ class CompiledSelfContact:
 
     def forces(self, pair_nodes: np.ndarray, pair_segments: np.ndarray, segments: np.ndarray, positions: np.ndarray,
                penalty: np.ndarray, depth: np.ndarray, node_faces: np.ndarray, node_face_xi: np.ndarray,
-               facing_cosine: float, end_tolerance: float, iterations: int,
-               forces: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+               facing_cosine: float, end_tolerance: float, iterations: int, engaged: np.ndarray,
+               engagement_step: np.ndarray, node_motion: np.ndarray, forces: np.ndarray,
+               engaged_out: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, int]:
         """Add the contact forces (µN) of the candidate pairs into ``forces`` (n_nodes, 2).
 
-        ``pair_nodes`` must list each slave's pairs consecutively. Returns the active slaves, their
-        gaps (µm, negative) and the penalty energy ½ Σ k g² (pJ).
+        ``pair_nodes`` must list each slave's pairs consecutively. The depth a slave's force acts on
+        is min(−gap, ``engaged`` + ``engagement_step`` + 2 (motion of the slave + the largest of its
+        master's nodes)) (µm; ``node_motion`` is each node's travel since the last call); it is
+        written into ``engaged_out`` (entries of slaves without contact are left as they come). Returns the active slaves, their gaps (µm, negative), the
+        penalty energy ½ Σ k d² (pJ) and how many slaves' depths were held back.
         """
         n_nodes, n_pairs = len(positions), len(pair_nodes)
         _check(pair_nodes, np.int64, (n_pairs,), "pair_nodes")
@@ -53,19 +57,26 @@ class CompiledSelfContact:
         _check(depth, np.float64, (len(segments),), "depth")
         _check(node_faces, np.int64, (n_nodes, 2), "node_faces")
         _check(node_face_xi, np.float64, (n_nodes, 2), "node_face_xi")
+        _check(engaged, np.float64, (n_nodes,), "engaged")
+        _check(engagement_step, np.float64, (n_nodes,), "engagement_step")
+        _check(node_motion, np.float64, (n_nodes,), "node_motion")
         _check(forces, np.float64, (n_nodes, 2), "forces")
+        _check(engaged_out, np.float64, (n_nodes,), "engaged_out")
         active_nodes = np.empty(n_pairs, dtype=np.int64)
         active_gaps = np.empty(n_pairs)
         energy = np.zeros(1)
+        engaging = np.zeros(1, dtype=np.int64)
         ffi = self._ffi
         cast = lambda kind, a: ffi.cast(kind, a.ctypes.data)  # noqa: E731
         n_active = self._lib.self_contact_forces(
             n_pairs, cast("int64_t *", pair_nodes), cast("int64_t *", pair_segments), cast("int64_t *", segments),
             cast("double *", positions), cast("double *", penalty), cast("double *", depth),
             cast("int64_t *", node_faces), cast("double *", node_face_xi), float(facing_cosine), float(end_tolerance),
-            int(iterations), cast("double *", forces), cast("int64_t *", active_nodes),
-            cast("double *", active_gaps), cast("double *", energy))
-        return active_nodes[:n_active].copy(), active_gaps[:n_active].copy(), float(energy[0])
+            int(iterations), cast("double *", engaged), cast("double *", engagement_step),
+            cast("double *", node_motion), cast("double *", forces),
+            cast("double *", engaged_out), cast("int64_t *", active_nodes), cast("double *", active_gaps),
+            cast("double *", energy), cast("int64_t *", engaging))
+        return active_nodes[:n_active].copy(), active_gaps[:n_active].copy(), float(energy[0]), int(engaging[0])
 
 
 __all__ = ["CompiledSelfContact", "NativeKernelUnavailable"]

@@ -6,9 +6,13 @@
  * gap along the outward normal, and the conditions of a contact — the closest point within the
  * segment, the node behind it but less than the penetration depth, and the surfaces facing each
  * other (some own segment of the slave with a normal whose cosine with the master's is below
- * facing_cosine). Of a slave's valid masters the one with the least penetration acts; the penalty
- * force -k g n goes to the slave and, weighted by the segment's shape functions, with the opposite
- * sign to the segment's nodes. Pairs must come grouped by slave (all pairs of a slave
+ * facing_cosine). Of a slave's valid masters the one with the least penetration acts. The depth
+ * the force acts on, d = min(-g, engaged_in + engagement_step + 2 (motion of the slave + largest
+ * motion of the master's nodes)), grows by no more than the motion since the last call allows
+ * (a contact found deep takes hold over several increments); it is written to engaged_out (for
+ * slaves without contact the caller has filled in their fading hold). The penalty force k d n
+ * goes to the slave and, weighted by the segment's shape functions, with the opposite sign to the
+ * segment's nodes. Pairs must come grouped by slave (all pairs of a slave
  * consecutive), as the search lists them. Units: µm, µN/µm, µN, pJ.
  *
  * Arithmetic in the order of the numpy reference, so the two agree to round-off; a NaN position
@@ -97,10 +101,13 @@ static int facing(int64_t slave, const double *master_normal, const int64_t *seg
 int64_t self_contact_forces(int64_t n_pairs, const int64_t *pair_nodes, const int64_t *pair_segments,
                             const int64_t *segments, const double *positions, const double *penalty,
                             const double *depth, const int64_t *node_faces, const double *node_face_xi,
-                            double facing_cosine, double end_tolerance, int iterations, double *forces,
-                            int64_t *active_nodes, double *active_gaps, double *energy)
+                            double facing_cosine, double end_tolerance, int iterations,
+                            const double *engaged_in, const double *engagement_step, const double *node_motion,
+                            double *forces,
+                            double *engaged_out, int64_t *active_nodes, double *active_gaps, double *energy,
+                            int64_t *n_engaging)
 {
-    int64_t n_active = 0;
+    int64_t n_active = 0, n_limited = 0;
     double stored = 0.0;
     int64_t k = 0;
     while (k < n_pairs) {
@@ -131,21 +138,34 @@ int64_t self_contact_forces(int64_t n_pairs, const int64_t *pair_nodes, const in
         if (!found)
             continue;
         const double stiffness = penalty[slave];
-        const double magnitude = -stiffness * best_gap;
+        const int64_t *s = segments + 3 * best_segment;
+        double master_motion = node_motion[s[0]];
+        if (node_motion[s[1]] > master_motion)
+            master_motion = node_motion[s[1]];
+        if (node_motion[s[2]] > master_motion)
+            master_motion = node_motion[s[2]];
+        const double limit = engaged_in[slave] + engagement_step[slave] + 2.0 * (node_motion[slave] + master_motion);
+        double held = -best_gap;
+        if (held > limit) { /* written so that a NaN depth stays NaN, as numpy's minimum */
+            held = limit;
+            ++n_limited;
+        }
+        engaged_out[slave] = held;
+        const double magnitude = stiffness * held;
         const double force[2] = {magnitude * best_normal[0], magnitude * best_normal[1]};
         const double weights[3] = {0.5 * best_xi * (best_xi - 1.0), 0.5 * best_xi * (best_xi + 1.0),
                                    1.0 - best_xi * best_xi};
-        const int64_t *s = segments + 3 * best_segment;
         for (int c = 0; c < 2; ++c) {
             forces[2 * slave + c] += force[c];
             for (int j = 0; j < 3; ++j)
                 forces[2 * s[j] + c] -= force[c] * weights[j];
         }
-        stored += stiffness * best_gap * best_gap;
+        stored += stiffness * held * held;
         active_nodes[n_active] = slave;
         active_gaps[n_active] = best_gap;
         ++n_active;
     }
     *energy = 0.5 * stored;
+    *n_engaging = n_limited;
     return n_active;
 }

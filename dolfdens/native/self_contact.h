@@ -4,5 +4,8 @@
 int64_t self_contact_forces(int64_t n_pairs, const int64_t *pair_nodes, const int64_t *pair_segments,
                             const int64_t *segments, const double *positions, const double *penalty,
                             const double *depth, const int64_t *node_faces, const double *node_face_xi,
-                            double facing_cosine, double end_tolerance, int iterations, double *forces,
-                            int64_t *active_nodes, double *active_gaps, double *energy);
+                            double facing_cosine, double end_tolerance, int iterations,
+                            const double *engaged_in, const double *engagement_step, const double *node_motion,
+                            double *forces,
+                            double *engaged_out, int64_t *active_nodes, double *active_gaps, double *energy,
+                            int64_t *n_engaging);

@@ -27,6 +27,8 @@ fit the key is refused. Defaults reproduce the study's set-up (docs/running.md):
     tie_row_depth = "1 um"        # P1/P2, optional: tie only the outer-boundary nodes within this of a
                                   # plate's start (the node rows), later contacts frictionless; without
                                   # it every node that touches a plate is tied (rough plates)
+    tie_friction = 1.0            # P1/P2: a tie holds a node up to this × its normal force, then it
+                                  # slides (Coulomb); inf for a tie without limit
     temperature_start = "0 C"     # P3 only
     temperature_end = "15 C"      # P3 only (the study: 15 EW, 35 TW, 85 LW)
 
@@ -144,6 +146,7 @@ class ProtocolConfig:
     amplitude_um: float = 0.0
     frequency_hz: float = 0.0
     tie_row_depth_um: float | None = None
+    tie_friction: float = 1.0
     temperature_start_c: float = 0.0
     temperature_end_c: float = 15.0
     fluid_bulk_modulus_mpa: float = 1e-3
@@ -297,6 +300,13 @@ def _red(value, key):
     return red
 
 
+def _tie_friction(value, key):
+    coefficient = _number()(value, key)
+    if not coefficient > 0:
+        raise InputError(f"{key} = {value!r}: a friction coefficient must be positive (inf: a tie without limit)")
+    return coefficient
+
+
 def _strain(value, key):
     strain = _fraction(value, key)
     if not 0.0 < strain < 1.0:
@@ -358,6 +368,7 @@ def schema(base: pathlib.Path) -> dict[str, dict[str, tuple[str, Any]]]:
                      "amplitude": ("amplitude_um", _nonnegative("length")),
                      "frequency": ("frequency_hz", _nonnegative("frequency")),
                      "tie_row_depth": ("tie_row_depth_um", _nonnegative("length")),
+                     "tie_friction": ("tie_friction", _tie_friction),
                      "temperature_start": ("temperature_start_c", _plain("temperature")),
                      "temperature_end": ("temperature_end_c", _plain("temperature")),
                      "fluid_bulk_modulus": ("fluid_bulk_modulus_mpa", _positive("stress")),
@@ -380,6 +391,7 @@ def schema(base: pathlib.Path) -> dict[str, dict[str, tuple[str, Any]]]:
 
 #: Keys that only make sense for some protocols.
 _PROTOCOL_ONLY = {"strain": ("P1", "P2"), "amplitude": ("P2",), "frequency": ("P2",), "tie_row_depth": ("P1", "P2"),
+                  "tie_friction": ("P1", "P2"),
                   "temperature_start": ("P3",), "temperature_end": ("P3",),
                   "fluid_bulk_modulus": ("P3",), "fluid_thermal_expansion": ("P3",)}
 

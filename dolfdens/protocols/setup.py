@@ -3,7 +3,8 @@
 P1  rigid plates above and below the section move towards each other under smooth-step
     displacement control to the target radial strain; the nodes touching a plate are tied to it
     horizontally (held) — with ``tie_row_depth`` only the top and bottom node rows (outer-boundary
-    nodes within it of a plate's start), every later contact then frictionless.
+    nodes within it of a plate's start), every later contact then frictionless. A tie holds up to
+    ``tie_friction`` × the node's normal force; beyond it the node slides (Coulomb).
 P2  P1 plus u_T = amp · sin(2π · freq · t) on both plates, transmitted through the same tie.
 P3  no plates; a fluid cavity in every lumen contracts as the temperature ramps (smooth step).
 
@@ -152,12 +153,13 @@ def build(config: RunConfig, out: pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,
             def shake(t):
                 return amplitude * np.sin(2.0 * np.pi * frequency * t)
         top_y, bottom_y = tissue.bounding_box[1, 1], tissue.bounding_box[0, 1]
+        friction = None if np.isinf(protocol.tie_friction) else protocol.tie_friction
         plates["top"] = RigidPlate("top", outer, top_y, "top",
                                    lambda t: (shake(t), -travel * amplitudes.smooth_step(t, 0.0, ramp_end)),
-                                   tie_tangential=True, tie_depth=protocol.tie_row_depth_um)
+                                   tie_tangential=True, tie_depth=protocol.tie_row_depth_um, tie_friction=friction)
         plates["bottom"] = RigidPlate("bottom", outer, bottom_y, "bottom",
                                       lambda t: (shake(t), travel * amplitudes.smooth_step(t, 0.0, ramp_end)),
-                                      tie_tangential=True, tie_depth=protocol.tie_row_depth_um)
+                                      tie_tangential=True, tie_depth=protocol.tie_row_depth_um, tie_friction=friction)
         hooks = list(plates.values()) + hooks
     elif protocol.name == "P3":
         fluid = HydraulicFluid(protocol.fluid_bulk_modulus_mpa, protocol.fluid_thermal_expansion)

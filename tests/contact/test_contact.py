@@ -110,6 +110,47 @@ def test_only_the_starting_node_row_is_tied_to_a_plate(tie_depth):
         RigidPlate("bottom", surface, 0.0, "bottom", lambda t: (0.0, 0.0), tie_tangential=True, tie_depth=-1.0)
 
 
+def test_a_tie_holds_up_to_its_friction_limit_then_slides():
+    """The bottom plate pushed 1 µm into the stepped block: its starting row is 1 µm deep, the
+    step's row 0.1 µm. With μ = 0.5 the tie holds a node up to 0.5 × its normal force k g (Coulomb).
+    The block moved 0.1 µm sideways: the starting row holds (pull k · 0.1 < 0.5 k · 1), the step's
+    row slides with the pull at its limit, 0.5 k · 0.1 = k · 0.05, its anchors following by 0.05 µm
+    and dissipating k · 0.05 · 0.05 each; moved back, the step's row is pulled the other way by
+    k · 0.05 (the anchors stayed where the sliding left them), the starting row is free again."""
+    from dolfdens.solvers.problem import StepState
+
+    comm = MPI.COMM_WORLD
+    mesh, _, facet_tags = gmsh_mesh(comm, stepped_block_geometry, 1.0)
+    V = _compat.vector_function_space(mesh)
+    stiffness = materials.stiffness_function(mesh, isotropic_stiffness())
+    surface = contact_surface(V, facet_tags, [1], stiffness)
+    plate = RigidPlate("bottom", surface, 0.0, "bottom", lambda t: (0.0, 1.0), tie_tangential=True,
+                       tie_friction=0.5)
+    x = V.tabulate_dof_coordinates()[:, :2]
+    u = np.zeros_like(x)
+    plate.compute(StepState(0, 0.0, 1e-6, u.ravel(), np.zeros(u.size), x))
+    y = surface.reference_positions[surface.owned_surface_nodes, 1]
+    k = plate.penalty
+    start_row, step_row = np.abs(y) < 1e-9, np.abs(y - 0.9) < 1e-9
+    assert comm.allreduce(int(step_row.sum()), op=MPI.SUM) > 3
+    u[:, 0] = 0.1
+    force = plate.compute(StepState(1, 1e-6, 1e-6, u.ravel(), np.zeros(u.size), x))[1].reshape(-1, 2)
+    assert np.allclose(force[start_row, 0], -k[start_row] * 0.1, rtol=1e-12)
+    assert np.allclose(force[step_row, 0], -k[step_row] * 0.05, rtol=1e-12)
+    # the normal force is untouched by the tie
+    assert np.allclose(force[step_row, 1], k[step_row] * 0.1, rtol=1e-12)
+    report = plate.report()
+    assert report["sliding"] == comm.allreduce(int(step_row.sum()), op=MPI.SUM)
+    assert report["friction_pJ"] == pytest.approx(comm.allreduce(float(np.sum(k[step_row] * 0.05 * 0.05)),
+                                                                 op=MPI.SUM), rel=1e-12)
+    u[:, 0] = 0.0
+    force = plate.compute(StepState(2, 2e-6, 1e-6, u.ravel(), np.zeros(u.size), x))[1].reshape(-1, 2)
+    assert np.allclose(force[step_row, 0], k[step_row] * 0.05, rtol=1e-12)
+    assert np.allclose(force[start_row, 0], 0.0, atol=1e-12 * k.max())
+    with pytest.raises(InputError, match="friction coefficient"):
+        RigidPlate("bottom", surface, 0.0, "bottom", lambda t: (0.0, 0.0), tie_tangential=True, tie_friction=0.0)
+
+
 def block(comm, width=10.0, height=10.0, h=1.0):
     mesh, cell_tags, facet_tags = gmsh_mesh(comm, block_geometry(width, height), h)
     V = _compat.vector_function_space(mesh)
@@ -299,6 +340,86 @@ def squashed_ring_contact(comm):
     positions = surface.reference_positions
     energy = comm.allreduce(contact.stored_energy(), op=MPI.SUM)
     return positions, forces, energy, contact.report()
+
+
+def ring_overlap(scale):
+    """The ring's lumen surface, its contact (engagement limit on and off) and a state whose lumen
+    walls overlap: the middle moved together by ``scale`` × 3.25 µm (scale 1: overlaps of 0.1–0.33 µm)."""
+    from dolfdens.solvers.problem import StepState
+
+    mesh, _, facet_tags = gmsh_mesh(MPI.COMM_SELF, ring_geometry(4.0, 3.2), 0.4)
+    V = _compat.vector_function_space(mesh)
+    stiffness = materials.stiffness_function(mesh, isotropic_stiffness())
+    surface = contact_surface(V, facet_tags, [1001], stiffness, thickness_by_tag={1001: 0.8})
+    x = V.tabulate_dof_coordinates()[:, :2]
+
+    def state(factor):
+        u = np.zeros_like(x)
+        weight = np.clip((3.0 - np.abs(x[:, 0])) / 0.5, 0.0, 1.0)
+        u[:, 1] = -np.sign(x[:, 1]) * 3.25 * factor * weight
+        return StepState(0, 0.0, 1e-6, u.ravel(), np.zeros(u.size), x)
+
+    return surface, state
+
+
+def test_a_contact_found_deep_takes_hold_over_increments():
+    """Walls found overlapping by up to 0.33 µm at once (0.4 of the 0.8 µm wall): the depth each
+    contact acts on grows by 1 % of the wall per increment, so the penalty energy after n increments
+    is ½ Σ k min(d, n · 0.008 µm)² over the contacts (d their penetration, k their penalty — the
+    same pairs as the unlimited penalty finds), and once n · 0.008 µm exceeds the deepest
+    penetration the forces are those of the unlimited penalty."""
+    surface, state = ring_overlap(1.0)
+    limited = SelfContact("lumen", surface)
+    unlimited = SelfContact("lumen", surface, engagement_rate=np.inf)
+    _, full = unlimited.compute(state(1.0))
+    depth = -unlimited._gaps
+    k = unlimited.penalty[unlimited._active]
+    step = 0.01 * 0.8
+    assert depth.max() > 0.3 and unlimited.engaging == 0
+    for n in range(1, int(np.ceil(depth.max() / step)) + 2):
+        _, values = limited.compute(state(1.0))
+        held = np.minimum(depth, n * step)
+        assert limited.stored_energy() == pytest.approx(0.5 * np.sum(k * held**2), rel=1e-12)
+        assert limited.engaging == np.count_nonzero(depth > n * step)
+        assert np.array_equal(np.sort(limited._active), np.sort(unlimited._active))
+    assert np.abs(values - full).max() <= 1e-12 * np.abs(full).max()
+    assert limited.report()["engaging"] == 0
+
+
+def test_the_engagement_limit_leaves_a_contact_made_by_motion_alone():
+    """The same walls moved together gradually from apart, each side by 3.25 µm × a factor that
+    grows from 0.5 to 1 in 1000 increments. In the middle (|x| < 2 µm) the walls translate towards
+    each other: an overlap there grows by at most 6.5 µm × the increment, 0.0033 µm, less than half
+    the limit, and every contact there acts on its whole penetration at every increment. Where
+    the squeeze fades out (|x| 2.2–2.7 µm) the walls slide past each other obliquely and pairs do
+    become valid 0.05–0.17 µm deep — the case the limit is for — and are held back. A restart from
+    the contact's state goes on as the run would have, where a fresh contact would start over."""
+    surface, state = ring_overlap(1.0)
+    limited = SelfContact("lumen", surface)
+    factors = np.linspace(0.5, 1.0, 1000)
+    assert 6.5 * np.diff(factors).max() < 0.5 * 0.008
+    middle = np.abs(surface.reference_positions[:, 0]) < 2.0
+    touched, held_back = set(), set()
+    for i, factor in enumerate(factors):
+        limited.compute(state(factor))
+        if i == 0:
+            assert len(limited._active) == 0  # the walls start apart
+        active, depth = limited._active, -limited._gaps
+        acting = limited._engaged[active]
+        touched |= set(active[middle[active]])
+        held_back |= set(active[acting < depth])
+        assert np.array_equal(acting[middle[active]], depth[middle[active]])
+        if i == 900:
+            restarted = SelfContact("lumen", surface)
+            restarted.load_state_dict(limited.state_dict())
+    assert len(touched) > 20 and held_back and not middle[list(held_back)].any()
+    _, resumed = restarted.compute(state(factors[901]))
+    _, fresh = SelfContact("lumen", surface).compute(state(factors[901]))
+    reference = SelfContact("lumen", surface)
+    for factor in factors[:902]:
+        _, expected = reference.compute(state(factor))
+    assert np.array_equal(resumed, expected)
+    assert not np.array_equal(fresh, expected)  # without the state the contact would start over
 
 
 @pytest.mark.mpi(min_size=2)

@@ -77,6 +77,31 @@ def test_the_kernel_gives_the_numpy_forces_on_overlapping_walls(case):
     assert np.allclose(native[3][order_native], reference[3][order_reference], rtol=RTOL, atol=0.0)
 
 
+def test_the_kernel_and_numpy_take_hold_of_a_deep_contact_alike():
+    """The ring's walls found overlapping by 0.1–0.33 µm at once, with the engagement limit at
+    0.008 µm per call: over fifteen calls on the same state the acting depths grow call by call,
+    the shallow contacts are fully held before the deep ones — both paths agree at every call on the
+    forces, the energy and how many contacts are still held back."""
+    mesh, _, facet_tags = gmsh_mesh(MPI.COMM_SELF, ring_geometry(4.0, 3.2), 0.4)
+    V = _compat.vector_function_space(mesh)
+    stiffness = materials.stiffness_function(mesh, isotropic_stiffness())
+    surface = contact_surface(V, facet_tags, [1001], stiffness, thickness_by_tag={1001: 0.8})
+    x = V.tabulate_dof_coordinates()[:, :2]
+    state = StepState(0, 0.0, 1e-6, ring_squeeze(x).ravel(), np.zeros(x.size), x)
+    contacts = {kernel: SelfContact("lumen", surface, kernel=kernel) for kernel in ("native", "numpy")}
+    engaging = []
+    for call in range(15):
+        values = {kernel: contact.compute(state)[1].copy() for kernel, contact in contacts.items()}
+        native, reference = contacts["native"], contacts["numpy"]
+        assert np.abs(values["native"] - values["numpy"]).max() <= RTOL * np.abs(values["numpy"]).max()
+        assert native.stored_energy() == pytest.approx(reference.stored_energy(), rel=RTOL)
+        assert native.engaging == reference.engaging
+        engaging.append(reference.engaging)
+    active = len(contacts["numpy"]._active)
+    assert engaging[0] == active > 5  # at first every contact is held back
+    assert 0 < engaging[-1] < active  # by the end the shallow ones have taken hold, the deep ones not yet
+
+
 def test_nan_positions_are_treated_alike():
     """A state in which some lumen nodes are NaN (a run blowing up between two health checks): no
     pair with a NaN node is a contact in either path, and the rest agrees — the kernel does not turn
