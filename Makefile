@@ -1,6 +1,7 @@
 # dolfdens — the two commands a user needs:
 #   make demo   set up (if needed) and run the main job
 #   make test   set up (if needed) and run the whole test suite (serial, then 2 MPI ranks)
+#   make test-long  the full-length verification runs the suite leaves out (a P1 run to 50 %; ~20 min)
 SHELL := /bin/bash
 VENV := .venv
 PY := $(VENV)/bin/python
@@ -9,7 +10,7 @@ MPIRUN := $(if $(filter 0,$(shell id -u)),OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RU
           OMPI_MCA_rmaps_base_oversubscribe=1 OMPI_MCA_btl_tcp_if_include=lo mpirun --oversubscribe
 PYTEST_ARGS ?=
 
-.PHONY: setup test test-serial test-mpi demo meshes bench clean-venv
+.PHONY: setup test test-long test-serial test-mpi demo meshes bench clean-venv
 
 setup:
 	@tools/setup.sh
@@ -20,6 +21,9 @@ test: setup
 	@echo "== MPI tests (mpirun -n 2) =="
 	$(MPIRUN) -n 2 $(PY) -m pytest -q -m mpi --with-mpi -p no:cacheprovider $(PYTEST_ARGS)
 	@echo "== all tests passed =="
+
+test-long: setup
+	$(PY) -m pytest -q --long -m long $(PYTEST_ARGS)
 
 test-serial: setup
 	$(PY) -m pytest -q $(PYTEST_ARGS)

@@ -188,7 +188,8 @@ def test_plate_on_block_gives_the_reaction_of_the_block_stiffness(law):
     assert report["active"] > 5
 
 
-def ring_crush(comm, ramp=0.4, travel_fraction=0.95, time_increment=None, run=True, bulk_viscosity=0.0):
+def ring_crush(comm, ramp=0.4, travel_fraction=0.95, time_increment=None, run=True, bulk_viscosity=0.0,
+               ramp_fraction=1.05):
     radius, wall, h = 4.0, 0.8, 0.4
     mesh, cell_tags, facet_tags = gmsh_mesh(comm, ring_geometry(radius, radius - wall), h)
     V = _compat.vector_function_space(mesh)
@@ -214,7 +215,7 @@ def ring_crush(comm, ramp=0.4, travel_fraction=0.95, time_increment=None, run=Tr
                         "lumen": lumen.report(), "area": lumen_surface.enclosed_areas(positions)[0],
                         "crossing": polygons.self_intersection_depth(lumen_surface.loop_polygons(positions)[0]),
                         "kinetic": r.kinetic, "internal": r.internal})
-    solver.run(t_end=ramp * 1.05, output_every=250, callback=callback)
+    solver.run(t_end=ramp * ramp_fraction, output_every=250, callback=callback)
     return history, solver
 
 
@@ -442,16 +443,18 @@ def test_self_contact_forces_are_the_same_on_two_ranks():
 def test_plate_crush_gives_the_same_reactions_on_two_ranks():
     """The ring crushed by plates on 2 ranks and on 1 with the same increment: the reaction history
     agrees to 1e-8 of its maximum (measured: 1e-11) while the ring flattens against the plates. At
-    about two thirds of the travel the flattened walls buckle — a bifurcation, where round-off from
-    the other summation order picks the branch — and from there the two histories part by a few %
-    (the force jumps by 20 % within one output on either)."""
+    about 60 % of the travel the flattened walls buckle — a bifurcation, where round-off from the
+    other summation order picks the branch — and from there the two histories part by a few % (the
+    force jumps by 40 % within one output on either), so the runs stop before it: at 52 % of the
+    ramp time the plates have travelled 53 % of their way (measured: 1.8e-12 up to there)."""
     ramp, fraction = 0.2, 1.3
+    travel = 4.0 - fraction * 0.8
     dt = ring_crush(MPI.COMM_SELF, ramp, fraction, run=False)[1].dt
-    serial, _ = ring_crush(MPI.COMM_SELF, ramp, fraction, time_increment=0.8 * dt)
-    parallel, _ = ring_crush(MPI.COMM_WORLD, ramp, fraction, time_increment=0.8 * dt)
+    serial, _ = ring_crush(MPI.COMM_SELF, ramp, fraction, time_increment=0.8 * dt, ramp_fraction=0.52)
+    parallel, _ = ring_crush(MPI.COMM_WORLD, ramp, fraction, time_increment=0.8 * dt, ramp_fraction=0.52)
     d = np.array([h["d"] for h in serial])
     f_serial = np.array([h["force"] for h in serial])
     f_parallel = np.array([h["force"] for h in parallel])
-    before_snap = d < 0.65 * d.max()
-    assert len(f_serial) == len(f_parallel) and before_snap.sum() > 20
-    assert np.abs(f_serial - f_parallel)[before_snap].max() <= 1e-8 * np.abs(f_serial).max()
+    assert len(f_serial) == len(f_parallel) > 12
+    assert 0.5 * travel < d.max() < 0.56 * travel
+    assert np.abs(f_serial - f_parallel).max() <= 1e-8 * np.abs(f_serial).max()

@@ -54,6 +54,9 @@ def test_moisture_as_percent_or_fraction():
     ({"protocol": {"amplitude": "2 um"}}, r"amplitude applies to P2 only, not P1"),
     ({"protocol": {"name": "P3", "strain": 0.3}}, r"strain applies to P1 and P2 only, not P3"),
     ({"numerics": {"outputs": 10.5}}, r"outputs = 10.5: expected a whole number"),
+    ({"protocol": {"tie_friction": 0}}, r"tie_friction = 0: a friction coefficient must be positive"),
+    ({"protocol": {"tie_friction": "rough"}}, r"tie_friction = 'rough': expected a number"),
+    ({"protocol": {"name": "P3", "tie_friction": 0.5}}, r"tie_friction applies to P1 and P2 only, not P3"),
 ])
 def test_bad_configs_are_refused_naming_key_value_and_what_is_allowed(tables, message):
     with pytest.raises(InputError, match=message):
@@ -69,6 +72,14 @@ def test_tissue_source_is_checked(tmp_path):
         config_from_dict({"tissue": {"image": str(MESH.with_suffix(".xdmf"))}})
     with pytest.raises(InputError, match=r"mesh_size = '-1 um': must be positive"):
         config_from_dict({"tissue": {"geometry": str(MESH) + ".geometry.json", "mesh_size": "-1 um"}})
+
+
+def test_the_plate_tie_is_coulomb_limited_by_default_and_unlimited_with_inf(tmp_path):
+    assert config().protocol.tie_friction == 1.0
+    unlimited = config(protocol={"tie_friction": float("inf")})
+    path = tmp_path / "unlimited.toml"
+    path.write_text(to_toml(unlimited))
+    assert load_config(path).protocol.tie_friction == float("inf")
 
 
 def test_toml_round_trip_with_absolute_paths(tmp_path):

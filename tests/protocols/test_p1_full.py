@@ -1,8 +1,9 @@
 """P1 on the small EW section to 50 % radial strain: the stress–strain and porosity curves,
 monotone porosity, contact penetration within tolerance, kinetic energy small against internal.
 
-This is the suite's one full densification (about 35 000 increments on 7000 elements, with the
-small CML elements mass-scaled to a 1e-4 s increment); everything shorter is in test_protocols.py."""
+The one full densification among the tests (about 35 000 increments on 7000 elements, with the
+small CML elements mass-scaled to a 1e-4 s increment; 15–20 minutes on one core), in the ``long``
+tier: ``make test-long``. Everything shorter is in test_protocols.py."""
 from __future__ import annotations
 
 
@@ -18,7 +19,7 @@ from tests.paths import MESHES
 MESH = MESHES / "ew_small"
 
 
-@pytest.mark.slow
+@pytest.mark.long
 def test_p1_small_ew_to_half_strain(tmp_path):
     config = config_from_dict({
         "tissue": {"mesh": str(MESH)},

@@ -168,13 +168,15 @@ def test_p3_free_cell_collapses_as_the_fluid_contracts(tmp_path):
 
 @pytest.mark.mpi(min_size=2)
 def test_p1_on_two_ranks_matches_one(tiny_ew, tmp_path_factory):
-    """P1 on 2 ranks and on 1 (same increment: it is rounded to 3 digits): the stress history agrees to
-    1e-4 of its maximum and the porosity to 1e-8 while the section is still elastic (stress below 20 %
-    of its peak). Later the walls snap and lumens touch — threshold events that round-off from the
-    different summation order can shift by a step — and the two histories part by a few %."""
+    """P1 to 2 % strain on 2 ranks and on 1 (same increment: it is rounded to 3 digits), while the
+    section is still elastic: the stress history agrees to 1e-4 of its maximum and the porosity to
+    1e-8, output by output, and both took the same steps. (Past the collapse the walls snap and
+    lumens touch — threshold events that round-off from the different summation order can shift by
+    a step — and the two histories part by a few %; the full run on two ranks is in the demos.)"""
     comm = MPI.COMM_WORLD
     base = pathlib.Path(comm.bcast(str(tmp_path_factory.mktemp("mpi")) if comm.rank == 0 else None, root=0))
-    config = run_config(tiny_ew, protocol={"strain": 0.05}, numerics={"outputs": 10})
+    config = run_config(tiny_ew, protocol={"strain": 0.02}, numerics={"outputs": 10, "step_time": "0.2 s"},
+                        output={"snapshot_strains": []})
     parallel = runner.run(config, base / "parallel", comm)
     serial = runner.run(config, base / f"serial{comm.rank}", MPI.COMM_SELF)
     assert parallel.status == serial.status == "finished"
@@ -182,10 +184,9 @@ def test_p1_on_two_ranks_matches_one(tiny_ew, tmp_path_factory):
     stress_s = np.array([r["stress_MPa"] for r in serial.history])
     porosity_p = np.array([r["porosity"] for r in parallel.history])
     porosity_s = np.array([r["porosity"] for r in serial.history])
-    elastic = stress_s < 0.2 * stress_s.max()
-    assert elastic.sum() >= 4
-    assert np.abs(stress_p - stress_s)[elastic].max() <= 1e-4 * np.abs(stress_s).max()
-    assert np.abs(porosity_p - porosity_s)[elastic].max() <= 1e-8
+    assert len(stress_s) == 11 and stress_s[-1] > 0
+    assert np.abs(stress_p - stress_s).max() <= 1e-4 * np.abs(stress_s).max()
+    assert np.abs(porosity_p - porosity_s).max() <= 1e-8
     assert [r["step"] for r in parallel.history] == [r["step"] for r in serial.history]
 
 
