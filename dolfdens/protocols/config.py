@@ -27,7 +27,7 @@ fit the key is refused. Defaults reproduce the study's set-up (docs/running.md):
     tie_row_depth = "1 um"        # P1/P2, optional: tie only the outer-boundary nodes within this of a
                                   # plate's start (the node rows), later contacts frictionless; without
                                   # it every node that touches a plate is tied (rough plates)
-    tie_friction = 1.0            # P1/P2: a tie holds a node up to this × its normal force, then it
+    tie_friction = 0.5            # P1/P2: a tie holds a node up to this × its normal force, then it
                                   # slides (Coulomb); inf for a tie without limit
     temperature_start = "0 C"     # P3 only
     temperature_end = "15 C"      # P3 only (the study: 15 EW, 35 TW, 85 LW)
@@ -146,7 +146,7 @@ class ProtocolConfig:
     amplitude_um: float = 0.0
     frequency_hz: float = 0.0
     tie_row_depth_um: float | None = None
-    tie_friction: float = 1.0
+    tie_friction: float = 0.5
     temperature_start_c: float = 0.0
     temperature_end_c: float = 15.0
     fluid_bulk_modulus_mpa: float = 1e-3

@@ -75,7 +75,7 @@ def test_tissue_source_is_checked(tmp_path):
 
 
 def test_the_plate_tie_is_coulomb_limited_by_default_and_unlimited_with_inf(tmp_path):
-    assert config().protocol.tie_friction == 1.0
+    assert config().protocol.tie_friction == 0.5
     unlimited = config(protocol={"tie_friction": float("inf")})
     path = tmp_path / "unlimited.toml"
     path.write_text(to_toml(unlimited))

@@ -105,7 +105,10 @@ def test_p2_with_zero_amplitude_is_p1_and_its_plates_follow_the_sine(tiny_ew, tm
 
 
 def test_resumed_run_ends_with_the_same_history(tiny_ew, tmp_path):
-    config = run_config(tiny_ew, protocol={"strain": 0.08}, numerics={"checkpoint_outputs": 5})
+    """A P1 run stopped after 10 of its 20 outputs and resumed from its checkpoint (written every 5)
+    ends with the history of the run that went straight through, bit for bit: the state, the plates'
+    ties and the contacts' holds are all in the checkpoint."""
+    config = run_config(tiny_ew, protocol={"strain": 0.04}, numerics={"checkpoint_outputs": 5, "step_time": "0.2 s"})
     straight = runner.run(config, tmp_path / "straight", MPI.COMM_SELF)
     stopped = runner.run(config, tmp_path / "halves", MPI.COMM_SELF, stop_after_outputs=10)
     assert stopped.status == "interrupted" and "resume" in stopped.summary
