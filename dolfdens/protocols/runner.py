@@ -8,6 +8,7 @@ Units: µm, s, MPa, µN, pJ (per µm of depth).
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import pathlib
 import time as _time
@@ -18,7 +19,7 @@ from mpi4py import MPI
 
 import dolfinx
 from dolfdens import _compat
-from dolfdens.errors import SimulationAborted
+from dolfdens.errors import InputError, SimulationAborted
 from dolfdens.log import Progress, get_logger
 from dolfdens.model import materials
 from dolfdens.outputs import pictures, run_folder
@@ -264,12 +265,19 @@ class Run:
         self.dens.solver.save_checkpoint(self.files.checkpoint)
         self.recorder.write_tables()
         if self.comm.rank == 0:
-            state = {"output_index": self.output_index, "step": self.dens.solver.step, **self.recorder.state()}
+            state = {"output_index": self.output_index, "step": self.dens.solver.step,
+                     "configuration": _model_configuration(self.config), **self.recorder.state()}
             run_folder.write_checkpoint_state(self.out, state)
         self.comm.barrier()
 
     def load_checkpoint(self) -> None:
         run_state = run_folder.read_checkpoint_state(self.out)
+        # checkpoints written before the configuration was recorded carry none to compare
+        changed = _changed_keys(run_state.get("configuration"), _model_configuration(self.config))
+        if changed:
+            raise InputError(f"the configuration in {str(self.files.config)!r} differs from the one the checkpoint "
+                             f"was written with ({'; '.join(changed)}): a resumed run must go on with the same "
+                             f"model and numerics — restore them, or start a new run in another folder")
         self.dens.solver.load_checkpoint(self.files.checkpoint)
         self.output_index = run_state["output_index"]
         self.recorder.restore(run_state)
@@ -388,6 +396,26 @@ def run(config: RunConfig, out: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WO
         stop_after_outputs: int | None = None) -> RunResult:
     """Run a configuration into ``out``; see :class:`Run`."""
     return Run(config, out, comm).execute(stop_after_outputs)
+
+
+def _model_configuration(config) -> dict:
+    """The tables that define the model and its time stepping, as JSON data (the output table may
+    change on a resume)."""
+    data = config.to_dict()
+    return json.loads(json.dumps({table: data[table] for table in ("tissue", "material", "protocol", "numerics")}))
+
+
+def _changed_keys(saved: dict | None, current: dict) -> list[str]:
+    """``table.key: saved → current`` for every entry that differs (none if nothing was saved)."""
+    if saved is None:
+        return []
+    changed = []
+    for table in sorted(set(saved) | set(current)):
+        old, new = saved.get(table, {}), current.get(table, {})
+        for key in sorted(set(old) | set(new)):
+            if old.get(key) != new.get(key):
+                changed.append(f"{table}.{key}: {old.get(key)!r} → {new.get(key)!r}")
+    return changed
 
 
 def resume(out: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,

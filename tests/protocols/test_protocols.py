@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
+from dolfdens.errors import InputError
 from dolfdens.protocols import runner
 from dolfdens.protocols.config import config_from_dict
 
@@ -118,6 +119,25 @@ def test_resumed_run_ends_with_the_same_history(tiny_ew, tmp_path):
     for a, b in zip(straight.history, resumed.history):
         for key in ("time_s", "strain", "stress_MPa", "porosity", "kinetic_pJ", "internal_pJ"):
             assert a[key] == b[key], key
+
+
+def test_a_resume_with_another_model_is_refused_naming_what_changed(tiny_ew, tmp_path):
+    """The run folder's configuration edited between the interruption and the resume (another plate
+    friction): the resume refuses, naming the key with its old and new value, rather than go on
+    with a history made by two models; an edit of the output table alone is allowed."""
+    config = run_config(tiny_ew, protocol={"strain": 0.002},
+                        numerics={"step_time": "0.02 s", "outputs": 4, "checkpoint_outputs": 1},
+                        output={"field_frames": 0, "snapshot_strains": [], "plots": False})
+    stopped = runner.run(config, tmp_path / "run", MPI.COMM_SELF, stop_after_outputs=2)
+    assert stopped.status == "interrupted"
+    path = tmp_path / "run" / "config.toml"
+    original = path.read_text()
+    assert "tie_friction = 0.5" in original
+    path.write_text(original.replace("tie_friction = 0.5", "tie_friction = 1.0"))
+    with pytest.raises(InputError, match=r"protocol.tie_friction: 0.5 → 1.0.*same model"):
+        runner.resume(tmp_path / "run", MPI.COMM_SELF)
+    path.write_text(original.replace("plots = false", "plots = true"))
+    assert runner.resume(tmp_path / "run", MPI.COMM_SELF).status == "finished"
 
 
 def single_cell_mesh(directory: pathlib.Path) -> pathlib.Path:
