@@ -78,6 +78,17 @@ def test_a_node_beside_a_squared_corner_is_not_in_contact_with_the_corner_face()
     assert comm.allreduce(float(np.abs(values).max(initial=0.0)), op=MPI.MAX) == 0.0
 
 
+def stepped_block_on_a_plate(comm, **tie):
+    """The stepped block's outer surface, a bottom plate at y = 0 pushed 1 µm up that ties the
+    nodes it touches (``tie``: RigidPlate's tie options), and the dof coordinates."""
+    mesh, _, facet_tags = gmsh_mesh(comm, stepped_block_geometry, 1.0)
+    V = _compat.vector_function_space(mesh)
+    stiffness = materials.stiffness_function(mesh, isotropic_stiffness())
+    surface = contact_surface(V, facet_tags, [1], stiffness)
+    plate = RigidPlate("bottom", surface, 0.0, "bottom", lambda t: (0.0, 1.0), tie_tangential=True, **tie)
+    return surface, plate, V.tabulate_dof_coordinates()[:, :2]
+
+
 @pytest.mark.parametrize("tie_depth", [0.5, None])
 def test_only_the_starting_node_row_is_tied_to_a_plate(tie_depth):
     """A bottom plate at the stepped block's lowest edge (y = 0), pushed 1 µm up so that it touches
@@ -87,13 +98,7 @@ def test_only_the_starting_node_row_is_tied_to_a_plate(tie_depth):
     from dolfdens.solvers.problem import StepState
 
     comm = MPI.COMM_WORLD
-    mesh, _, facet_tags = gmsh_mesh(comm, stepped_block_geometry, 1.0)
-    V = _compat.vector_function_space(mesh)
-    stiffness = materials.stiffness_function(mesh, isotropic_stiffness())
-    surface = contact_surface(V, facet_tags, [1], stiffness)
-    plate = RigidPlate("bottom", surface, 0.0, "bottom", lambda t: (0.0, 1.0), tie_tangential=True,
-                       tie_depth=tie_depth)
-    x = V.tabulate_dof_coordinates()[:, :2]
+    surface, plate, x = stepped_block_on_a_plate(comm, tie_depth=tie_depth)
     u = np.zeros_like(x)
     plate.compute(StepState(0, 0.0, 1e-6, u.ravel(), np.zeros(u.size), x))  # first touch: the anchors
     u[:, 0] = 0.1
@@ -120,13 +125,7 @@ def test_a_tie_holds_up_to_its_friction_limit_then_slides():
     from dolfdens.solvers.problem import StepState
 
     comm = MPI.COMM_WORLD
-    mesh, _, facet_tags = gmsh_mesh(comm, stepped_block_geometry, 1.0)
-    V = _compat.vector_function_space(mesh)
-    stiffness = materials.stiffness_function(mesh, isotropic_stiffness())
-    surface = contact_surface(V, facet_tags, [1], stiffness)
-    plate = RigidPlate("bottom", surface, 0.0, "bottom", lambda t: (0.0, 1.0), tie_tangential=True,
-                       tie_friction=0.5)
-    x = V.tabulate_dof_coordinates()[:, :2]
+    surface, plate, x = stepped_block_on_a_plate(comm, tie_friction=0.5)
     u = np.zeros_like(x)
     plate.compute(StepState(0, 0.0, 1e-6, u.ravel(), np.zeros(u.size), x))
     y = surface.reference_positions[surface.owned_surface_nodes, 1]
