@@ -102,8 +102,13 @@ class DeformedSeries:
               cell_tensors: dict[str, np.ndarray] | None = None) -> None:
         """Add a frame at ``time`` (s): displacement (local nodes, 2), an optional stress per cell,
         nodal scalars, and symmetric in-plane tensors per cell (name → (local cells, 3) as
-        [11, 22, 12]; written as ParaView's Tensor6 with the out-of-plane entries zero, as plane
-        strain has them for a strain)."""
+        [11, 22, 12]; written as full 3 × 3 tensors, row by row, with the out-of-plane entries zero,
+        as plane strain has them for a strain).
+
+        Not as XDMF's symmetric Tensor6: ParaView's readers disagree on its order — its XDMF Reader
+        (VTK's vtkXdmfReader) takes the six values as xx, xy, xz, yy, yz, zz, its Xdmf3 readers pass
+        them on as VTK's xx, yy, zz, xy, yz, xz (checked with ParaView 5.11 and VTK 9.7) — so one
+        of them would swap the components; a full tensor reads the same in both."""
         u = self._gather_nodes(np.asarray(displacement).reshape(-1, 2)[: self.n_owned_nodes])
         stress = self._gather_rows(np.asarray(cell_stress)[: self.n_cells]) if cell_stress is not None else None
         tensors = {name: self._gather_rows(np.asarray(v)[: self.n_cells]) for name, v in (cell_tensors or {}).items()}
@@ -125,8 +130,9 @@ class DeformedSeries:
                 for key, values in extra.items():
                     group.create_dataset(key, data=values)
                 for key, values in tensors.items():
-                    full = np.zeros((len(values), 6))  # xx, yy, zz, xy, yz, xz
-                    full[:, [0, 1, 3]] = values
+                    full = np.zeros((len(values), 9))  # xx xy xz, yx yy yz, zx zy zz
+                    full[:, 0], full[:, 4] = values[:, 0], values[:, 1]
+                    full[:, 1] = full[:, 3] = values[:, 2]
                     group.create_dataset(key, data=full)
             self._write_xdmf(stress is not None, list(extra), list(tensors))
 
@@ -151,7 +157,7 @@ class DeformedSeries:
                     f'Format="HDF" NumberType="Float" Precision="8">{h5}:/{name}/{key}</DataItem></Attribute>')
             for key in tensors:
                 attributes.append(
-                    f'<Attribute Name="{key}" AttributeType="Tensor6" Center="Cell"><DataItem Dimensions="{m} 6" '
+                    f'<Attribute Name="{key}" AttributeType="Tensor" Center="Cell"><DataItem Dimensions="{m} 9" '
                     f'Format="HDF" NumberType="Float" Precision="8">{h5}:/{name}/{key}</DataItem></Attribute>')
             for key in self.cell_field_names:
                 attributes.append(

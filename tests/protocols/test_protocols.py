@@ -67,19 +67,19 @@ def test_p1_run_folder_has_every_output(tiny_ew, tmp_path):
                  "lumens.csv", "config.toml", "snapshot_strain_05.0.png"):
         assert (out / name).is_file(), name
     assert (out / "fields.xdmf").read_text().count("<Grid Name=\"frame") >= 4
-    # the logarithmic strain LE (as ABAQUS names it), a Tensor6 per cell: radial compression under
-    # the plates, and the out-of-plane entries zero (plane strain)
-    assert '<Attribute Name="LE" AttributeType="Tensor6" Center="Cell">' in (out / "fields.xdmf").read_text()
+    # the logarithmic strain LE (as ABAQUS names it), a full 3 × 3 tensor per cell (row by row):
+    # radial compression under the plates, symmetric, the out-of-plane entries zero (plane strain)
+    assert '<Attribute Name="LE" AttributeType="Tensor" Center="Cell">' in (out / "fields.xdmf").read_text()
     import h5py
 
     with h5py.File(out / "fields.h5", "r") as h5:
         last = sorted(k for k in h5 if k.startswith("frame"))[-1]
         LE = h5[last]["LE"][()]
-    assert LE.shape == (summary["mesh"]["cells"], 6)
-    assert np.all(LE[:, [2, 4, 5]] == 0.0) and np.all(np.isfinite(LE))
+    assert LE.shape == (summary["mesh"]["cells"], 9)
+    assert np.all(LE[:, [2, 5, 6, 7, 8]] == 0.0) and np.all(LE[:, 1] == LE[:, 3]) and np.all(np.isfinite(LE))
     # 6 % radial strain: the walls bend and the lumens close, so the mean wall strain is a small
     # fraction of it (−0.7 % on this section), but it is radial compression
-    assert np.mean(LE[:, 1]) < -0.05 * 0.06 and np.mean(LE[:, 1]) < np.mean(LE[:, 0])
+    assert np.mean(LE[:, 4]) < -0.05 * 0.06 and np.mean(LE[:, 4]) < np.mean(LE[:, 0])
     lumens = read_csv(out / "lumens.csv")
     assert len(lumens) == len(rows) and len(lumens[0]) == 2 + 4
 
