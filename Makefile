@@ -10,25 +10,29 @@ MPIRUN := $(if $(filter 0,$(shell id -u)),OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RU
           OMPI_MCA_rmaps_base_oversubscribe=1 OMPI_MCA_btl_tcp_if_include=lo mpirun --oversubscribe
 PYTEST_ARGS ?=
 
-.PHONY: setup test test-long test-serial test-mpi demo meshes bench clean-venv
+.PHONY: setup setup-test test test-long test-serial test-mpi demo meshes bench clean-venv
 
 setup:
 	@tools/setup.sh
 
-test: setup
+# the suite also needs Debian's ParaView (it checks that ParaView reads a run's fields.xdmf)
+setup-test:
+	@tools/setup.sh --test
+
+test: setup-test
 	@echo "== serial tests =="
 	$(PY) -m pytest -q $(PYTEST_ARGS)
 	@echo "== MPI tests (mpirun -n 2) =="
 	$(MPIRUN) -n 2 $(PY) -m pytest -q -m mpi --with-mpi -p no:cacheprovider $(PYTEST_ARGS)
 	@echo "== all tests passed =="
 
-test-long: setup
+test-long: setup-test
 	$(PY) -m pytest -q --long -m long $(PYTEST_ARGS)
 
-test-serial: setup
+test-serial: setup-test
 	$(PY) -m pytest -q $(PYTEST_ARGS)
 
-test-mpi: setup
+test-mpi: setup-test
 	$(MPIRUN) -n 2 $(PY) -m pytest -q -m mpi --with-mpi -p no:cacheprovider $(PYTEST_ARGS)
 
 DEMO_RANKS ?= 2

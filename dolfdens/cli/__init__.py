@@ -15,7 +15,7 @@ from dolfdens.errors import InputError, SimulationAborted
 
 #: Sub-commands listed first in ``--help``, in pipeline order; any other module of this package
 #: with a ``register`` function is added after them, alphabetically.
-PIPELINE_ORDER = ["info", "cellwall", "segment", "grow", "mesh", "homogenize", "run", "sweep",
+PIPELINE_ORDER = ["info", "cellwall", "segment", "grow", "mesh", "homogenize", "run", "render", "sweep",
                   "ring_profile", "bench", "demo"]
 
 

@@ -198,6 +198,42 @@ def run_history(folder: str | pathlib.Path) -> dict[str, np.ndarray]:
     return read_history(path) if path.is_file() else {}
 
 
+def nearest_frames(folder: str | pathlib.Path, strains) -> list[tuple[str, float]]:
+    """(frame name, its radial strain) in a run's ``fields.h5`` nearest to each of ``strains``
+    (fractions).
+
+    Frame times come from the frames' ``time`` attribute; their strains from the run's history
+    (time → strain, linear). Without a history the last frame is taken, with strain NaN.
+    """
+    import h5py
+
+    path = RunFolder(folder).fields_data
+    if not path.is_file():
+        raise InputError(f"{folder} has no {FIELDS_DATA} (the run wrote no deformed frames)")
+    with h5py.File(path, "r") as h5:
+        names = sorted(k for k in h5 if k.startswith("frame"))
+        times = np.array([float(h5[n].attrs["time"]) for n in names])
+    if not names:
+        raise InputError(f"{path} holds no frames")
+    history = run_history(folder)
+    if len(history.get("time_s", [])) < 2:
+        return [(names[-1], float("nan")) for _ in strains]
+    frame_strain = np.interp(times, history["time_s"], history["strain"])
+    chosen = [int(np.argmin(np.abs(frame_strain - target))) for target in strains]
+    return [(names[k], float(frame_strain[k])) for k in chosen]
+
+
+def read_frame(folder: str | pathlib.Path, name: str) -> dict[str, np.ndarray | float]:
+    """One frame of a run's ``fields.h5``: ``topology`` ((n, 6) 6-node triangles, XDMF order),
+    ``positions`` ((nodes, 2) deformed, µm), ``horizontal_displacement`` (µm) and ``time`` (s)."""
+    import h5py
+
+    with h5py.File(RunFolder(folder).fields_data, "r") as h5:
+        return {"topology": h5["topology"][()], "positions": h5[name]["geometry"][()][:, :2],
+                "horizontal_displacement": h5[name]["horizontal_displacement"][()],
+                "time": float(h5[name].attrs["time"])}
+
+
 _LUMEN_PREFIX, _LUMEN_SUFFIX = "lumen_", "_area_um2"
 
 

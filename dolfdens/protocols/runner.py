@@ -11,6 +11,7 @@ import dataclasses
 import json
 import math
 import pathlib
+import subprocess
 import time as _time
 
 import numpy as np
@@ -22,7 +23,7 @@ from dolfdens import _compat
 from dolfdens.errors import InputError, SimulationAborted
 from dolfdens.log import Progress, get_logger
 from dolfdens.model import materials
-from dolfdens.outputs import pictures, run_folder
+from dolfdens.outputs import pictures, render, run_folder
 from dolfdens.outputs.xdmf import DeformedSeries
 from dolfdens.protocols import setup
 from dolfdens.protocols.config import RunConfig, load_config, reaches_strain, to_toml
@@ -56,6 +57,37 @@ def _log_strain_expression(dens: setup.Densification):
     """LE at each cell's centre as [LE11, LE22, LE12]: the logarithmic strain in the current axes."""
     LE = materials.logarithmic_strain(dens.solver.u, dens.body.model)
     return dolfinx.fem.Expression(ufl.as_vector([LE[0, 0], LE[1, 1], LE[0, 1]]), np.array([[1 / 3, 1 / 3]]))
+
+
+def snapshot_pictures(out: pathlib.Path, snapshot_strains, history_strains, protocol: str,
+                      use_pyvista: bool | None = None) -> list[pathlib.Path]:
+    """``snapshot_strain_XX.X.png`` in run folder ``out`` for each of ``snapshot_strains`` (fractions),
+    from the frame written where the run first reached it (``history_strains``: the strain of each
+    history row): rendered with pyvista when it is installed and can render here (``use_pyvista``
+    None: find out), else drawn with matplotlib. Returns the pictures written."""
+    files = run_folder.RunFolder(out)
+    use_pyvista = render.available() if use_pyvista is None else use_pyvista
+    strains = np.asarray(history_strains, dtype=float)
+    written = []
+    for strain in snapshot_strains:
+        path = files.snapshot(strain)
+        written.append(path)
+        # the frame written where the strain was first reached (not a nearer, earlier one)
+        reached = [k for k, value in enumerate(strains) if reaches_strain(value, strain)]
+        target = float(strains[reached[0]]) if reached else float(strain)
+        if use_pyvista:
+            try:  # in a fresh process: VTK and this process's gmsh/FEniCSx libraries do not mix
+                render.render_in_subprocess(out, [target], out=path)
+                continue
+            except (RuntimeError, OSError, subprocess.SubprocessError) as error:  # e.g. no off-screen GL here
+                logger.warning(f"pyvista could not render {path.name} ({error}); drawing the snapshots "
+                               "with matplotlib")
+                use_pyvista = False
+        frame_name, actual = run_folder.nearest_frames(out, [target])[0]
+        frame = run_folder.read_frame(out, frame_name)
+        pictures.snapshot(path, frame["positions"], frame["topology"], frame["horizontal_displacement"],
+                          f"{protocol}, radial strain {actual:.1%} (t = {frame['time']:.3g} s)")
+    return written
 
 
 class Recorder:
@@ -142,12 +174,18 @@ class Recorder:
         self.frames_written += 1
 
     def snapshot(self, strain: float, time: float) -> None:
-        positions, u = self.series.gather(self.dens.solver.u.x.array)
-        if self.comm.rank == 0:
-            name = self.files.snapshot(strain)
-            pictures.snapshot(name, positions, self.series.topology, u[:, 0],
-                              f"{self.dens.config.protocol.name}, radial strain {strain:.0%} (t = {time:.3g} s)")
+        """Mark a snapshot strain as reached: the frame of this moment goes into ``fields.xdmf`` (if
+        the output step did not write one already), and its picture is drawn after the run
+        (:meth:`snapshot_pictures`) — not here, inside the time loop of every rank."""
+        if not self.series.frames or abs(self.series.frames[-1][0] - time) > 1e-12 * max(time, 1.0):
+            self.frame(time)
         self.snapshots_done.append(strain)
+
+    def snapshot_pictures(self) -> None:
+        """The pictures of the snapshot strains the run reached (rank 0): :func:`snapshot_pictures`."""
+        if self.comm.rank == 0 and self.snapshots_done:
+            snapshot_pictures(self.out, self.snapshots_done, [row["strain"] for row in self.rows],
+                              self.dens.config.protocol.name)
 
     def write_tables(self) -> None:
         if self.comm.rank != 0 or not self.rows:
@@ -345,6 +383,7 @@ class Run:
         recorder.write_tables()
         if self.config.output.plots:
             recorder.plots()
+            recorder.snapshot_pictures()
         if status == run_folder.FINISHED and self.config.output.field_frames and recorder.frames_written == 0:
             recorder.frame(solver.time)
         summary = self.summary(status, reason)

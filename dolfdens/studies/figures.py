@@ -306,28 +306,11 @@ def folding_report(folder: str | pathlib.Path, settings: folding.FoldingSettings
 
 # ---------------------------------------------------------------------------- snapshots
 def select_frames(folder: str | pathlib.Path, strains) -> list[tuple[str, float]]:
-    """(frame name, its radial strain) in a run's fields.h5 nearest to each of ``strains``.
-
-    Frame times come from the frames' ``time`` attribute; their strains from the run's history
-    (time → strain, linear). Without a history the last frame is taken, with strain NaN.
-    """
-    import h5py
-
+    """(frame name, its radial strain) nearest to each of ``strains``: :func:`run_folder.nearest_frames`."""
     folder = pathlib.Path(folder)
-    path = run_folder.RunFolder(folder).fields_data
-    if not path.is_file():
+    if not run_folder.RunFolder(folder).fields_data.is_file():
         raise FileNotFoundError(f"{folder} has no fields.h5 (the run wrote no deformed frames)")
-    with h5py.File(path, "r") as h5:
-        names = sorted(k for k in h5 if k.startswith("frame"))
-        times = np.array([float(h5[n].attrs["time"]) for n in names])
-    if not names:
-        raise InputError(f"{path} holds no frames")
-    history = run_folder.run_history(folder)
-    if len(history.get("time_s", [])) < 2:
-        return [(names[-1], float("nan")) for _ in strains]
-    frame_strain = np.interp(times, history["time_s"], history["strain"])
-    chosen = [int(np.argmin(np.abs(frame_strain - target))) for target in strains]
-    return [(names[k], float(frame_strain[k])) for k in chosen]
+    return run_folder.nearest_frames(folder, strains)
 
 
 def snapshot_grid(path, folders, strains, labels=None, title: str | None = None) -> pathlib.Path:

@@ -17,20 +17,6 @@ from dolfdens.protocols import runner
 from dolfdens.protocols.config import config_from_dict
 
 
-@pytest.fixture(scope="session")
-def tiny_ew(tmp_path_factory):
-    """A 2 × 2-cell EW section (seed 5) meshed at 2 µm: about 2000 elements."""
-    from dolfdens.meshing.gmsh_tissue import mesh_tissue
-    from dolfdens.tissue.grow import grow_tissue
-
-    comm = MPI.COMM_WORLD
-    directory = pathlib.Path(comm.bcast(str(tmp_path_factory.mktemp("tiny")) if comm.rank == 0 else None, root=0))
-    stem = directory / "ew_tiny"
-    geometry = grow_tissue("EW", (2, 2), seed=5)
-    mesh_tissue(geometry, size_um=2.0, out=stem, comm=comm)
-    return stem
-
-
 def run_config(mesh, **tables):
     data = {"tissue": {"mesh": str(mesh)}, "numerics": {"step_time": "0.5 s", "outputs": 20,
                                                         "target_time_increment": "6e-5 s"},
