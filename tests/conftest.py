@@ -44,13 +44,14 @@ def tiny_ew(tmp_path_factory):
 @pytest.fixture(scope="session")
 def short_p1_run(tiny_ew, tmp_path_factory) -> pathlib.Path:
     """A finished P1 run folder on :func:`tiny_ew` (one rank): 4 % radial strain in 0.2 s, 10 outputs,
-    5 field frames, snapshots at 2 and 4 % — for the tests of what reads a run's files."""
+    5 field frames, snapshots at 2 and 4 %, checkpoints every 5 outputs — for the tests of what a run
+    writes and of what reads a run's files."""
     from dolfdens.protocols import runner
     from dolfdens.protocols.config import config_from_dict
 
     config = config_from_dict({
         "tissue": {"mesh": str(tiny_ew)}, "protocol": {"strain": 0.04},
-        "numerics": {"step_time": "0.2 s", "outputs": 10, "target_time_increment": "6e-5 s"},
+        "numerics": {"step_time": "0.2 s", "outputs": 10, "target_time_increment": "6e-5 s", "checkpoint_outputs": 5},
         "output": {"field_frames": 5, "snapshot_strains": [0.02, 0.04]}})
     result = runner.run(config, tmp_path_factory.mktemp("short_p1") / "run", MPI.COMM_SELF)
     assert result.status == "finished", result.summary["reason"]

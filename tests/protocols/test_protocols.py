@@ -31,18 +31,16 @@ def read_csv(path):
         return list(csv.DictReader(handle))
 
 
-def test_p1_run_folder_has_every_output(tiny_ew, tmp_path):
-    result = runner.run(run_config(tiny_ew, protocol={"strain": 0.06}), tmp_path / "p1", MPI.COMM_SELF)
-    out = result.out
-    assert result.status == "finished", result.summary["reason"]
+def test_p1_run_folder_has_every_output(short_p1_run):
+    out = short_p1_run  # 4 % in 0.2 s, 10 outputs, 5 field frames, snapshots at 2 and 4 %
     rows = read_csv(out / "history.csv")
-    assert len(rows) == 21
+    assert len(rows) == 11
     for column in ("time_s", "strain", "stress_MPa", "porosity", "work_pJ", "kinetic_pJ", "internal_pJ",
                    "contact_pJ", "dissipated_pJ", "balance_error_pJ", "active_contacts", "max_penetration_um"):
         assert column in rows[0]
     strain = np.array([float(r["strain"]) for r in rows])
-    assert strain[-1] == 0.06  # the last step landed on the step time: exactly the target
-    assert float(rows[-1]["time_s"]) == 0.5
+    assert strain[-1] == 0.04  # the last step landed on the step time: exactly the target
+    assert float(rows[-1]["time_s"]) == 0.2
     assert float(rows[-1]["stress_MPa"]) > 0
     porosity = np.array([float(r["porosity"]) for r in rows])
     assert porosity[-1] < porosity[0]
@@ -50,9 +48,9 @@ def test_p1_run_folder_has_every_output(tiny_ew, tmp_path):
     assert summary["status"] == "finished" and summary["steps"] > 0 and summary["versions"]["dolfinx"]
     assert summary["mesh"]["tracheids"] == 4
     for name in ("fields.xdmf", "fields.h5", "stress_strain.png", "porosity.png", "energies.png",
-                 "lumens.csv", "config.toml", "snapshot_strain_05.0.png"):
+                 "lumens.csv", "config.toml", "snapshot_strain_02.0.png", "snapshot_strain_04.0.png"):
         assert (out / name).is_file(), name
-    assert (out / "fields.xdmf").read_text().count("<Grid Name=\"frame") >= 4
+    assert (out / "fields.xdmf").read_text().count("<Grid Name=\"frame") == 6  # the initial state + 5
     # the logarithmic strain LE (as ABAQUS names it), a full 3 × 3 tensor per cell (row by row):
     # radial compression under the plates, symmetric, the out-of-plane entries zero (plane strain)
     assert '<Attribute Name="LE" AttributeType="Tensor" Center="Cell">' in (out / "fields.xdmf").read_text()
@@ -63,9 +61,9 @@ def test_p1_run_folder_has_every_output(tiny_ew, tmp_path):
         LE = h5[last]["LE"][()]
     assert LE.shape == (summary["mesh"]["cells"], 9)
     assert np.all(LE[:, [2, 5, 6, 7, 8]] == 0.0) and np.all(LE[:, 1] == LE[:, 3]) and np.all(np.isfinite(LE))
-    # 6 % radial strain: the walls bend and the lumens close, so the mean wall strain is a small
-    # fraction of it (−0.7 % on this section), but it is radial compression
-    assert np.mean(LE[:, 4]) < -0.05 * 0.06 and np.mean(LE[:, 4]) < np.mean(LE[:, 0])
+    # 4 % radial strain: the walls bend and the lumens close, so the mean wall strain is a small
+    # fraction of it, but it is radial compression
+    assert np.mean(LE[:, 4]) < -0.05 * 0.04 and np.mean(LE[:, 4]) < np.mean(LE[:, 0])
     lumens = read_csv(out / "lumens.csv")
     assert len(lumens) == len(rows) and len(lumens[0]) == 2 + 4
 
@@ -91,18 +89,22 @@ def test_p2_with_zero_amplitude_is_p1_and_its_plates_follow_the_sine(tiny_ew, tm
     assert any(abs(a["stress_MPa"] - b["stress_MPa"]) > 1e-6 for a, b in zip(p1.history, p2.history))
 
 
-def test_resumed_run_ends_with_the_same_history(tiny_ew, tmp_path):
-    """A P1 run stopped after 10 of its 20 outputs and resumed from its checkpoint (written every 5)
-    ends with the history of the run that went straight through, bit for bit: the state, the plates'
-    ties and the contacts' holds are all in the checkpoint."""
-    config = run_config(tiny_ew, protocol={"strain": 0.04}, numerics={"checkpoint_outputs": 5, "step_time": "0.2 s"})
-    straight = runner.run(config, tmp_path / "straight", MPI.COMM_SELF)
-    stopped = runner.run(config, tmp_path / "halves", MPI.COMM_SELF, stop_after_outputs=10)
+def test_resumed_run_ends_with_the_same_history(short_p1_run, tmp_path):
+    """The P1 run of the shared fixture, run again with the same configuration, stopped after 5 of
+    its 10 outputs and resumed from its checkpoint (written every 5), ends with the history of the
+    run that went straight through, bit for bit: the state, the plates' ties and the contacts'
+    holds are all in the checkpoint."""
+    from dolfdens.outputs import run_folder
+    from dolfdens.protocols.config import load_config
+
+    config = load_config(short_p1_run / "config.toml")
+    straight = run_folder.read_history_rows(short_p1_run / "history.csv")
+    stopped = runner.run(config, tmp_path / "halves", MPI.COMM_SELF, stop_after_outputs=5)
     assert stopped.status == "interrupted" and "resume" in stopped.summary
     resumed = runner.resume(tmp_path / "halves", MPI.COMM_SELF)
     assert resumed.status == "finished"
-    assert len(resumed.history) == len(straight.history)
-    for a, b in zip(straight.history, resumed.history):
+    assert len(resumed.history) == len(straight) == 11
+    for a, b in zip(straight, resumed.history):
         for key in ("time_s", "strain", "stress_MPa", "porosity", "kinetic_pJ", "internal_pJ"):
             assert a[key] == b[key], key
 
