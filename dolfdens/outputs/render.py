@@ -188,15 +188,19 @@ def boundary_edges(cells: np.ndarray) -> np.ndarray:
     return edges[np.sort(first[counts == 1])]
 
 
-def boundary_curves(mesh, points_per_edge: int = 5):
-    """The boundary edges of a mesh of 6-node triangles as curved lines (pyvista PolyData): each edge
-    sampled at ``points_per_edge`` points of its quadratic interpolation."""
+def boundary_curves(mesh, points_per_edge: int = 5, edges: np.ndarray | None = None):
+    """The boundary edges of a mesh of 6-node triangles as curved lines: each edge sampled at
+    ``points_per_edge`` points of its quadratic interpolation. ``edges``: its
+    :func:`boundary_edges` if known. Returns (pyvista PolyData, the edges)."""
     import pyvista
 
-    cells = mesh.cells_dict.get(pyvista.CellType.QUADRATIC_TRIANGLE)
-    if cells is None or len(cells) == 0:
-        return pyvista.PolyData()
-    edges = boundary_edges(np.asarray(cells))
+    if edges is None:
+        cells = mesh.cells_dict.get(pyvista.CellType.QUADRATIC_TRIANGLE)
+        if cells is None or len(cells) == 0:
+            return pyvista.PolyData(), np.zeros((0, 3), dtype=np.int64)
+        edges = boundary_edges(np.asarray(cells))
+    if len(edges) == 0:
+        return pyvista.PolyData(), edges
     s = np.linspace(0.0, 1.0, points_per_edge)[None, :, None]
     start, end, middle = (np.asarray(mesh.points)[edges[:, k]][:, None, :] for k in range(3))
     # the quadratic Lagrange interpolation through start (s = 0), middle (s = ½) and end (s = 1)
@@ -204,12 +208,14 @@ def boundary_curves(mesh, points_per_edge: int = 5):
     points = curve.reshape(-1, 3)
     index = np.arange(len(points)).reshape(len(edges), points_per_edge)
     lines = np.hstack([np.full((len(edges), 1), points_per_edge), index]).ravel()
-    return pyvista.PolyData(points, lines=lines)
+    return pyvista.PolyData(points, lines=lines), edges
 
 
-def _draw(plotter, mesh, field: Field, limits, title: str, scalar_bar: bool, subdivision: int) -> None:
+def _draw(plotter, mesh, field: Field, limits, title: str, scalar_bar: bool, subdivision: int,
+          edges: np.ndarray | None = None) -> np.ndarray:
     """One deformed section into the plotter's active view: the cells coloured, the lumens and the
-    outline as black lines, a title."""
+    outline as black lines, a title. ``edges``: the section's :func:`boundary_edges`, if known
+    (all frames share them); returns them."""
     surface = _surface(mesh, subdivision)
     surface[field.array] = _scalars(surface, field)
     bar = {"title": field.label, "vertical": False, "n_labels": 5, "fmt": "%.3g",
@@ -221,12 +227,13 @@ def _draw(plotter, mesh, field: Field, limits, title: str, scalar_bar: bool, sub
     if scalar_bar and not field.categorical and field.label in plotter.scalar_bars:
         # the numbers below the bar, the title above it (both above by default: they overlap)
         plotter.scalar_bars[field.label].SetTextPositionToPrecedeScalarBar()
-    outline = boundary_curves(mesh, points_per_edge=2 ** subdivision + 1)
+    outline, edges = boundary_curves(mesh, points_per_edge=2 ** subdivision + 1, edges=edges)
     if outline.n_points:
         # lifted towards the camera by a hair, or the lines fight the cells for the same depth
         outline.points[:, 2] += 1e-3 * max(mesh.bounds[1] - mesh.bounds[0], mesh.bounds[3] - mesh.bounds[2])
         plotter.add_mesh(outline, color="black", line_width=2, lighting=False)
     plotter.add_text(title, position="upper_edge", font_size=10, color="black")
+    return edges
 
 
 def _smooth(plotter) -> None:
@@ -293,6 +300,7 @@ def render_stills(folder: str | pathlib.Path, strains, field: str = "horizontal_
                          border=False)
     plotter.set_background("white")
     _smooth(plotter)
+    plotter.suppress_rendering = True  # render once, for the screenshot
     for column, (index, mesh) in enumerate(zip(indices, meshes)):
         plotter.subplot(0, column)
         _draw(plotter, mesh, spec, limits, _frame_title(frames, index), scalar_bar=True,
@@ -300,6 +308,8 @@ def render_stills(folder: str | pathlib.Path, strains, field: str = "horizontal_
         plotter.window_size = (width, height)
         _frame_camera(plotter, bounds)
     plotter.window_size = (width * len(meshes), height)
+    plotter.suppress_rendering = False
+    plotter.render()
     out = pathlib.Path(out) if out is not None else run_folder.RunFolder(folder).path / f"render_{field}.png"
     out.parent.mkdir(parents=True, exist_ok=True)
     plotter.screenshot(str(out))
@@ -325,12 +335,17 @@ def render_movie(folder: str | pathlib.Path, out: str | pathlib.Path, field: str
     _smooth(plotter)
     images = []
     progress = Progress(len(meshes), label="render", interval_s=10.0, comm=MPI.COMM_SELF)
+    edges = None
     for index, mesh in enumerate(meshes):
         progress.update(index, f"frame {index + 1} of {len(meshes)}")
+        # one render per frame, for the screenshot (pyvista would render at every actor added)
+        plotter.suppress_rendering = True
         plotter.clear()
-        _draw(plotter, mesh, spec, limits, _frame_title(frames, index), scalar_bar=True,
-              subdivision=MOVIE_SUBDIVISION)
+        edges = _draw(plotter, mesh, spec, limits, _frame_title(frames, index), scalar_bar=True,
+                      subdivision=MOVIE_SUBDIVISION, edges=edges)
         _frame_camera(plotter, bounds)
+        plotter.suppress_rendering = False
+        plotter.render()
         images.append(Image.fromarray(plotter.screenshot(return_img=True)))
     plotter.close()
     progress.update(len(meshes), "frames rendered")

@@ -64,7 +64,8 @@ def test_boundary_curves_follow_the_curved_edge():
     points = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0.5, -0.2, 0], [0.5, 0.5, 0], [0, 0.5, 0]], dtype=float)
     mesh = pyvista.UnstructuredGrid(np.array([6, 0, 1, 2, 3, 4, 5]), np.array([pyvista.CellType.QUADRATIC_TRIANGLE]),
                                     points)
-    curves = render.boundary_curves(mesh, points_per_edge=5)
+    curves, edges = render.boundary_curves(mesh, points_per_edge=5)
+    assert len(edges) == 3
     assert curves.n_cells == 3 and curves.n_points == 15
     # the quadratic through (0, 0), (0.5, −0.2), (1, 0): y = −0.8 x (1 − x); at x = ¼, y = −0.15
     on_edge = np.asarray(curves.points)[np.isclose(np.asarray(curves.points)[:, 0], 0.25)
