@@ -165,11 +165,14 @@ class WallForces:
             self._build()
 
     def set_watched(self, watched: np.ndarray) -> None:
-        """Restore the watched cells of a saved state."""
+        """Restore the watched cells of a saved state (collective: building the forms compiles
+        them on every rank together, so every rank rebuilds when any rank's cells changed — a
+        checkpoint with watched cells on one rank only made that rank compile alone, and the next
+        collective of the other rank was paired with the compiler's)."""
         if self.linear:
             return
         watched = np.asarray(watched, dtype=bool)
-        if not np.array_equal(watched, self.watched):
+        if self.comm.allreduce(not np.array_equal(watched, self.watched), op=MPI.LOR):
             self.watched = watched
             self._build()
 

@@ -302,6 +302,32 @@ def test_restart_on_two_ranks_is_bit_for_bit(tmp_path_factory):
     assert np.array_equal(resumed.u.x.array, straight.u.x.array)
 
 
+@pytest.mark.mpi(min_size=2)
+def test_a_checkpoint_with_barrier_cells_on_one_rank_resumes_on_two(tmp_path_factory):
+    """The barrier's watched cells of a checkpoint on rank 0 only (a state where one rank's cells
+    came near inversion): the resume rebuilds the forms on every rank together and continues with
+    the history of the run that was not interrupted (found resuming the LW demo, whose rank 0 alone
+    compiled, and rank 1's next collective was paired with the compiler's)."""
+    comm = MPI.COMM_WORLD
+    directory = comm.bcast(str(tmp_path_factory.mktemp("ckw")) if comm.rank == 0 else None, root=0)
+    first = compression_solver(comm)
+    first.run(n_steps=50)
+    watched = np.zeros(first.n_cells, dtype=bool)
+    if comm.rank == 0:
+        watched[:3] = True
+    first.forces.set_watched(watched)
+    first.save_checkpoint(directory)
+    straight = compression_solver(comm)
+    straight.run(n_steps=50)
+    straight.forces.set_watched(watched)
+    straight.run(n_steps=50)
+    resumed = compression_solver(comm)
+    resumed.load_checkpoint(directory)
+    assert np.array_equal(resumed.forces.watched, watched)
+    resumed.run(n_steps=50)
+    assert np.array_equal(resumed.u.x.array, straight.u.x.array)
+
+
 class _PushNode:
     """A force hook pushing one dof with a ramped force (µN)."""
 
