@@ -244,15 +244,15 @@ def _smooth(plotter) -> None:
         pass
 
 
-def _frame_camera(plotter, bounds) -> None:
+def _frame_camera(plotter, bounds, aspect: float) -> None:
     """Look at the section from +z, parallel projection, framing ``bounds`` (x0, x1, y0, y1) with a
-    margin, the same for every panel and frame (so a densifying section visibly shrinks)."""
+    margin, the same for every panel and frame (so a densifying section visibly shrinks);
+    ``aspect``: width / height of the view in pixels."""
     x0, x1, y0, y1 = bounds
     centre = ((x0 + x1) / 2, (y0 + y1) / 2, 0.0)
     plotter.camera_position = [(centre[0], centre[1], 10 * max(x1 - x0, y1 - y0)), centre, (0, 1, 0)]
     plotter.enable_parallel_projection()
     # the parallel scale is half the visible height; leave room for the title and the colour bar
-    aspect = plotter.window_size[0] / plotter.window_size[1] if hasattr(plotter, "window_size") else 1.0
     plotter.camera.parallel_scale = 0.5 * max(y1 - y0, (x1 - x0) / aspect) * 1.28
 
 
@@ -305,9 +305,7 @@ def render_stills(folder: str | pathlib.Path, strains, field: str = "horizontal_
         plotter.subplot(0, column)
         _draw(plotter, mesh, spec, limits, _frame_title(frames, index), scalar_bar=True,
               subdivision=STILL_SUBDIVISION)
-        plotter.window_size = (width, height)
-        _frame_camera(plotter, bounds)
-    plotter.window_size = (width * len(meshes), height)
+        _frame_camera(plotter, bounds, width / height)
     plotter.suppress_rendering = False
     plotter.render()
     out = pathlib.Path(out) if out is not None else run_folder.RunFolder(folder).path / f"render_{field}.png"
@@ -343,7 +341,7 @@ def render_movie(folder: str | pathlib.Path, out: str | pathlib.Path, field: str
         plotter.clear()
         edges = _draw(plotter, mesh, spec, limits, _frame_title(frames, index), scalar_bar=True,
                       subdivision=MOVIE_SUBDIVISION, edges=edges)
-        _frame_camera(plotter, bounds)
+        _frame_camera(plotter, bounds, size[0] / size[1])
         plotter.suppress_rendering = False
         plotter.render()
         images.append(Image.fromarray(plotter.screenshot(return_img=True)))

@@ -7,7 +7,6 @@ FEniCSx; see dolfdens.outputs.render), so the renderer runs as the command a use
 """
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 
@@ -24,7 +23,7 @@ needs_pyvista = pytest.mark.skipif(not render.available(),
 
 def dolfdens_render(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "dolfdens", "render", *args], capture_output=True, text=True,
-                          timeout=600, env={k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMIX_"))})
+                          timeout=600, env=render._environment_without_mpi())
 
 
 def drawn_box(image: np.ndarray, region: tuple[int, int] | None = None) -> tuple[int, int, int, int]:
