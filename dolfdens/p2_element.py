@@ -45,16 +45,39 @@ def reference_gradients(points: np.ndarray) -> np.ndarray:
     return grads
 
 
-def quadrature(degree: int) -> tuple[np.ndarray, np.ndarray]:
-    """basix's default rule of ``degree`` on the reference triangle (area 1/2), as FFCx uses it:
-    points (q, 2) and weights (q,)."""
+#: Name of the rule whose points are the six nodes and the centroid (see :func:`quadrature`).
+NODAL_RULE = "nodal"
+
+
+def quadrature(rule: int | str) -> tuple[np.ndarray, np.ndarray]:
+    """Points (q, 2) and weights (q,) of a rule on the reference triangle (area 1/2).
+
+    An integer ``rule`` is a degree: basix's default rule of that degree, as FFCx uses it.
+    ``"nodal"`` (:data:`NODAL_RULE`) is the rule on the six nodes (DOLFINx order) and the centroid,
+    with weights 1/20 (vertices), 2/15 (mid-sides) and 9/20 (centroid) of the area: exact for
+    cubics, and its points include every node, where det F of a 6-node triangle turns negative
+    first when the element folds at a corner or a mid-side node is pushed through its edge.
+    """
+    if rule == NODAL_RULE:
+        points = np.vstack([REFERENCE_NODES, [[1.0 / 3.0, 1.0 / 3.0]]])
+        weights = 0.5 * np.array([1.0 / 20.0] * 3 + [2.0 / 15.0] * 3 + [9.0 / 20.0])
+        return points, weights
     import basix
 
-    points, weights = basix.make_quadrature(basix.CellType.triangle, degree)
+    points, weights = basix.make_quadrature(basix.CellType.triangle, int(rule))
     return np.asarray(points, dtype=float), np.asarray(weights, dtype=float)
 
 
-def evaluation_points(quadrature_degree: int, *more_degrees: int) -> np.ndarray:
+def measure_metadata(rule: int | str) -> dict:
+    """The metadata of a UFL measure that FFCx integrates on ``rule`` (see :func:`quadrature`)."""
+    if rule == NODAL_RULE:
+        points, weights = quadrature(rule)
+        return {"quadrature_rule": "custom", "quadrature_degree": 3,
+                "quadrature_points": points.tolist(), "quadrature_weights": weights.tolist()}
+    return {"quadrature_degree": int(rule)}
+
+
+def evaluation_points(quadrature_degree: int | str, *more_degrees: int | str) -> np.ndarray:
     """The rule's points (and those of ``more_degrees``' rules) followed by the six nodes of the
     reference triangle: where the health checks look at det F (an element can invert at a node
     before it does at a quadrature point)."""
@@ -62,7 +85,7 @@ def evaluation_points(quadrature_degree: int, *more_degrees: int) -> np.ndarray:
     return np.vstack([*rules, REFERENCE_NODES])
 
 
-def physical_gradients(node_positions: np.ndarray, quadrature_degree: int) -> tuple[np.ndarray, np.ndarray]:
+def physical_gradients(node_positions: np.ndarray, quadrature_degree: int | str) -> tuple[np.ndarray, np.ndarray]:
     """∂N/∂X at the rule's points of each cell, (n, q, 6, 2), and w = weight · det ∂X/∂ξ, (n, q).
 
     ``node_positions`` (n, 6, 2) are the cells' node positions (µm), DOLFINx order; w keeps the

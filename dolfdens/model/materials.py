@@ -50,6 +50,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 import ufl
 
+from dolfdens import p2_element
+
 if TYPE_CHECKING:
     import dolfinx.fem
 
@@ -85,15 +87,16 @@ class MaterialModel:
         κ as a multiple of the element's plane-strain bulk modulus.
     quadrature_degree
         Quadrature degree of the internal-force form (2 = 3 points per triangle).
-    barrier_quadrature_degree
-        Quadrature degree of the inversion barrier's term (4 = 6 points, near vertices and edges).
+    barrier_rule
+        Quadrature rule of the inversion barrier's term: ``"nodal"`` (default: the six nodes and the
+        centroid, so that the barrier sees det F wherever the health check does) or a degree.
     """
 
     law: str = "hencky"
     barrier_j0: float | None | str = "default"
     barrier_factor: float = 3.0
     quadrature_degree: int = DEFAULT_QUADRATURE_DEGREE
-    barrier_quadrature_degree: int = 4
+    barrier_rule: int | str = "nodal"
 
     def __post_init__(self):
         from dolfdens.errors import InputError
@@ -109,6 +112,8 @@ class MaterialModel:
             raise InputError(f"barrier_factor = {self.barrier_factor!r} must be ≥ 0")
         if self.quadrature_degree < 1:
             raise InputError(f"quadrature_degree = {self.quadrature_degree!r} must be ≥ 1")
+        if not (self.barrier_rule == "nodal" or (isinstance(self.barrier_rule, int) and self.barrier_rule >= 1)):
+            raise InputError(f"barrier_rule = {self.barrier_rule!r}: use 'nodal' or a quadrature degree ≥ 1")
 
     @property
     def linear(self) -> bool:
@@ -262,7 +267,7 @@ def strain_energy_density(u, stiffness, model: MaterialModel):
 
 
 def _barrier_measure(dx, model: MaterialModel):
-    return dx.reconstruct(metadata={"quadrature_degree": model.barrier_quadrature_degree})
+    return dx.reconstruct(metadata=p2_element.measure_metadata(model.barrier_rule))
 
 
 def strain_energy(u, stiffness, model: MaterialModel, dx, barrier_dx=None):
@@ -289,7 +294,7 @@ def barrier_measure(mesh, model: MaterialModel, cell_tags=None, tag: int = 1) ->
     that are compressed at all keeps the assembly as cheap as plain SVK elsewhere.
     """
     measure = ufl.Measure("dx", domain=mesh, subdomain_data=cell_tags,
-                          metadata={"quadrature_degree": model.barrier_quadrature_degree})
+                          metadata=p2_element.measure_metadata(model.barrier_rule))
     return measure(tag) if cell_tags is not None else measure
 
 

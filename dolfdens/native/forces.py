@@ -70,12 +70,12 @@ def element_records(node_positions: np.ndarray, stiffness: np.ndarray, quadratur
     return np.hstack([per_point, np.asarray(stiffness, dtype=float).reshape(n, 9), eta[:, None]])
 
 
-def point_records(node_positions: np.ndarray, quadrature_degree: int) -> np.ndarray:
-    """Per cell and point of basix's rule: G = ∂N/∂X (6 × 2, row-major) and w = weight · |det ∂X/∂ξ|,
-    as (n, 13 · n_points); ``node_positions`` (n, 6, 2) in µm."""
+def point_records(node_positions: np.ndarray, rule: int | str) -> np.ndarray:
+    """Per cell and point of ``rule`` (:func:`dolfdens.p2_element.quadrature`): G = ∂N/∂X (6 × 2,
+    row-major) and w = weight · |det ∂X/∂ξ|, as (n, 13 · n_points); ``node_positions`` (n, 6, 2) in µm."""
     degenerate = ValueError("degenerate reference element (det ∂X/∂ξ = 0 or not finite)")
     try:
-        gradients, weighted_jacobian = p2_element.physical_gradients(node_positions, quadrature_degree)
+        gradients, weighted_jacobian = p2_element.physical_gradients(node_positions, rule)
     except np.linalg.LinAlgError:
         raise degenerate from None
     if np.any(weighted_jacobian == 0) or not np.all(np.isfinite(weighted_jacobian)):
@@ -217,11 +217,12 @@ class BarrierForce(_BatchedCells):
                                           self._records_pointer, u_p, f_p)
 
 
-def barrier_force(nodes: np.ndarray, node_positions: np.ndarray, kappa: np.ndarray, quadrature_degree: int,
+def barrier_force(nodes: np.ndarray, node_positions: np.ndarray, kappa: np.ndarray, rule: int | str,
                   j0: float) -> BarrierForce:
     """The compiled barrier over cells with ``nodes`` (n, 6), reference ``node_positions`` (n, 6, 2)
-    in µm and barrier modulus ``kappa`` (n,) in MPa, on basix's rule of ``quadrature_degree``."""
-    per_point = point_records(node_positions, quadrature_degree)
+    in µm and barrier modulus ``kappa`` (n,) in MPa, on ``rule`` (a degree, or ``"nodal"``: see
+    :func:`dolfdens.p2_element.quadrature`)."""
+    per_point = point_records(node_positions, rule)
     records = np.hstack([per_point, np.asarray(kappa, dtype=float).reshape(-1, 1)])
     return BarrierForce(nodes, records, per_point.shape[1] // 13, j0)
 

@@ -105,7 +105,7 @@ class ElementTangents:
         self._rules = []  # (gradients, |weights|, A expression) of the law and, if any, the barrier
         rules = [(model.quadrature_degree, False)]
         if materials.has_barrier(model):
-            rules.append((model.barrier_quadrature_degree, True))
+            rules.append((model.barrier_rule, True))
         for degree, barrier in rules:
             gradients, weights = p2_element.physical_gradients(positions, degree)
             points, _ = p2_element.quadrature(degree)
@@ -168,6 +168,10 @@ class ElementTangents:
                 "tangent_state": self.evaluated_at.reshape(self.n_cells, -1).copy()}
 
     def load_state(self, state: dict) -> None:
-        if "tangent_eigenvalue" in state and len(state["tangent_eigenvalue"]) == self.n_cells:
+        """Take the saved evaluations; a state saved with other rules (another number of points per
+        cell) is left out: every deformed cell then drifts from the undeformed evaluation it keeps
+        and is evaluated again at the next refresh."""
+        if ("tangent_eigenvalue" in state and len(state["tangent_eigenvalue"]) == self.n_cells
+                and np.size(state["tangent_state"]) == self.n_cells * self.n_points * 3):
             self.stiffness_eigenvalue = np.asarray(state["tangent_eigenvalue"], dtype=float).copy()
             self.evaluated_at = np.asarray(state["tangent_state"], dtype=float).reshape(self.n_cells, self.n_points, 3).copy()

@@ -188,7 +188,7 @@ class ExplicitSolver:
         self.compiled_update = _compiled_update(self.comm) if self.forces.kernel == "native" else None
         self.probe = diagnostics.DeformationProbe(
             self.u, body.model.quadrature_degree, self.n_cells,
-            body.model.barrier_quadrature_degree if materials.has_barrier(body.model) else None)
+            body.model.barrier_rule if materials.has_barrier(body.model) else None)
         self.locator = diagnostics.CellLocator(self.cell_nodes, self.reference_positions, body.cell_tags)
         self.increment = IncrementControl(settings, self.forces, self.scaled_mass, self.damping, self.hooks,
                                           self._cell_node_positions,

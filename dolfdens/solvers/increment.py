@@ -285,6 +285,7 @@ class IncrementControl:
                 self.mass.scale_cells(scale)
                 self.omega2_reference /= scale
                 omega2 /= scale
+                self.omega2_previous = omega2.copy()  # the next refresh's growth from the new masses
                 cells = self.comm.allreduce(int(low.sum()), op=MPI.SUM)
                 message = (f"step {step}: variable mass scaling of {cells} cell(s) below the target increment "
                            f"{target:.3g} s; added so far {self.mass.report()['variable_added_fraction']:.3%} "
@@ -311,24 +312,29 @@ class IncrementControl:
         """Steps to the next refresh: ``interval``, or fewer while cells stiffen fast.
 
         Between refreshes the increment stays ``safety`` × the critical one of the last refresh,
-        so a cell may stiffen by 1/safety² − 1 (23 % at 0.9) before the increment is too large
-        for it. The fastest relative growth per step of λ_max(M_e⁻¹K_e) since the last refresh,
-        among the cells within a factor 2 of the stiffest, sets the next refresh to come when
-        half of that room is used, but not sooner than a twentieth of ``interval`` (collective).
+        which the stiffest cell allows; a cell may stiffen until its λ_max(M_e⁻¹K_e) reaches
+        1/safety² (23 % more at 0.9) times the stiffest's before the increment is too large for it.
+        Each cell's growth per step since the last refresh, extrapolated as a compound rate (a
+        cell held by the inversion barrier stiffens like 1/J², faster than linearly), sets the next
+        refresh to come when the first cell has used half of its room — a cell below the stiffest
+        has more room, but one that stiffens fast uses it within a few steps. Not sooner than a
+        twentieth of ``interval`` (collective).
         """
         previous, since = self.omega2_previous, step - self.previous_refresh_step
         self.omega2_previous, self.previous_refresh_step = omega2.copy(), step
         if previous is None or since <= 0 or len(previous) != len(omega2):
             return interval
         largest = stable.global_max(self.comm, omega2)
-        near = omega2 >= 0.5 * largest
-        growth = np.max(np.maximum(omega2[near] / previous[near] - 1.0, 0.0), initial=0.0) / since
-        growth = self.comm.allreduce(float(growth), op=MPI.MAX)
+        stiffening = omega2 > previous
+        rate = np.log(omega2[stiffening] / previous[stiffening]) / since  # ln of the growth factor per step
         room = 1.0 / self.settings.safety ** 2 - 1.0
-        if growth <= 0.0:
+        # half of each stiffening cell's room, as ln of the growth factor it may still make
+        allowed = np.log(largest * (1.0 + 0.5 * room) / omega2[stiffening])
+        steps = self.comm.allreduce(float(np.min(allowed / rate, initial=np.inf)), op=MPI.MIN)
+        if not np.isfinite(steps):
             return interval
         # at least every twentieth of the interval: a cell rung by contact swings faster than it stiffens
-        return int(min(interval, max(max(interval // 20, 1), np.floor(0.5 * room / growth))))
+        return int(min(interval, max(max(interval // 20, 1), np.floor(steps))))
 
     # ---------------------------------------------------------------- state
     def state(self) -> dict:

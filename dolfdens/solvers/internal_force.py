@@ -265,7 +265,7 @@ class CompiledForces(WallForces):
             nodes = self.cell_nodes[cells]
             self._barrier = native_forces.barrier_force(
                 nodes, self.reference_positions[nodes], self.barrier_modulus(self.stiffness_values[cells]),
-                self.model.barrier_quadrature_degree, self.model.barrier_j0)
+                self.model.barrier_rule, self.model.barrier_j0)
 
     def subtract_local(self) -> None:
         u, f = self.u.x.array, self.force.x.array

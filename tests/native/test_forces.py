@@ -22,14 +22,15 @@ from tests.mechanics_util import RHO_TEST, curved_square, orthotropic_wall_stiff
 RTOL = 1e-10
 
 
-def body_with_rotated_walls(mesh, kind="svk", degree=2, seed=0, barrier=True):
+def body_with_rotated_walls(mesh, kind="svk", degree=2, seed=0, barrier=True, barrier_rule="nodal"):
     """A different wall orientation in every cell: a mix-up of cells or of C's rows shows. The angle
     is a function of the cell's midpoint, so every partition of the mesh gets the same material."""
     n_cells = mesh.topology.index_map(2).size_local + mesh.topology.index_map(2).num_ghosts
     midpoints = dolfinx.mesh.compute_midpoints(mesh, 2, np.arange(n_cells, dtype=np.int32))
     angles = np.mod(np.sin(7.3 * midpoints[:, 0] + 3.1 * midpoints[:, 1] + seed) * 1e3, np.pi)
     stiffness = materials.stiffness_function(mesh, rotate_plane_strain(orthotropic_wall_stiffness(), angles))
-    model = materials.MaterialModel(kind, quadrature_degree=degree, barrier_j0=0.7 if barrier else None)
+    model = materials.MaterialModel(kind, quadrature_degree=degree, barrier_j0=0.7 if barrier else None,
+                                    barrier_rule=barrier_rule)
     return Body(_compat.vector_function_space(mesh), stiffness, RHO_TEST * 1e12, model)
 
 
@@ -65,11 +66,13 @@ def test_kernel_matches_the_ufl_form_on_curved_elements(kind, degree):
     np.testing.assert_allclose(native, reference, rtol=0, atol=RTOL * np.abs(reference).max())
 
 
-def test_barrier_kernel_on_watched_cells_matches_the_ufl_form():
+@pytest.mark.parametrize("rule", ["nodal", 4])
+def test_barrier_kernel_on_watched_cells_matches_the_ufl_form(rule):
     """A squash to J = 0.53 of the left half with the barrier watched there: the SVK kernel plus the
-    barrier kernel (degree 4, watched cells only) equal the whole UFL form (which carries both)."""
+    barrier kernel (on the nodal rule, FFCx's custom rule in the form, or on degree 4; watched cells
+    only) equal the whole UFL form (which carries both)."""
     mesh = rectangle(MPI.COMM_SELF, 6.0, 3.0, 6, 3, "crossed")
-    body = body_with_rotated_walls(mesh)
+    body = body_with_rotated_walls(mesh, barrier_rule=rule)
     x = body.V.tabulate_dof_coordinates()[:, :2]
     # stretch 0.55 along x left of x = 3 (a grid line), and a shear everywhere: F = [[0.55, 0.2], [0.1, 1]]
     # on the left (J = 0.53), [[1, 0.2], [0.1, 1]] on the right (J = 0.98)

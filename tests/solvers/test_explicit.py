@@ -355,30 +355,36 @@ class _PushNode:
         return {}
 
 
-@pytest.mark.parametrize("barrier", [False, True], ids=["Hencky alone", "with the barrier"])
-def test_the_barrier_keeps_a_pushed_mid_side_node_from_inverting_its_element(barrier):
+@pytest.mark.parametrize("barrier, force, holds", [(None, 3e4, False), (4, 3e5, False), ("nodal", 3e5, True)],
+                         ids=["Hencky alone", "barrier on 6 points", "barrier on the nodes"])
+def test_the_barrier_keeps_a_pushed_mid_side_node_from_inverting_its_element(barrier, force, holds):
     """Two triangles with every node held but the mid-side node of their shared diagonal, pushed
-    by a force ramped to 3 E·µm: with the Hencky law alone the node goes through and the element
-    next to it inverts (at its nodes, while its three quadrature points still see J ≈ 0.4); with
-    the inversion barrier (its 6-point rule sees the edge) the element holds."""
+    by a force ramped at ``force`` per second (E·µm/s) up to t = 1 s: with the Hencky law alone
+    the node goes through at 3e4 and the element next to it inverts (at its nodes, while its three
+    quadrature points still see J ≈ 0.4); the barrier on the 6-point rule of degree 4 holds that
+    push (the barrier's earlier rule) but not a push ten times as fast (det F turns negative at a
+    node, between its points, at about 3.5e4); on the nodal rule, which sees det F at every node,
+    it holds the fast push to 6e4."""
     mesh = rectangle(MPI.COMM_SELF, 1.0, 1.0, 1, 1)
     V = _compat.vector_function_space(mesh)
     x = V.tabulate_dof_coordinates()[:, :2]
     stiffness = materials.stiffness_function(mesh, materials.isotropic_plane_strain(1e4, 0.3))
-    model = materials.MaterialModel("hencky", barrier_j0="default" if barrier else None)
+    model = materials.MaterialModel("hencky", barrier_j0=None if barrier is None else "default",
+                                    barrier_rule=barrier or "nodal")
     inside = np.nonzero(((x > 1e-9) & (x < 1 - 1e-9)).all(axis=1))[0]
     assert len(inside) == 1
     held = np.setdiff1d(np.arange(len(x)), inside)
     motions = [PrescribedMotion("held", np.concatenate([2 * held, 2 * held + 1]), lambda t: 0.0)]
-    push = _PushNode(2 * int(inside[0]), lambda t: -3e4 * min(t, 1.0))
+    push = _PushNode(2 * int(inside[0]), lambda t: -force * min(t, 1.0))
     solver = ExplicitSolver(Body(V, stiffness, RHO_TEST * 1e12, model), motions, [push],
                             ExplicitSettings(mass_damping=200.0, energy_balance_tolerance=None))
-    if barrier:
-        solver.run(t_end=1.5)
+    t_end = 1.5 if force < 1e5 else 0.2  # 3e4 and 6e4 E·µm at the end
+    if holds:
+        solver.run(t_end=t_end)
         assert solver.probe.jacobians().min() > 0.0
     else:
         with pytest.raises(SimulationAborted, match="element inverted"):
-            solver.run(t_end=1.5)
+            solver.run(t_end=t_end)
 
 
 def test_a_refresh_of_the_increment_on_an_inverted_element_aborts_naming_it():

@@ -131,3 +131,39 @@ def test_power_iteration_finds_the_largest_eigenvalue_and_element_bound_is_safe(
     element = stable.element_omega2(nodes, np.broadcast_to(C, (len(areas), 3, 3)), RHO_TEST * areas).max()
     assert element >= exact  # Irons: the element bound is on the safe side
     assert element < 4 * exact  # and not uselessly pessimistic
+
+
+def _refresh_schedule(safety: float = 0.9):
+    """An increment control with only what the refresh schedule reads (one rank, a given safety)."""
+    from types import SimpleNamespace
+
+    from dolfdens.solvers.increment import IncrementControl
+
+    control = IncrementControl.__new__(IncrementControl)
+    control.comm = MPI.COMM_SELF
+    control.settings = SimpleNamespace(safety=safety)
+    control.omega2_previous, control.previous_refresh_step = None, 0
+    return control
+
+
+def test_the_next_refresh_comes_before_a_fast_stiffening_cell_outgrows_the_increment():
+    """A cell at a tenth of the stiffest cell's λ_max that stiffened four-fold in the last 20
+    steps (a crushed corner under the barrier) passes the stiffest within a few steps more. At the
+    compound rate it has, it reaches the stable limit (1/0.9² × the stiffest) after
+    ln(1.2346/0.4)/(ln 4/20) = 16.9 steps: the next refresh must come before (and after about
+    half of its room, ln(1.117/0.4)/(ln 4/20) = 14.8 steps). With only cells near the stiffest
+    looked at, it would come after the whole interval."""
+    control = _refresh_schedule()
+    assert control._steps_until_due(0, np.array([1.0, 0.1, 0.5]), 20) == 20  # no history yet
+    steps = control._steps_until_due(20, np.array([1.0, 0.4, 0.5]), 20)
+    limit = np.log((1 / 0.9 ** 2) / 0.4) / (np.log(4.0) / 20)
+    assert 10 <= steps < limit
+    assert steps == int(np.floor(np.log((1 + 0.5 * (1 / 0.81 - 1)) / 0.4) / (np.log(4.0) / 20)))
+
+
+def test_the_refresh_interval_stays_when_nothing_stiffens_and_is_never_below_a_twentieth():
+    control = _refresh_schedule()
+    control._steps_until_due(0, np.array([1.0, 0.5]), 100)
+    assert control._steps_until_due(10, np.array([0.9, 0.5]), 100) == 100  # softening: the interval
+    # the stiffest cell doubles per step: the refresh is due at once, but not sooner than 100 // 20
+    assert control._steps_until_due(11, np.array([1.8, 0.5]), 100) == 5
