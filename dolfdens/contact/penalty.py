@@ -24,16 +24,29 @@ full penalty force of a deep contact at once — an impact that turned an elemen
 section inside out.
 
 A contact found deep takes hold gradually. The depth a node's penalty acts on may grow by at most
-:data:`ENGAGEMENT_RATE` of the local wall thickness per increment: d = min(penetration, d_previous
-+ ENGAGEMENT_RATE · thickness). A node that approaches a surface penetrates it by its closing speed
-times the increment, a few thousandths of the wall at the speeds of a crush, so the limit does not
-act on it; but node-to-segment contact can also find a node already deep, when its projection
-passes from one face of a notch onto the other or a face it lies behind turns to face it. The
-full penalty of such a depth at once is an impact — a kick of 10⁴ µN on one node of a compressed
-TW section inverted its element within a few increments. Taken up over tens of increments, several
-periods of the node's penalty oscillation, the overlap is resolved quasi-statically into elastic
-strain of the walls around it. The limit only ever lowers a force, and the energy reported is the
-penalty energy of the depth the force acts on.
+:data:`ENGAGEMENT_RATE` of the local wall thickness per increment, plus twice the node's approach
+to its master point since the last increment: d = min(penetration, d_previous + ENGAGEMENT_RATE ·
+thickness + 2 max(a, 0)), a = −(Δx_slave − Σ N_j Δx_j) · n. A node that approaches a surface
+penetrates it by its approach, a few thousandths of the wall at the speeds of a crush, so the
+limit does not act on it; but node-to-segment contact can also find a node already deep, when its
+projection passes from one face of a notch onto the other or a face it lies behind turns to face
+it. The full penalty of such a depth at once is an impact — a kick of 10⁴ µN on one node of a
+compressed TW section inverted its element within a few increments. Taken up over tens of
+increments, several periods of the node's penalty oscillation, the overlap is resolved
+quasi-statically into elastic strain of the walls around it. The limit only ever lowers a force,
+and the energy reported is the penalty energy of the depth the force acts on. Only the approach
+counts, not the nodes' travel: in a fold at a sharp corner of the LW demo's outline two nodes slid
+past each other's segments 0.8 µm deep at 10³ µm/s, and a limit grown by their travel let the
+acting depth grow by 0.2 µm per increment — each kick made the nodes faster and the next kick
+larger, until an element there turned inside out.
+
+Contact damping: while a node is in contact, a viscous normal force c · (approach velocity), with
+c = 2 ξ √(m k) a fraction ξ (:data:`CONTACT_DAMPING`, 3 %) of the critical damping of the node's
+mass m on its penalty spring k, as ABAQUS/Explicit applies to penalty contact by default
+(*Abaqus Analysis User's Guide*, "Contact damping"). It damps the ringing of a node on its penalty
+spring, whose period at the penalty cap is about seven increments; it never pulls the surfaces
+together (the normal force is max(k d + c a/Δt, 0)). Its work is part of the hook's work in the
+energy balance.
 
 Pair search: a KD-tree over the segment centres, queried from each slave node with the radius
 ``margin + largest segment radius``. It is refreshed whenever some surface node has moved more than
@@ -78,6 +91,9 @@ def _surface_node_masses(surface: ContactSurface, mass) -> np.ndarray:
 FACING_ANGLE = 120.0  # degrees
 #: Growth of a contact's acting depth per increment, as a fraction of the local wall thickness.
 ENGAGEMENT_RATE = 0.01
+#: Normal viscous damping of a node in contact, as a fraction of the critical damping of its mass on
+#: its penalty spring (ABAQUS/Explicit's default for penalty contact).
+CONTACT_DAMPING = 0.03
 
 
 def facing(slave_normals: np.ndarray, master_normals: np.ndarray) -> np.ndarray:
@@ -145,6 +161,10 @@ class SelfContact:
     engagement_rate
         Growth of the depth a node's force acts on per increment, as a fraction of the local wall
         thickness (:data:`ENGAGEMENT_RATE`); ``inf`` applies the full penalty of any depth at once.
+    damping
+        Normal contact damping as a fraction of critical (:data:`CONTACT_DAMPING`; 0 for none). Its
+        coefficients follow the nodes' masses, which :meth:`omega2_bound` gives at every refresh of
+        the increment; before the first it is off.
     kernel
         ``"native"`` (the compiled kernel of :mod:`dolfdens.native.contact`; an error if it cannot be
         built), ``"numpy"`` (the reference) or ``"auto"`` (native where every rank can build it,
@@ -154,7 +174,7 @@ class SelfContact:
 
     def __init__(self, name: str, surface: ContactSurface, margin: float | None = None, exclusion: float = 1.0,
                  max_penetration: float = 0.5, penalty_cap: float = DEFAULT_PENALTY_CAP,
-                 engagement_rate: float = ENGAGEMENT_RATE, kernel: str = "auto"):
+                 engagement_rate: float = ENGAGEMENT_RATE, damping: float = CONTACT_DAMPING, kernel: str = "auto"):
         self.name = name
         self.surface = surface
         lengths = surface.reference_lengths()
@@ -192,9 +212,14 @@ class SelfContact:
                              f"wall thickness per increment; inf for none)")
         self.engagement_rate = float(engagement_rate)
         self._engagement_step = self.engagement_rate * self.thickness
+        if not 0.0 <= damping < 1.0:
+            raise InputError(f"contact damping {damping!r} must lie in [0, 1) (a fraction of critical damping)")
+        self.damping = float(damping)
+        #: c = 2 ξ √(m k) of every surface node (µN·s/µm), from the masses of the last refresh
+        self._damping_coefficient = np.zeros(surface.n_nodes)
         self._previous = None  # surface positions at the last step
+        self._previous_time = None
         self._displacement = np.zeros((surface.n_nodes, 2))
-        self._motion = np.zeros(surface.n_nodes)
         self.engaging = 0
 
     # ---------------------------------------------------------------- search
@@ -266,29 +291,32 @@ class SelfContact:
             np.maximum(engaged, 0.0, out=engaged)
         if self._previous is None:
             self._previous = positions.copy()
-        motion = self._motion
         np.subtract(positions, self._previous, out=self._displacement)
-        np.hypot(self._displacement[:, 0], self._displacement[:, 1], out=motion)
         self._previous[:] = positions
+        elapsed = None if self._previous_time is None else state.time - self._previous_time
+        inverse_dt = 1.0 / elapsed if elapsed is not None and elapsed > 0.0 else 0.0
+        self._previous_time = state.time
         if self._native is not None:
             self._active, self._gaps, self._energy, self.engaging = self._native.forces(
                 self._candidate_nodes, self._candidate_segments, self.surface.segments, positions, self.penalty,
                 self._depth, self._node_faces, self._node_face_xi, np.cos(np.radians(FACING_ANGLE)), END_TOLERANCE,
-                NEWTON_ITERATIONS, self._engaged, self._engagement_step, motion, forces, engaged)
+                NEWTON_ITERATIONS, self._engaged, self._engagement_step, self._displacement,
+                self._damping_coefficient, inverse_dt, forces, engaged)
         else:
             self._active, self._gaps, self._energy, self.engaging = self._numpy_forces(positions, forces, engaged,
-                                                                                       motion)
+                                                                                       inverse_dt)
         self._engaged, self._engaged_next = engaged, self._engaged
         if self.surface.comm.size > 1:
             self.surface.comm.Allreduce(MPI.IN_PLACE, forces, op=MPI.SUM)
         return self._owned_dofs, forces[self._slaves].ravel()
 
     def _numpy_forces(self, positions: np.ndarray, forces: np.ndarray, engaged: np.ndarray,
-                      motion: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, int]:
+                      inverse_dt: float) -> tuple[np.ndarray, np.ndarray, float, int]:
         """The reference of the compiled kernel: add the candidate pairs' forces into ``forces`` and
-        the depths they act on into ``engaged`` (``motion``: each node's travel since the last
-        step); returns the active slaves, their gaps, the penalty energy and how many slaves'
-        depths the engagement limit held back."""
+        the depths they act on into ``engaged`` (``inverse_dt``: 1/Δt of the last increment, for the
+        damping; the nodes' displacements since then are ``self._displacement``); returns the
+        active slaves, their gaps, the penalty energy and how many slaves' depths the engagement
+        limit held back."""
         nodes, segs = self._candidate_nodes, self._candidate_segments
         none = (np.zeros(0, dtype=np.int64), np.zeros(0), 0.0, 0)
         if not len(nodes):
@@ -312,13 +340,18 @@ class SelfContact:
         gap = p.gap[index]
         k = self.penalty[slave]
         masters = segment_nodes[index]
-        relative_motion = motion[slave] + motion[masters].max(axis=1)
-        limit = self._engaged[slave] + self._engagement_step[slave] + 2.0 * relative_motion
+        weights = shape_functions(p.xi[index])
+        normal = p.normal[index]
+        d = self._displacement
+        relative = d[slave] - (weights[:, 0, None] * d[masters[:, 0]] + weights[:, 1, None] * d[masters[:, 1]]
+                               + weights[:, 2, None] * d[masters[:, 2]])
+        approach = -(relative[:, 0] * normal[:, 0] + relative[:, 1] * normal[:, 1])
+        limit = self._engaged[slave] + self._engagement_step[slave] + 2.0 * np.maximum(approach, 0.0)
         limited = -gap > limit
         held = np.minimum(-gap, limit)
         engaged[slave] = held
-        force = (k * held)[:, None] * p.normal[index]
-        weights = shape_functions(p.xi[index])
+        magnitude = np.maximum(k * held + self._damping_coefficient[slave] * approach * inverse_dt, 0.0)
+        force = magnitude[:, None] * normal
         n = self.surface.n_nodes
         for c in range(2):
             forces[:, c] += np.bincount(slave, force[:, c], n)
@@ -344,6 +377,7 @@ class SelfContact:
         if not self._capped:
             self.penalty, self.capped_nodes = cap_penalty(self.penalty, masses, omega2_material, self.penalty_cap)
             self._capped = True
+        self._damping_coefficient = 2.0 * self.damping * np.sqrt(masses * self.penalty)
         return float(2.0 * np.max(self.penalty / masses))
 
     def report(self) -> dict:
@@ -363,6 +397,9 @@ class SelfContact:
         held = {} if self._engaged is None else {"engaged": self._engaged}
         if self._previous is not None:
             held["previous_positions"] = self._previous
+            if self._previous_time is not None:
+                held["previous_time"] = float(self._previous_time)
+        held["damping_coefficient"] = self._damping_coefficient
         if self._search_positions is None:
             return held
         return {"search_positions": self._search_positions, "candidate_nodes": self._candidate_nodes,
@@ -373,6 +410,9 @@ class SelfContact:
         self._engaged = np.array(state["engaged"], dtype=float) if "engaged" in state else None
         previous = state.get("previous_positions")
         self._previous = None if previous is None else np.array(previous, dtype=float)
+        self._previous_time = float(state["previous_time"]) if "previous_time" in state else None
+        if "damping_coefficient" in state:
+            self._damping_coefficient = np.array(state["damping_coefficient"], dtype=float)
         if "search_positions" not in state:
             self._search_positions = None
             return

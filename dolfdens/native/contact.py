@@ -38,15 +38,18 @@ class CompiledSelfContact:
     def forces(self, pair_nodes: np.ndarray, pair_segments: np.ndarray, segments: np.ndarray, positions: np.ndarray,
                penalty: np.ndarray, depth: np.ndarray, node_faces: np.ndarray, node_face_xi: np.ndarray,
                facing_cosine: float, end_tolerance: float, iterations: int, engaged: np.ndarray,
-               engagement_step: np.ndarray, node_motion: np.ndarray, forces: np.ndarray,
-               engaged_out: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, int]:
+               engagement_step: np.ndarray, displacement: np.ndarray, damping: np.ndarray, inverse_dt: float,
+               forces: np.ndarray, engaged_out: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, int]:
         """Add the contact forces (µN) of the candidate pairs into ``forces`` (n_nodes, 2).
 
-        ``pair_nodes`` must list each slave's pairs consecutively. The depth a slave's force acts on
-        is min(−gap, ``engaged`` + ``engagement_step`` + 2 (motion of the slave + the largest of its
-        master's nodes)) (µm; ``node_motion`` is each node's travel since the last call); it is
-        written into ``engaged_out`` (entries of slaves without contact are left as they come). Returns the active slaves, their gaps (µm, negative), the
-        penalty energy ½ Σ k d² (pJ) and how many slaves' depths were held back.
+        ``pair_nodes`` must list each slave's pairs consecutively. With a the slave's approach to
+        its master point since the last call (from ``displacement``, each node's (n_nodes, 2)
+        displacement since then, µm), the depth a slave's force acts on is min(−gap, ``engaged`` +
+        ``engagement_step`` + 2 max(a, 0)) (µm); it is written into ``engaged_out`` (entries of
+        slaves without contact are left as they come). The normal force is max(k d + c a Δt⁻¹, 0)
+        with ``damping`` c per node (µN·s/µm) and ``inverse_dt`` 1/Δt of the last increment (1/s).
+        Returns the active slaves, their gaps (µm, negative), the penalty energy ½ Σ k d² (pJ) and
+        how many slaves' depths were held back.
         """
         n_nodes, n_pairs = len(positions), len(pair_nodes)
         _check(pair_nodes, np.int64, (n_pairs,), "pair_nodes")
@@ -59,7 +62,8 @@ class CompiledSelfContact:
         _check(node_face_xi, np.float64, (n_nodes, 2), "node_face_xi")
         _check(engaged, np.float64, (n_nodes,), "engaged")
         _check(engagement_step, np.float64, (n_nodes,), "engagement_step")
-        _check(node_motion, np.float64, (n_nodes,), "node_motion")
+        _check(displacement, np.float64, (n_nodes, 2), "displacement")
+        _check(damping, np.float64, (n_nodes,), "damping")
         _check(forces, np.float64, (n_nodes, 2), "forces")
         _check(engaged_out, np.float64, (n_nodes,), "engaged_out")
         active_nodes = np.empty(n_pairs, dtype=np.int64)
@@ -73,7 +77,7 @@ class CompiledSelfContact:
             cast("double *", positions), cast("double *", penalty), cast("double *", depth),
             cast("int64_t *", node_faces), cast("double *", node_face_xi), float(facing_cosine), float(end_tolerance),
             int(iterations), cast("double *", engaged), cast("double *", engagement_step),
-            cast("double *", node_motion), cast("double *", forces),
+            cast("double *", displacement), cast("double *", damping), float(inverse_dt), cast("double *", forces),
             cast("double *", engaged_out), cast("int64_t *", active_nodes), cast("double *", active_gaps),
             cast("double *", energy), cast("int64_t *", engaging))
         return active_nodes[:n_active].copy(), active_gaps[:n_active].copy(), float(energy[0]), int(engaging[0])

@@ -6,14 +6,16 @@
  * gap along the outward normal, and the conditions of a contact — the closest point within the
  * segment, the node behind it but less than the penetration depth, and the surfaces facing each
  * other (some own segment of the slave with a normal whose cosine with the master's is below
- * facing_cosine). Of a slave's valid masters the one with the least penetration acts. The depth
- * the force acts on, d = min(-g, engaged_in + engagement_step + 2 (motion of the slave + largest
- * motion of the master's nodes)), grows by no more than the motion since the last call allows
- * (a contact found deep takes hold over several increments); it is written to engaged_out (for
- * slaves without contact the caller has filled in their fading hold). The penalty force k d n
- * goes to the slave and, weighted by the segment's shape functions, with the opposite sign to the
- * segment's nodes. Pairs must come grouped by slave (all pairs of a slave
- * consecutive), as the search lists them. Units: µm, µN/µm, µN, pJ.
+ * facing_cosine). Of a slave's valid masters the one with the least penetration acts. With
+ * a = -(Δx_slave - Σ N_j Δx_j) · n the slave's approach to its master point since the last call
+ * (Δx: each node's displacement since then), the depth the force acts on,
+ * d = min(-g, engaged_in + engagement_step + 2 max(a, 0)), grows by no more than the approach
+ * allows (a contact found deep takes hold over several increments); it is written to engaged_out
+ * (for slaves without contact the caller has filled in their fading hold). The normal force
+ * max(k d + c a / Δt, 0) n — the penalty and the contact damping c (µN·s/µm) against the normal
+ * relative velocity, never pulling — goes to the slave and, weighted by the segment's shape
+ * functions, with the opposite sign to the segment's nodes. Pairs must come grouped by slave (all
+ * pairs of a slave consecutive), as the search lists them. Units: µm, µN/µm, µN, pJ, s.
  *
  * Arithmetic in the order of the numpy reference, so the two agree to round-off; a NaN position
  * makes its pairs invalid (comparisons with NaN are false), as there. */
@@ -102,8 +104,8 @@ int64_t self_contact_forces(int64_t n_pairs, const int64_t *pair_nodes, const in
                             const int64_t *segments, const double *positions, const double *penalty,
                             const double *depth, const int64_t *node_faces, const double *node_face_xi,
                             double facing_cosine, double end_tolerance, int iterations,
-                            const double *engaged_in, const double *engagement_step, const double *node_motion,
-                            double *forces,
+                            const double *engaged_in, const double *engagement_step, const double *displacement,
+                            const double *damping, double inverse_dt, double *forces,
                             double *engaged_out, int64_t *active_nodes, double *active_gaps, double *energy,
                             int64_t *n_engaging)
 {
@@ -139,22 +141,25 @@ int64_t self_contact_forces(int64_t n_pairs, const int64_t *pair_nodes, const in
             continue;
         const double stiffness = penalty[slave];
         const int64_t *s = segments + 3 * best_segment;
-        double master_motion = node_motion[s[0]];
-        if (node_motion[s[1]] > master_motion)
-            master_motion = node_motion[s[1]];
-        if (node_motion[s[2]] > master_motion)
-            master_motion = node_motion[s[2]];
-        const double limit = engaged_in[slave] + engagement_step[slave] + 2.0 * (node_motion[slave] + master_motion);
+        const double weights[3] = {0.5 * best_xi * (best_xi - 1.0), 0.5 * best_xi * (best_xi + 1.0),
+                                   1.0 - best_xi * best_xi};
+        double relative[2];
+        for (int c = 0; c < 2; ++c)
+            relative[c] = displacement[2 * slave + c] - (weights[0] * displacement[2 * s[0] + c]
+                                                         + weights[1] * displacement[2 * s[1] + c]
+                                                         + weights[2] * displacement[2 * s[2] + c]);
+        const double approach = -(relative[0] * best_normal[0] + relative[1] * best_normal[1]);
+        const double limit = engaged_in[slave] + engagement_step[slave] + 2.0 * (approach > 0.0 ? approach : 0.0);
         double held = -best_gap;
         if (held > limit) { /* written so that a NaN depth stays NaN, as numpy's minimum */
             held = limit;
             ++n_limited;
         }
         engaged_out[slave] = held;
-        const double magnitude = stiffness * held;
+        double magnitude = stiffness * held + damping[slave] * approach * inverse_dt;
+        if (magnitude < 0.0) /* damping never pulls the surfaces together */
+            magnitude = 0.0;
         const double force[2] = {magnitude * best_normal[0], magnitude * best_normal[1]};
-        const double weights[3] = {0.5 * best_xi * (best_xi - 1.0), 0.5 * best_xi * (best_xi + 1.0),
-                                   1.0 - best_xi * best_xi};
         for (int c = 0; c < 2; ++c) {
             forces[2 * slave + c] += force[c];
             for (int j = 0; j < 3; ++j)

@@ -158,3 +158,57 @@ def test_a_rank_without_the_kernels_takes_every_rank_off_them(monkeypatch):
     assert comm.allgather(choose_kernel("auto", comm) is None) == [True] * comm.size
     with pytest.raises(Exception, match="not available on every rank"):
         choose_kernel("native", comm)
+
+
+@pytest.mark.parametrize("direction", ["closing", "opening"])
+def test_the_kernel_and_numpy_damp_a_moving_contact_alike(direction):
+    """The ring's walls overlapping and moving towards (or away from) each other by 2 % of the
+    squeeze within one increment of 1 µs, with contact damping c = 2 ξ √(m k) at ξ = 3 % (masses
+    chosen so that c v is a sizeable part of k d): both paths give the same forces; damping adds to
+    the push of a closing contact and takes from that of an opening one."""
+    mesh, _, facet_tags = gmsh_mesh(MPI.COMM_SELF, ring_geometry(4.0, 3.2), 0.4)
+    V = _compat.vector_function_space(mesh)
+    stiffness = materials.stiffness_function(mesh, isotropic_stiffness())
+    surface = contact_surface(V, facet_tags, [1001], stiffness)
+    x = V.tabulate_dof_coordinates()[:, :2]
+    first, second = (0.98, 1.0) if direction == "closing" else (1.0, 0.98)
+    states = [StepState(0, 0.0, 1e-6, (first * ring_squeeze(x)).ravel(), np.zeros(x.size), x),
+              StepState(1, 1e-6, 1e-6, (second * ring_squeeze(x)).ravel(), np.zeros(x.size), x)]
+    values = {}
+    for damping in (0.0, 0.03):
+        for kernel in ("native", "numpy"):
+            contact = SelfContact("lumen", surface, damping=damping, kernel=kernel)
+            masses = 6e-11 * contact.penalty  # √(m/k) = 7.7e-6 s
+            contact._damping_coefficient = 2.0 * damping * np.sqrt(masses * contact.penalty)
+            for state in states:
+                _, force = contact.compute(state)
+            values[damping, kernel] = force.copy()
+            assert len(contact._active) > 5
+    scale = np.abs(values[0.0, "numpy"]).max()
+    for damping in (0.0, 0.03):
+        assert np.abs(values[damping, "native"] - values[damping, "numpy"]).max() <= RTOL * scale
+    damped, undamped = np.abs(values[0.03, "numpy"]).sum(), np.abs(values[0.0, "numpy"]).sum()
+    if direction == "closing":
+        assert damped > 1.05 * undamped
+    else:
+        assert damped < 0.95 * undamped
+
+
+def test_contact_damping_is_a_fraction_of_critical_and_checked():
+    """c = 2 ξ √(m k) per node from the masses the increment's refresh passes in; a damping outside
+    [0, 1) is refused by name."""
+    from dolfdens.model.mass import lumped_mass
+
+    mesh, _, facet_tags = gmsh_mesh(MPI.COMM_SELF, ring_geometry(4.0, 3.2), 0.4)
+    V = _compat.vector_function_space(mesh)
+    stiffness = materials.stiffness_function(mesh, isotropic_stiffness())
+    surface = contact_surface(V, facet_tags, [1001], stiffness)
+    contact = SelfContact("lumen", surface, damping=0.05)
+    mass = lumped_mass(V, 1e-12)
+    contact.omega2_bound(mass, omega2_material=1e30)  # a cap that never binds
+    with mass.vector.localForm() as local:
+        nodal = local.array.reshape(-1, 2)[:, 0]
+    m = nodal[surface.owned_local_nodes]
+    np.testing.assert_allclose(contact._damping_coefficient, 2 * 0.05 * np.sqrt(m * contact.penalty), rtol=1e-14)
+    with pytest.raises(InputError, match="contact damping 1.5"):
+        SelfContact("lumen", surface, damping=1.5)
