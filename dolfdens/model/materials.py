@@ -36,8 +36,11 @@ compressive peak at λ = 1/√3 ≈ 0.58, also when the material expands sideway
 stays positive down to J → 0. The Hencky law resists volume collapse by itself (its energy grows
 like (ln J)² as J → 0), but only where its quadrature points see it: a mid-side node pushed
 through its edge inverts the element next to that edge while the three points of the degree-2
-rule still see J ≈ 0.4. The barrier's six points lie close to the vertices and edges; with it
-such an element holds about twice the force (tests/solvers/test_explicit.py). For Hencky it
+rule still see J ≈ 0.4, and an element folded at a corner has det F → 0 at that vertex alone.
+The barrier is integrated on the nodal rule (:func:`dolfdens.p2_element.quadrature`: the six nodes
+and the centroid), so it sees det F wherever the health check does (tests/solvers/test_explicit.py
+pushes a mid-side node through its edge: the element holds ten times the push that inverts it
+under a barrier on the six interior points of degree 4). For Hencky it
 starts at J₀ = 0.5, so that the law is the bare Hencky law down to half the wall's volume.
 
 Units: stiffness MPa, stress MPa, strain energy density MPa = pJ/µm³.
