@@ -247,7 +247,13 @@ class SelfContact:
         X = self.surface.reference_positions
         segment_nodes = self.surface.segments[segs]
         ref = project(X[nodes], X[segment_nodes[:, 0]], X[segment_nodes[:, 1]], X[segment_nodes[:, 2]])
-        across = ref.inside & (ref.gap < 0.0) & (ref.gap > -2.0 * self.surface.segment_thickness[segs])
+        # so is a node behind the line of a segment across one corner from it (within two segments
+        # along the loop): at a convex corner the two faces' nodes lie behind each other's lines
+        # from the start and can never touch — a ledge of an outline flattened by a plate brought
+        # them within the penetration depth of each other, and the pair pulled the ledge's two
+        # corners together across its CML element (at a concave corner they lie in front, kept)
+        beside = self.surface.loop_distance(nodes, segs) <= 4
+        across = (ref.inside | beside) & (ref.gap < 0.0) & (ref.gap > -2.0 * self.surface.segment_thickness[segs])
         # grouped by slave, in the order of the slaves (the compiled kernel relies on it)
         self._candidate_nodes, self._candidate_segments = nodes[~across], segs[~across]
         self._search_positions = positions.copy()

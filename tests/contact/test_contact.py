@@ -78,6 +78,35 @@ def test_a_node_beside_a_squared_corner_is_not_in_contact_with_the_corner_face()
     assert comm.allreduce(float(np.abs(values).max(initial=0.0)), op=MPI.MAX) == 0.0
 
 
+def test_the_faces_of_a_convex_corner_are_never_in_contact_and_those_of_a_concave_one_may_be():
+    """The stepped block's step has a convex corner at (5, 0) and a concave one at (5.4, 0.9). The
+    nodes of the bottom face next to the convex corner lie behind the line of the slanted face from
+    the start (they are in the solid beside it): they are never candidates of that face — a ledge
+    of the LW demo's outline flattened by a plate brought such nodes within the penetration depth
+    of the ledge's face, and the pair pulled the ledge's two corners together. The nodes of the
+    upper flat next to the concave corner lie in front of the face's line and stay candidates (a
+    concave corner closes, and its faces then do touch)."""
+    comm = MPI.COMM_SELF
+    mesh, _, facet_tags = gmsh_mesh(comm, stepped_block_geometry, 1.0)
+    V = _compat.vector_function_space(mesh)
+    stiffness = materials.stiffness_function(mesh, isotropic_stiffness())
+    surface = contact_surface(V, facet_tags, [1], stiffness, thickness_by_tag={1: 3.0})
+    contact = SelfContact("outer", surface, margin=2.0)
+    X = surface.reference_positions
+    contact.search(X)
+    mids = X[surface.segments[:, 2]]
+    slanted = np.nonzero(np.linalg.norm(mids - [5.2, 0.45], axis=1) < 0.3)[0]
+    assert len(slanted) == 1
+    pairs = set(zip(contact._candidate_nodes.tolist(), contact._candidate_segments.tolist()))
+    near = lambda corner: np.nonzero((np.linalg.norm(X - corner, axis=1) < 1.2)  # noqa: E731
+                                     & (np.linalg.norm(X - corner, axis=1) > 0.3)
+                                     & (np.abs(X[:, 1] - corner[1]) < 1e-9))[0]
+    below, above = near(np.array([5.0, 0.0])), near(np.array([5.4, 0.9]))
+    assert len(below) >= 2 and len(above) >= 2
+    assert not any((int(n), int(slanted[0])) in pairs for n in below)
+    assert any((int(n), int(slanted[0])) in pairs for n in above)
+
+
 def stepped_block_on_a_plate(comm, **tie):
     """The stepped block's outer surface, a bottom plate at y = 0 pushed 1 µm up that ties the
     nodes it touches (``tie``: RigidPlate's tie options), and the dof coordinates."""
