@@ -44,12 +44,16 @@ class DeformationProbe:
         self.cells = np.arange(n_cells, dtype=np.int32)
         self._jacobian = None
 
-    def jacobians(self) -> np.ndarray:
-        """det F at the quadrature points and the six nodes of every owned cell, (cells, points)."""
+    def jacobians(self, cells: np.ndarray | None = None) -> np.ndarray:
+        """det F at the quadrature points and the six nodes of every owned cell (or of ``cells``),
+        (cells, points)."""
         if self._jacobian is None:
             J = ufl.det(materials.deformation_gradient(self.u))
             self._jacobian = dolfinx.fem.Expression(J, self.points)
-        return _compat.eval_expression(self._jacobian, self.mesh, self.cells).reshape(len(self.cells), -1)
+        cells = self.cells if cells is None else np.asarray(cells, dtype=np.int32)
+        if not len(cells):
+            return np.zeros((0, len(self.points)))
+        return _compat.eval_expression(self._jacobian, self.mesh, cells).reshape(len(cells), -1)
 
 
 class CellLocator:

@@ -186,6 +186,8 @@ class ExplicitSolver:
                                   self.reference_positions, self.damping)
         #: the compiled central-difference update (None: numpy does it, to the same bits)
         self.compiled_update = _compiled_update(self.comm) if self.forces.kernel == "native" else None
+        #: smallest det F of each cell under the barrier at the last refresh (inf: not under it)
+        self._collapse_reference = np.full(self.n_cells, np.inf)
         self.probe = diagnostics.DeformationProbe(
             self.u, body.model.quadrature_degree, self.n_cells,
             body.model.barrier_rule if materials.has_barrier(body.model) else None)
@@ -266,7 +268,28 @@ class ExplicitSolver:
             self.check_health()
         self.forces.watch_barrier(J_min)
         self.dt = self.increment.refresh(self.step, J_min)
+        # the cells under the barrier and their smallest det F now (the others: inf)
+        if materials.has_barrier(self.body.model):
+            self._collapse_reference = np.where(J_min < self.body.model.barrier_j0, J_min, np.inf)
         return self.dt
+
+    #: A cell under the barrier whose smallest det F has fallen below this fraction of its value at
+    #: the last refresh brings the next refresh forward to the next step.
+    COLLAPSE_REFRESH = 0.95
+
+    def _collapse_due(self) -> bool:
+        """Whether a cell the barrier holds is collapsing faster than the refresh schedule foresaw
+        (collective). The barrier's stiffness grows like 1/J²: a fall of J by 5 % raises the cell's
+        λ_max by about 11 %, half the room between the increment in use and the stable one, which
+        is what the schedule plans for; a crushed corner can use it within a few increments, faster
+        than its growth since the last refresh foretold (in the LW demo a CML element's stable
+        increment fell to 0.54 × the one in use between two refreshes, and it inverted)."""
+        cells = np.nonzero(np.isfinite(self._collapse_reference))[0]
+        falling = False
+        if len(cells):
+            J_now = self.probe.jacobians(cells).min(axis=1)
+            falling = bool(np.any(J_now < self.COLLAPSE_REFRESH * self._collapse_reference[cells]))
+        return bool(self.comm.allreduce(falling, op=MPI.LOR))
 
     def reestimate_time_increment(self) -> float:
         """A full estimate on the deformed configuration (the element estimate on the current
@@ -437,6 +460,7 @@ class ExplicitSolver:
         return {"step": self.step, "time": self.time, "dt": self.dt, "dt_previous": self._dt_previous,
                 "law": self.body.model.law, **self.increment.state(),
                 "watched": self.forces.watched.astype(np.float64),
+                "collapse_reference": self._collapse_reference.copy(),
                 "u": self.u.x.array.copy(), "v": self.v.x.array.copy(),
                 "positions": self.reference_positions,  # identifies this rank's part of the mesh
                 "density": self.scaled_mass.density.copy(),
@@ -461,6 +485,9 @@ class ExplicitSolver:
         self.increment.load_state(state)
         if "watched" in state:
             self.forces.set_watched(np.asarray(state["watched"]) > 0.5)
+        reference = state.get("collapse_reference")
+        self._collapse_reference = np.full(self.n_cells, np.inf) if reference is None \
+            else np.array(reference, dtype=float)
         self.u.x.array[:] = state["u"]
         self.v.x.array[:] = state["v"]
         if "density" in state:
@@ -526,6 +553,8 @@ class ExplicitSolver:
                       or self.energies.initial_energy is None)
             land_on = t_end if land_on_end and self.time + self.dt >= t_end else None
             record = self.advance(record_energy=output, land_on=land_on)
+            if self.settings.reestimate_interval and self.settings.time_increment is None and self._collapse_due():
+                self.increment.next_refresh = self.step
             if self.step % interval == 0 or record is not None:
                 self.check_health()
             if record is not None:

@@ -402,3 +402,36 @@ def test_a_refresh_of_the_increment_on_an_inverted_element_aborts_naming_it():
     assert solver.probe.jacobians().min() < 0
     with pytest.raises(SimulationAborted, match="element inverted"):
         solver.refresh_time_increment()
+
+
+def test_a_cell_collapsing_under_the_barrier_brings_the_refresh_forward():
+    """Two triangles, the mid-side node of their diagonal pushed in until the cell next to it is
+    under the barrier (det F < J₀ = 0.5 at a node). After a refresh, the same push 2 % further
+    leaves the schedule as it is; pushed so that the cell's smallest det F falls by more than 5 %,
+    the next step refreshes (the barrier's stiffness grows like 1/J², and a fall of 5 % uses half
+    of the room the schedule plans for)."""
+    mesh = rectangle(MPI.COMM_SELF, 1.0, 1.0, 1, 1)
+    V = _compat.vector_function_space(mesh)
+    x = V.tabulate_dof_coordinates()[:, :2]
+    stiffness = materials.stiffness_function(mesh, materials.isotropic_plane_strain(1e4, 0.3))
+    solver = ExplicitSolver(Body(V, stiffness, RHO_TEST * 1e12, materials.MaterialModel("hencky")),
+                            settings=ExplicitSettings(energy_balance_tolerance=None))
+    inside = np.nonzero(((x > 1e-9) & (x < 1 - 1e-9)).all(axis=1))[0]
+
+    def push(depth):
+        solver.u.x.array[2 * inside] = -depth
+        return solver.probe.jacobians().min()
+
+    J_start = push(0.15)
+    assert 0.0 < J_start < 0.5
+    solver.refresh_time_increment()
+    assert not solver._collapse_due()
+    depth = 0.15
+    while push(depth) > 0.98 * J_start:  # 2 % less det F
+        depth += 0.0005
+    assert not solver._collapse_due()
+    while push(depth) > 0.94 * J_start:  # 6 % less
+        depth += 0.0005
+    assert solver._collapse_due()
+    solver.refresh_time_increment()  # the new reference
+    assert not solver._collapse_due()
