@@ -51,6 +51,17 @@ def stepped_block_geometry(gmsh):
     gmsh.model.addPhysicalGroup(1, lines, 1)
 
 
+def stepped_block_contact(comm):
+    """The stepped block's outer self-contact with a thick wall (penetration depth 1.5 µm) and a
+    wide search (margin 2 µm), so that pairs near the step are candidates: the surface, the
+    contact and the dof coordinates."""
+    mesh, _, facet_tags = gmsh_mesh(comm, stepped_block_geometry, 1.0)
+    V = _compat.vector_function_space(mesh)
+    stiffness = materials.stiffness_function(mesh, isotropic_stiffness())
+    surface = contact_surface(V, facet_tags, [1], stiffness, thickness_by_tag={1: 3.0})
+    return surface, SelfContact("outer", surface, margin=2.0), V.tabulate_dof_coordinates()[:, :2]
+
+
 def test_a_node_beside_a_squared_corner_is_not_in_contact_with_the_corner_face():
     """The stepped block sheared so that its slanted face stands upright, as a plate squares such a
     step of a section's outline: the bottom-edge nodes next to the corner now lie within the
@@ -61,13 +72,7 @@ def test_a_node_beside_a_squared_corner_is_not_in_contact_with_the_corner_face()
     from dolfdens.solvers.problem import StepState
 
     comm = MPI.COMM_WORLD
-    mesh, _, facet_tags = gmsh_mesh(comm, stepped_block_geometry, 1.0)
-    V = _compat.vector_function_space(mesh)
-    stiffness = materials.stiffness_function(mesh, isotropic_stiffness())
-    # a thick wall (penetration depth 1.5 µm) and a wide search, so that those pairs are candidates
-    surface = contact_surface(V, facet_tags, [1], stiffness, thickness_by_tag={1: 3.0})
-    contact = SelfContact("outer", surface, margin=2.0)
-    x = V.tabulate_dof_coordinates()[:, :2]
+    surface, contact, x = stepped_block_contact(comm)
     u = np.zeros_like(x)
     u[:, 0] = -0.4 / 0.9 * np.minimum(x[:, 1], 0.9)  # a shear of the bottom layer: the face stands upright
     state = StepState(0, 0.0, 1e-6, u.ravel(), np.zeros(u.size), x)
@@ -86,12 +91,7 @@ def test_the_faces_of_a_convex_corner_are_never_in_contact_and_those_of_a_concav
     of the ledge's face, and the pair pulled the ledge's two corners together. The nodes of the
     upper flat next to the concave corner lie in front of the face's line and stay candidates (a
     concave corner closes, and its faces then do touch)."""
-    comm = MPI.COMM_SELF
-    mesh, _, facet_tags = gmsh_mesh(comm, stepped_block_geometry, 1.0)
-    V = _compat.vector_function_space(mesh)
-    stiffness = materials.stiffness_function(mesh, isotropic_stiffness())
-    surface = contact_surface(V, facet_tags, [1], stiffness, thickness_by_tag={1: 3.0})
-    contact = SelfContact("outer", surface, margin=2.0)
+    surface, contact, _ = stepped_block_contact(MPI.COMM_SELF)
     X = surface.reference_positions
     contact.search(X)
     mids = X[surface.segments[:, 2]]

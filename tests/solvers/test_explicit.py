@@ -387,17 +387,23 @@ def test_the_barrier_keeps_a_pushed_mid_side_node_from_inverting_its_element(bar
             solver.run(t_end=t_end)
 
 
-def test_a_refresh_of_the_increment_on_an_inverted_element_aborts_naming_it():
-    """The increment's refresh evaluates every drifted cell's tangent, whose barrier term holds
-    ln J: on an element inverted since the last health check it must stop the run as the health
-    check does ("element inverted", with the place), not fail in the eigenvalues of a NaN tangent."""
+def _two_free_triangles():
+    """The unit square in two Hencky triangles (E = 1e4, ν = 0.3), nothing held: the solver and the
+    index of the one node inside the square (the mid-side node of the diagonal)."""
     mesh = rectangle(MPI.COMM_SELF, 1.0, 1.0, 1, 1)
     V = _compat.vector_function_space(mesh)
     x = V.tabulate_dof_coordinates()[:, :2]
     stiffness = materials.stiffness_function(mesh, materials.isotropic_plane_strain(1e4, 0.3))
     solver = ExplicitSolver(Body(V, stiffness, RHO_TEST * 1e12, materials.MaterialModel("hencky")),
                             settings=ExplicitSettings(energy_balance_tolerance=None))
-    inside = np.nonzero(((x > 1e-9) & (x < 1 - 1e-9)).all(axis=1))[0]
+    return solver, np.nonzero(((x > 1e-9) & (x < 1 - 1e-9)).all(axis=1))[0]
+
+
+def test_a_refresh_of_the_increment_on_an_inverted_element_aborts_naming_it():
+    """The increment's refresh evaluates every drifted cell's tangent, whose barrier term holds
+    ln J: on an element inverted since the last health check it must stop the run as the health
+    check does ("element inverted", with the place), not fail in the eigenvalues of a NaN tangent."""
+    solver, inside = _two_free_triangles()
     solver.u.x.array[2 * inside] = -0.9  # the diagonal's mid-side node pushed through its edge
     assert solver.probe.jacobians().min() < 0
     with pytest.raises(SimulationAborted, match="element inverted"):
@@ -410,13 +416,7 @@ def test_a_cell_collapsing_under_the_barrier_brings_the_refresh_forward():
     leaves the schedule as it is; pushed so that the cell's smallest det F falls by more than 5 %,
     the next step refreshes (the barrier's stiffness grows like 1/J², and a fall of 5 % uses half
     of the room the schedule plans for)."""
-    mesh = rectangle(MPI.COMM_SELF, 1.0, 1.0, 1, 1)
-    V = _compat.vector_function_space(mesh)
-    x = V.tabulate_dof_coordinates()[:, :2]
-    stiffness = materials.stiffness_function(mesh, materials.isotropic_plane_strain(1e4, 0.3))
-    solver = ExplicitSolver(Body(V, stiffness, RHO_TEST * 1e12, materials.MaterialModel("hencky")),
-                            settings=ExplicitSettings(energy_balance_tolerance=None))
-    inside = np.nonzero(((x > 1e-9) & (x < 1 - 1e-9)).all(axis=1))[0]
+    solver, inside = _two_free_triangles()
 
     def push(depth):
         solver.u.x.array[2 * inside] = -depth
