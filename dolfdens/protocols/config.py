@@ -45,6 +45,8 @@ fit the key is refused. Defaults reproduce the study's set-up (docs/running.md):
     energy_tolerance = 0.25       # abort when the energy balance is off by more than this fraction:
                                   # it catches instabilities; penalty springs near the stability
                                   # limit make the kinetic-energy measure noisy by several %
+    retries = 20                  # an inverted element or a blown-up motion goes back to the last
+                                  # good state with half the increment, this many times in a run
 
     [output]
     field_frames = 50             # deformed shapes in fields.xdmf
@@ -169,6 +171,7 @@ class NumericsConfig:
     health_interval: int = 100
     energy_tolerance: float = 0.25
     checkpoint_outputs: int = 20
+    retries: int = 20
 
 
 @dataclasses.dataclass(frozen=True)
@@ -383,7 +386,8 @@ def schema(base: pathlib.Path) -> dict[str, dict[str, tuple[str, Any]]]:
                      "outputs": ("outputs", _number(1, 10 ** 6, integer=True)),
                      "health_interval": ("health_interval", _number(1, 10 ** 6, integer=True)),
                      "energy_tolerance": ("energy_tolerance", _number(0.0, 10.0)),
-                     "checkpoint_outputs": ("checkpoint_outputs", _number(1, 10 ** 6, integer=True))},
+                     "checkpoint_outputs": ("checkpoint_outputs", _number(1, 10 ** 6, integer=True)),
+                     "retries": ("retries", _number(0, 10 ** 4, integer=True))},
         "output": {"field_frames": ("field_frames", _number(0, 10 ** 5, integer=True)),
                    "snapshot_strains": ("snapshot_strains", parse_strains), "plots": ("plots", _boolean)},
     }

@@ -415,6 +415,8 @@ class Run:
             "steps": solver.step, "time_s": solver.time, "time_increment_s": solver.dt,
             "time_increment_estimate": {k: v for k, v in (solver.estimate or {}).items() if not isinstance(v, dict)},
             "mass": solver.scaled_mass.report(), "mass_scaling_factor": self.config.numerics.mass_scaling,
+            # went back to a good state with a cut increment: how often in all, and where in this process
+            "retries": {"count": solver.retry_count, "since_start_or_resume": solver.retries},
             "outputs": self.output_index, "wall_time_s": _time.perf_counter() - self.started,
             "ranks": comm.size, "kinetic_to_internal_after_ramp": {"time_average": ke_ie, "peak": peak},
             "warnings": warnings,

@@ -173,7 +173,7 @@ def build(config: RunConfig, out: pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,
                                 mass_scaling_factor=numerics.mass_scaling,
                                 target_time_increment=numerics.target_time_increment_s,
                                 mass_damping=numerics.mass_damping_per_s, bulk_viscosity=numerics.bulk_viscosity,
-                                health_interval=numerics.health_interval,
+                                health_interval=numerics.health_interval, retries=numerics.retries,
                                 energy_balance_tolerance=numerics.energy_tolerance or None)
     solver = ExplicitSolver(body, [], hooks, settings, failure_dir=run_folder.RunFolder(out).checkpoint_failed)
     initial_areas = lumens.enclosed_areas(lumens.reference_positions)

@@ -22,7 +22,7 @@ VERSION = 1
 
 #: The arrays of a rank's state (float64, written exactly).
 ARRAYS = ("u", "v", "accumulators", "density", "omega2_reference", "watched", "positions", "increment",
-          "tangent_eigenvalue", "tangent_state", "omega2_previous")
+          "tangent_eigenvalue", "tangent_state", "omega2_previous", "collapse_reference", "retries")
 
 
 def _write_tree(group: h5py.Group, data: dict) -> None:

@@ -43,7 +43,7 @@ from dolfdens.model.mass import LumpedMass, cell_areas
 from dolfdens.native.update import CompiledUpdate, NativeKernelUnavailable
 from dolfdens.solvers import checkpoint, diagnostics, stable
 from dolfdens.solvers.energies import EnergyAccounts, EnergyRecord
-from dolfdens.solvers.increment import IncrementControl, ScaledMass, initial_density, start_vector
+from dolfdens.solvers.increment import IncrementControl, ScaledMass, initial_density, round_increment, start_vector
 from dolfdens.solvers.internal_force import damping, wall_forces
 from dolfdens.solvers.problem import Body, ForceHook, PrescribedMotion, StepState
 
@@ -96,6 +96,10 @@ class ExplicitSettings:
         How the internal force is evaluated each step: ``"native"`` (default; the compiled
         total-Lagrangian kernel of :mod:`dolfdens.native.forces`, falling back to ``"ufl"``
         with a warning if it cannot be compiled) or ``"ufl"`` (dolfinx assembly of the UFL form).
+    retries
+        How many times in a run an inverted element or a non-finite motion sends the stepper back
+        to the last good state with half the increment (:meth:`ExplicitSolver.check_health`)
+        instead of aborting; 0 aborts at the first. Only with an estimated increment.
     """
 
     time_increment: float | None = None
@@ -113,6 +117,7 @@ class ExplicitSettings:
     energy_check_after: int = 2000
     reestimate_interval: int | None = 100
     force_kernel: str = "native"
+    retries: int = 20
 
     def __post_init__(self):
         if self.time_increment is not None and not self.time_increment > 0:
@@ -127,6 +132,8 @@ class ExplicitSettings:
             raise InputError(f"health_interval = {self.health_interval!r} must be ≥ 1")
         if self.force_kernel not in ("native", "ufl"):
             raise InputError(f"force_kernel = {self.force_kernel!r}: use 'native' or 'ufl'")
+        if self.retries < 0:
+            raise InputError(f"retries = {self.retries!r} must be ≥ 0")
 
 
 
@@ -203,6 +210,11 @@ class ExplicitSolver:
         self._buffers = {"a": np.empty(self.n_local), "v_mid": np.empty(self.n_local)}
         self._warned_near_inversion = False
         self._last_good = None
+        #: the retries of this run: where it failed, the state it went back to and the cutback
+        self.retries: list[dict] = []
+        self._retry_count = 0  # with those of the runs it was resumed from
+        #: factor on the estimated increment after a retry (1: none) and the step it is held to
+        self._cutback, self._cutback_until = 1.0, 0
         dt = settings.time_increment
         if dt is None:
             dt = self.increment.initial()
@@ -258,16 +270,23 @@ class ExplicitSolver:
         check that the motion is still finite; the cells that carry the barrier are updated on the
         way. Returns the new Δt (s)."""
         if not self.comm.allreduce(bool(np.isfinite(self.u.x.array).all()), op=MPI.LAND):
-            self.check_health()  # the motion blew up since the last check: abort, naming where
+            # the motion blew up since the last check: retry from the last good state, or abort
+            if self.check_health():
+                return self.refresh_time_increment()
         J = self.probe.jacobians()
         J_min = J.min(axis=1) if len(J) else np.zeros(0)
         # the tangent of an inverted element is not finite (ln J): abort here, naming it, rather
         # than in the eigenvalues of its tangent
         inverted = bool(len(J_min) and J_min.min() <= self.settings.min_jacobian)
-        if self.comm.allreduce(inverted, op=MPI.LOR):
-            self.check_health()
+        if self.comm.allreduce(inverted, op=MPI.LOR) and self.check_health():
+            return self.refresh_time_increment()
         self.forces.watch_barrier(J_min)
+        if self._cutback < 1.0 and self.step >= self._cutback_until:
+            self._cutback = min(1.0, 2.0 * self._cutback)
+            self._cutback_until = self.step + self.CUTBACK_HOLD
         self.dt = self.increment.refresh(self.step, J_min)
+        if self._cutback < 1.0:
+            self.dt = round_increment(self._cutback * self.dt)
         # the cells under the barrier and their smallest det F now (the others: inf)
         if materials.has_barrier(self.body.model):
             self._collapse_reference = np.where(J_min < self.body.model.barrier_j0, J_min, np.inf)
@@ -318,7 +337,10 @@ class ExplicitSolver:
                 dofs, values = hook.compute(state)
             except RunawayMotion as error:
                 # every rank sees the same replicated contact surface, so every rank gets here
-                self._abort(f"NaN/Inf or runaway displacement ({error}; the increment may be unstable)")
+                problem = f"NaN/Inf or runaway displacement ({error}; the increment may be unstable)"
+                if self._retry(problem):
+                    raise _SteppedBack from None
+                self._abort(problem + self._why_no_retry())
             contributions.append((dofs, values))
             if len(dofs):
                 f[dofs] += values  # dofs are unique within a hook
@@ -416,11 +438,14 @@ class ExplicitSolver:
         """'tracheid 12 at (x, y) µm' or 'the CML at ...' for a local cell (positions are current)."""
         return self.locator.describe(cell, self.u.x.array)
 
-    def check_health(self) -> None:
-        """Stop the run on NaN/Inf or an inverted element, naming step, time and place.
+    def check_health(self) -> bool:
+        """Check for NaN/Inf and inverted elements (collective); True if the run went back.
 
-        The last good state is saved to ``failure_dir`` (if set) before :class:`SimulationAborted`
-        is raised on every rank.
+        A passed check saves the state as the last good one. On a failure with an estimated
+        increment the stepper goes back to the last good state and halves the increment
+        (:meth:`_retry`); otherwise, or when the retries are used up, the last good state is saved
+        to ``failure_dir`` (if set) and :class:`SimulationAborted` is raised on every rank, naming
+        step, time and place.
         """
         u, v = self.u.x.array, self.v.x.array
         problem = diagnostics.non_finite_problem(self.comm, u, v, self.locator, self.n_cells)
@@ -435,8 +460,63 @@ class ExplicitSolver:
                 logger.warning(f"step {self.step}, t = {self.time:.6g} s: {warning}")
                 self._warned_near_inversion = True
         if problem is not None:
-            self._abort(problem)
+            if self._retry(problem):
+                return True
+            self._abort(problem + self._why_no_retry())
         self._save_good_state()
+        return False
+
+    #: Steps (at least) that a cut increment is held after a retry; then every refresh doubles it
+    #: back towards the estimate, holding each step up for as long again.
+    CUTBACK_HOLD = 1000
+    #: The smallest factor on the estimated increment: a failure that would need less aborts.
+    SMALLEST_CUTBACK = 1.0 / 16.0
+
+    def _retry(self, problem: str) -> bool:
+        """Go back to the last good state with half the increment; False if not allowed.
+
+        An element that inverts, or a motion that blows up, while the increment is *estimated*
+        may mean that the estimate fell behind a cell stiffening faster than the refreshes
+        foresee (a crushed cell under the barrier can): the central-difference scheme is stable
+        for every smaller increment, so the same motion is tried again from the last good state
+        (at most ``health_interval`` steps back) with half of the estimated increment, held for
+        :attr:`CUTBACK_HOLD` steps or four times the lost ones, then doubled back at each refresh.
+        The physics is unchanged; the retries are logged, counted in the checkpoints and reported.
+        An element that the motion itself turns inside out inverts again at the same time under
+        every cut, and the run aborts after the cuts. A fixed increment is the user's choice and
+        is never cut.
+        """
+        good = self._last_good
+        estimated = self.settings.time_increment is None and bool(self.settings.reestimate_interval)
+        cutback = 0.5 * self._cutback
+        if (not estimated or good is None or good["step"] >= self.step
+                or self._retry_count >= self.settings.retries or cutback < self.SMALLEST_CUTBACK):
+            return False
+        failed_step, failed_time, count = self.step, self.time, self._retry_count + 1
+        self.load_state(good)
+        self._retry_count = count
+        self._cutback, self._cutback_until = cutback, self.step + max(self.CUTBACK_HOLD, 4 * (failed_step - self.step))
+        self.increment.next_refresh = self.step  # the increment is cut at the next step
+        self.retries.append({"step": failed_step, "time_s": failed_time, "problem": problem,
+                             "back_to_step": self.step, "cutback": cutback})
+        logger.warning(f"step {failed_step}, t = {failed_time:.6g} s: {problem}; going back to the last good "
+                       f"state (step {self.step}, t = {self.time:.6g} s) with {cutback:g} × the estimated "
+                       f"increment (retry {count} of at most {self.settings.retries})")
+        return True
+
+    def _why_no_retry(self) -> str:
+        """What to add to an abort's reason when the run had gone back before ('' if it had not)."""
+        if not self._retry_count:
+            return ""
+        if self._retry_count >= self.settings.retries:
+            return f" (the run had gone back with a cut increment {self._retry_count} times, all that `retries` allows)"
+        return (f" (with the increment already cut to {self._cutback:g} × the estimate, the smallest "
+                "a retry allows)")
+
+    @property
+    def retry_count(self) -> int:
+        """Retries made so far, with those of the runs this one was resumed from."""
+        return self._retry_count
 
     def check_energy(self, record: EnergyRecord) -> None:
         """Abort when the energy balance error exceeds the tolerance of the largest energy so far."""
@@ -465,7 +545,9 @@ class ExplicitSolver:
                 "positions": self.reference_positions,  # identifies this rank's part of the mesh
                 "density": self.scaled_mass.density.copy(),
                 "accumulators": self.energies.state(),
-                "hooks": [h.state_dict() for h in self.hooks]}
+                "retries": np.array([self._cutback, self._cutback_until, self._retry_count], dtype=float),
+                # copies: a hook updates its arrays in place, and a saved good state must not follow
+                "hooks": [_copied(h.state_dict()) for h in self.hooks]}
 
     def load_state(self, state: dict) -> None:
         """Continue from :meth:`state` (collective: the partition is checked on every rank)."""
@@ -494,7 +576,10 @@ class ExplicitSolver:
             self.scaled_mass.set_density(state["density"])
         self.energies.load_state(state["accumulators"])
         for hook, hook_state in zip(self.hooks, state["hooks"]):
-            hook.load_state_dict(hook_state)
+            hook.load_state_dict(_copied(hook_state))
+        if "retries" in state:
+            cutback, until, count = np.asarray(state["retries"], dtype=float)
+            self._cutback, self._cutback_until, self._retry_count = float(cutback), int(until), int(count)
         self._save_good_state()
 
     def _save_good_state(self) -> None:
@@ -552,11 +637,14 @@ class ExplicitSolver:
             output = ((output_every is not None and self.step % output_every == 0) or remaining() == 1
                       or self.energies.initial_energy is None)
             land_on = t_end if land_on_end and self.time + self.dt >= t_end else None
-            record = self.advance(record_energy=output, land_on=land_on)
+            try:
+                record = self.advance(record_energy=output, land_on=land_on)
+            except _SteppedBack:
+                continue  # a runaway motion sent the stepper back to the last good state
             if self.settings.reestimate_interval and self.settings.time_increment is None and self._collapse_due():
                 self.increment.next_refresh = self.step
-            if self.step % interval == 0 or record is not None:
-                self.check_health()
+            if (self.step % interval == 0 or record is not None) and self.check_health():
+                continue  # back at the last good state: this step's record is void
             if record is not None:
                 records.append(record)
                 self.check_energy(record)
@@ -565,6 +653,15 @@ class ExplicitSolver:
             if progress is not None:
                 progress.update(self.step)
         return records
+
+
+class _SteppedBack(Exception):
+    """Raised inside a step that sent the stepper back to the last good state (:meth:`ExplicitSolver._retry`)."""
+
+
+def _copied(state: dict) -> dict:
+    """A hook's state with its arrays copied."""
+    return {key: value.copy() if isinstance(value, np.ndarray) else value for key, value in state.items()}
 
 
 def _compiled_update(comm: MPI.Comm) -> CompiledUpdate | None:

@@ -54,6 +54,8 @@ def test_moisture_as_percent_or_fraction():
     ({"protocol": {"amplitude": "2 um"}}, r"amplitude applies to P2 only, not P1"),
     ({"protocol": {"name": "P3", "strain": 0.3}}, r"strain applies to P1 and P2 only, not P3"),
     ({"numerics": {"outputs": 10.5}}, r"outputs = 10.5: expected a whole number"),
+    ({"numerics": {"retries": -1}}, r"retries = -1"),
+    ({"numerics": {"retries": 2.5}}, r"retries = 2.5: expected a whole number"),
     ({"protocol": {"tie_friction": 0}}, r"tie_friction = 0: a friction coefficient must be positive"),
     ({"protocol": {"tie_friction": "rough"}}, r"tie_friction = 'rough': expected a number"),
     ({"protocol": {"name": "P3", "tie_friction": 0.5}}, r"tie_friction applies to P1 and P2 only, not P3"),

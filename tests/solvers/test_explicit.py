@@ -2,6 +2,8 @@
 checks, restart and MPI — each against an independent reference named in its docstring."""
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from mpi4py import MPI
@@ -14,6 +16,7 @@ from dolfdens.micromechanics import rotate_plane_strain
 from dolfdens.model import materials
 from dolfdens.solvers import amplitudes
 from dolfdens.solvers.explicit import ExplicitSettings, ExplicitSolver
+from dolfdens.solvers.increment import round_increment
 from dolfdens.solvers.problem import Body, PrescribedMotion
 
 from tests.mechanics_util import (E_TEST, NU_TEST, RHO_TEST, component_dofs, isotropic_stiffness,
@@ -435,3 +438,130 @@ def test_a_cell_collapsing_under_the_barrier_brings_the_refresh_forward():
     assert solver._collapse_due()
     solver.refresh_time_increment()  # the new reference
     assert not solver._collapse_due()
+
+
+def _overestimating(solver, factor, steps):
+    """Make the solver's increment refresh return ``factor`` × its estimate at the refreshes that
+    fall on ``steps``: an estimate that lags behind a stiffening cell, as in a crushed section."""
+    refresh = solver.increment.refresh
+
+    def lagging(step, J_min):
+        dt = refresh(step, J_min)
+        return dt * factor if step in steps else dt
+    solver.increment.refresh = lagging
+    return solver
+
+
+def test_an_increment_beyond_the_stable_one_goes_back_to_the_last_good_state_with_half_of_it():
+    """An increment 2.5 × the stable one for a while (steps 300–500) blows the block's motion up; the
+    run goes back to the state of its last health check, halves the increment until it is stable
+    again, and ends where the run with a right increment ends: the central-difference scheme
+    converges for every stable increment, so the two histories differ only by the scheme's O(Δt²)
+    error, far below the blow-up (reference: the same run with no wrong increment)."""
+    t_end = 0.08
+    reference = compression_solver(MPI.COMM_SELF)
+    reference.run(t_end=t_end, land_on_end=True)
+    solver = _overestimating(compression_solver(MPI.COMM_SELF), 2.5, range(300, 500))
+    solver.run(t_end=t_end, land_on_end=True)
+    assert solver.retries, "the wrong increment did not blow the motion up: the test proves nothing"
+    for retry in solver.retries:
+        assert retry["back_to_step"] < retry["step"] and retry["back_to_step"] % 100 == 0
+        assert re.search("NaN/Inf|inverted", retry["problem"])
+    assert [r["cutback"] for r in solver.retries] == [0.5 ** (k + 1) for k in range(len(solver.retries))]
+    assert solver.retry_count == len(solver.retries) and solver.time == pytest.approx(t_end, abs=1e-12)
+    assert solver.probe.jacobians().min() > 0
+    scale = np.abs(reference.u.x.array).max()
+    assert np.abs(solver.u.x.array - reference.u.x.array).max() < 1e-3 * scale  # measured 2e-5
+    record = solver.energy()
+    assert abs(record.balance_error) < 0.05 * record.scale
+
+
+def test_the_cut_increment_grows_back_after_its_hold():
+    """After a retry the increment stays cut for CUTBACK_HOLD steps (at least), then each refresh
+    doubles it back towards the estimate until it is the estimate again."""
+    solver = _overestimating(compression_solver(MPI.COMM_SELF), 2.5, range(300, 500))
+    solver.run(n_steps=600)
+    assert solver.retries
+    cut, hold_end = solver._cutback, solver._cutback_until
+    assert cut < 1 and hold_end >= solver.retries[-1]["back_to_step"] + ExplicitSolver.CUTBACK_HOLD
+    solver.run(n_steps=hold_end - solver.step - 1)
+    assert solver._cutback == cut
+    solver.run(n_steps=6 * ExplicitSolver.CUTBACK_HOLD)
+    assert solver._cutback == 1.0
+    solver.refresh_time_increment()
+    assert solver.dt == round_increment(solver.settings.safety * solver.increment.estimate["critical"])
+
+
+@pytest.mark.parametrize("retries, why", [(0, r"element inverted|NaN/Inf"),
+                                          (2, r"gone back with a cut increment 2 times, all that `retries` allows"),
+                                          (20, r"already cut to 0.0625 × the estimate")])
+def test_a_run_that_cannot_be_saved_by_retries_aborts_saying_why(retries, why, tmp_path):
+    """A wrong increment at every refresh (20 × the stable one) cannot be cured by halving it four
+    times: the run aborts after its retries or at the smallest cut, with the last good state saved."""
+    solver = compression_solver(MPI.COMM_SELF)
+    solver.settings.retries = retries
+    solver.failure_dir = tmp_path / "failed"
+    _overestimating(solver, 20.0, range(10 ** 6))
+    with pytest.raises(SimulationAborted, match=why):
+        solver.run(n_steps=5000)
+    assert len(solver.retries) == min(retries, 4)
+    assert (tmp_path / "failed" / "state.json").is_file()
+
+
+def test_a_fixed_increment_is_never_cut():
+    """A user-given increment is the user's choice: a blow-up under it aborts at once."""
+    probe = compression_solver(MPI.COMM_SELF)
+    solver = compression_solver(MPI.COMM_SELF, dt=4.0 * probe.dt)
+    with pytest.raises(SimulationAborted, match=r"NaN/Inf|inverted"):
+        solver.run(n_steps=3000)
+    assert solver.retries == []
+
+
+def test_a_checkpoint_after_a_retry_resumes_bit_for_bit(tmp_path):
+    """The cut increment, its hold and the number of retries are in the checkpoint: the resumed run
+    goes on with the same increments as the run that made it."""
+    straight = _overestimating(compression_solver(MPI.COMM_SELF), 2.5, range(300, 500))
+    straight.run(n_steps=700)
+    assert straight.retries and straight._cutback < 1
+    straight.save_checkpoint(tmp_path / "ck")
+    straight.run(n_steps=1500)
+    resumed = compression_solver(MPI.COMM_SELF)
+    resumed.load_checkpoint(tmp_path / "ck")
+    assert (resumed.retry_count, resumed._cutback) == (len(straight.retries), straight.retries[-1]["cutback"])
+    resumed.run(n_steps=1500)
+    assert np.array_equal(resumed.u.x.array, straight.u.x.array)
+    assert resumed.dt == straight.dt
+
+
+class _CountingHook(_PushNode):
+    """A hook that updates an array of its state in place every step (as contact does)."""
+
+    def __init__(self, dof):
+        super().__init__(dof, lambda t: 0.0)
+        self.steps_seen = np.zeros(1)
+
+    def compute(self, state):
+        self.steps_seen += 1.0
+        return super().compute(state)
+
+    def state_dict(self):
+        return {"steps_seen": self.steps_seen}
+
+    def load_state_dict(self, state):
+        self.steps_seen[:] = state["steps_seen"]
+
+
+def test_the_last_good_state_does_not_follow_a_hook_that_updates_its_arrays_in_place():
+    """The state saved at a health check (what a retry goes back to and an abort writes) holds
+    copies of the hooks' arrays, not the arrays the hooks go on updating."""
+    solver = compression_solver(MPI.COMM_SELF)
+    hook = _CountingHook(0)
+    solver.replace_hooks([hook])
+    solver.run(n_steps=100)
+    saved = solver.last_good_state["hooks"][0]["steps_seen"][0]
+    for _ in range(30):
+        solver.advance()  # steps without a health check
+    assert hook.steps_seen[0] == saved + 30
+    assert solver.last_good_state["hooks"][0]["steps_seen"][0] == saved
+    solver.load_state(solver.last_good_state)
+    assert hook.steps_seen[0] == saved
