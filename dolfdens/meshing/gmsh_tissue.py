@@ -290,6 +290,9 @@ def periodic_pieces(outline: np.ndarray, period: tuple[float, float], splits: np
         if distance.min() > tolerance * scale:
             raise InputError(f"periodic tile: split point {point.round(6).tolist()} is not on the outline")
         cuts.add(int(np.argmin(distance)))
+    if not cuts:
+        raise InputError("periodic tile: the outline has no corner and no split point to cut it into sides; "
+                         "it is not a tile of the recorded period")
     cuts = sorted(cuts)
     pieces = [np.arange(a, b + 1) % n for a, b in zip(cuts, cuts[1:] + [cuts[0] + n])]
     W, H = period

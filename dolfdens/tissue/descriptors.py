@@ -422,13 +422,33 @@ def _wall_measures(sides: SideMeasures, mask: np.ndarray) -> dict[str, float]:
             "double_wall_ratio": radial_wall / tangential_wall, "lean_correlation": lean}
 
 
+def face_cells(geometry: TissueGeometry) -> np.ndarray:
+    """Mask of the tracheids in the first and the last row of a grown section (a grown tracheid
+    records its ``row``): the cut cells at the faces, which the grower makes taller to keep the
+    faces flat and gives level end walls (:mod:`dolfdens.tissue.grow`). None for other tissues."""
+    rows = [t.attributes.get("row") for t in geometry.tracheids]
+    if any(row is None for row in rows) or len(rows) == 0:
+        return np.zeros(len(rows), dtype=bool)
+    rows = np.asarray(rows, dtype=int)
+    if rows.max() < 2:  # fewer than three rows: no interior to measure
+        return np.zeros(len(rows), dtype=bool)
+    return (rows == 0) | (rows == rows.max())
+
+
 def describe_geometry(geometry: TissueGeometry) -> Descriptors:
-    """All descriptors of a segmented or grown tissue (µm, degrees)."""
+    """All descriptors of a segmented or grown tissue (µm, degrees).
+
+    A grown section is measured without its face cells (:func:`face_cells`): the references
+    describe tissue, not the faces of a specimen cut from it (files are still linked over all
+    cells, so the links from a face cell inward are left out with it).
+    """
     centres = np.array([t.centroid for t in geometry.tracheids]).reshape(-1, 2)
+    measured = ~face_cells(geometry)
     sides = side_measures(geometry)
-    everything = np.arange(len(sides.tracheid))
-    return Descriptors(**centre_descriptors(centres, geometry.lumen_areas), **_wall_measures(sides, everything),
-                       sides_radial=int(sides.radial.sum()), sides_tangential=int((~sides.radial).sum()))
+    return Descriptors(**centre_descriptors(centres, geometry.lumen_areas, select=measured),
+                       **_wall_measures(sides, measured[sides.tracheid]),
+                       sides_radial=int(sides.radial[measured[sides.tracheid]].sum()),
+                       sides_tangential=int((~sides.radial)[measured[sides.tracheid]].sum()))
 
 
 def describe_table(centres: np.ndarray, lumen_area: np.ndarray, groups: np.ndarray,

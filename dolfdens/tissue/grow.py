@@ -16,10 +16,13 @@ x (T), each file a stack of cells along y (R).
   tilted at random (normal angle, 3° sd, limited so a lumen keeps half its height at its ends),
   and the height of the cell is the one that gives the lumen exactly the drawn area. Files start
   at random heights (the stagger, up to half a mean cell height), so their cross walls meet the
-  neighbouring files in T-junctions as in a real section. By default (``flatten``) the lumen
-  heights of each file are then scaled by one factor per file (a few per cent for ten cells a
-  file, at most ±30 %) so that all files are equally tall: the section's top and bottom are
-  ragged by the stagger only (latewood, whose files are mostly wall, a little more).
+  neighbouring files in T-junctions as in a real section. By default (``flatten``) the faces
+  the plates bear on are flat, as those of a specimen cut for a compression test: files whose
+  lumens would need scaling by more than ±30 % to be as tall as the mean file are drawn again,
+  the lumen heights of each file are scaled by one factor per file (a few per cent for ten
+  cells a file) so that all files are exactly equally tall, the cross walls at the faces are
+  level, and the end cells take up the stagger (a file's first cell taller by its offset s, its
+  last by the stagger's bound minus s): the cut cells of a real specimen's faces.
 * **Perimeters.** Each tracheid's outer perimeter is its skeleton cell shrunk inward by t_CML
   with rounded corners, its lumen the skeleton cell shrunk by its own t_wall (docs/theory.md §2: t_wall is
   skeleton-to-lumen and includes t_CML) with corners rounded to a radius of ``lumen_rounding``
@@ -65,6 +68,7 @@ import numpy as np
 
 from dolfdens import __version__
 from dolfdens.errors import InputError
+from dolfdens.log import get_logger
 from dolfdens.tissue import polygons
 from dolfdens.tissue.geometry import DEFAULT_CML_THICKNESS, TissueGeometry, Tracheid
 
@@ -108,12 +112,15 @@ RING_FILE_CORRELATION = (0.661, 0.769)
 RING_COLUMNS = ("radial_lumen_width_mean", "radial_lumen_width_sd", "wall_thickness_mean", "wall_thickness_sd",
                 "log_correlation")
 
+logger = get_logger("grow")
+
 _ARC_POINTS = 25  # samples of each rounded corner before resampling
-#: Largest change of the lumen heights of a file by ``flatten``.
+#: Largest change of the lumen heights of a file by ``flatten`` before a file is judged against
+#: the mean height (below).
 FLATTEN_LIMIT = 0.3
-#: Largest change of the lumen heights of a file that makes a periodic tile's files equally tall;
-#: files that would need more are drawn again (files of cells that follow each other in size
-#: differ much in height).
+#: Largest change of the lumen heights of a file that makes the files of a periodic tile, or of
+#: a section with flat faces, equally tall; files that would need more are drawn again (files of
+#: cells that follow each other in size differ much in height).
 PERIODIC_HEIGHT_LIMIT = 0.3
 #: How often the files of a periodic tile that are too short or too tall are drawn again.
 PERIODIC_REDRAWS = 200
@@ -132,9 +139,9 @@ class GrowthParameters:
     cross walls. ``stagger`` is the largest start offset of a file as a fraction of the mean cell
     height; ``lumen_rounding`` the lumen corner radius as a fraction of half the smaller lumen
     width; ``min_lumen_width`` the narrowest lumen the grower makes (sampled lumens that would be
-    narrower are widened to it); ``flatten`` scales the lumen heights of each file by a common
-    factor so that all files span the same height (the top of the section is then as ragged as
-    its bottom, by the stagger only, and plates meet all files at once).
+    narrower are widened to it); ``flatten`` makes the section's top and bottom faces flat (all
+    files equally tall, level end walls, the stagger taken up by the end cells; plates meet all
+    files at once).
     """
 
     radial_lumen_width_mean: float
@@ -432,8 +439,8 @@ def grow_tissue(tissue: str, cells: tuple[int, int], seed: int, params: GrowthPa
         sec_sum = np.sqrt(1 + slope[:-1] ** 2) + np.sqrt(1 + slope[1:] ** 2)
         h_core = (area - np.pi * r_lumen ** 2 - r_lumen * w_core * sec_sum) / (w_core + 2 * r_lumen)
         if params.flatten and n_t > 1:
-            # scale the lumen heights of each file so that all files span the same height, by at
-            # most ±FLATTEN_LIMIT (latewood files, mostly wall, stay a little ragged)
+            # scale the lumen heights of each file towards the same file height, by at most
+            # ±FLATTEN_LIMIT (files too far from it are drawn again below)
             fixed = (e * sec_sum).sum(axis=0)
             height = h_core + e * sec_sum
             scale = (height.sum(axis=0).mean() - fixed) / h_core.sum(axis=0)
@@ -446,13 +453,17 @@ def grow_tissue(tissue: str, cells: tuple[int, int], seed: int, params: GrowthPa
         slope = np.clip(slope, -np.vstack([room[:1], room]), np.vstack([room[:1], room]))
         if periodic:  # the top wall of a file's last cell is its first cell's bottom wall, one period up
             slope[-1] = slope[0] = np.clip(slope[0], -np.minimum(room[0], room[-1]), np.minimum(room[0], room[-1]))
+        elif flat:  # the section's faces: the bottom wall of the first row, the top wall of the last
+            slope[0] = slope[-1] = 0.0
         sec = np.sqrt(1 + slope ** 2)
         sec_sum = sec[:-1] + sec[1:]
         return wall, r_lumen, e, w_core, slope, sec_sum, h_core, h_core + e * sec_sum
 
+    flat = params.flatten and not periodic and n_t > 1
     wall, r_lumen, e, w_core, slope, sec_sum, h_core, height = shape(drawn_lumen_r, drawn_wall, drawn_slope)
-    if periodic:
-        # a tile's files must all be one period tall: files too far from it are drawn again
+    if periodic or flat:
+        # a tile's files must all be one period tall, and a section with flat faces has equally
+        # tall files: files too far from the mean height are drawn again
         for _ in range(PERIODIC_REDRAWS):
             misfit = _file_height_misfit(h_core, e * sec_sum)
             if not misfit.any():
@@ -460,9 +471,19 @@ def grow_tissue(tissue: str, cells: tuple[int, int], seed: int, params: GrowthPa
             redrawn = sample_cells(rng, *(np.asarray(m)[:, misfit] for m in moments), along_file=along_file)
             drawn_lumen_r[:, misfit], drawn_wall[:, misfit] = redrawn
             wall, r_lumen, e, w_core, slope, sec_sum, h_core, height = shape(drawn_lumen_r, drawn_wall, drawn_slope)
-        h_core, height = _equal_file_heights(h_core, e * sec_sum)
-    area = w_core * h_core + r_lumen * (w_core * sec_sum + 2 * h_core) + np.pi * r_lumen ** 2
+        h_core, height = _equal_file_heights(h_core, e * sec_sum, strict=periodic)
     stagger = rng.uniform(0.0, params.stagger * height.mean(), n_t) if params.stagger > 0 else np.zeros(n_t)
+    if flat and n_r > 1:
+        # the end cells take up the stagger, so that the faces stay flat: a file's cross walls are
+        # raised by its offset s, its first cell is taller by s and its last by s_max − s (s_max
+        # the stagger's bound), so every file grows by s_max and no cell is shortened — the cut
+        # cells at the faces of a real specimen
+        largest = params.stagger * height.mean()
+        for row, change in ((0, stagger), (-1, largest - stagger)):
+            h_core[row] += change
+            height[row] += change
+        stagger = np.zeros(n_t)
+    area = w_core * h_core + r_lumen * (w_core * sec_sum + 2 * h_core) + np.pi * r_lumen ** 2
     bottom = stagger + np.vstack([np.zeros(n_t), np.cumsum(height, axis=0)])  # (n_r + 1, n_t) at centres
 
     # skeleton quadrilaterals (CCW: bottom-left, bottom-right, top-right, top-left)
@@ -583,13 +604,24 @@ def _file_height_misfit(h_core: np.ndarray, fixed: np.ndarray) -> np.ndarray:
     return np.abs(scale - 1) > PERIODIC_HEIGHT_LIMIT
 
 
-def _equal_file_heights(h_core: np.ndarray, fixed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _equal_file_heights(h_core: np.ndarray, fixed: np.ndarray, strict: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Lumen-core heights scaled per file so that every file is exactly as tall as the mean file
-    (the period of a tile); ``fixed`` (n_r, n_t) is the part of each cell height the scale leaves."""
+    (the period of a tile, or the height of a section with flat faces); ``fixed`` (n_r, n_t) is
+    the part of each cell height the scale leaves. A file that needs more than
+    :data:`PERIODIC_HEIGHT_LIMIT` is an error when ``strict`` (a tile cannot be made), otherwise
+    scaled by the limit and left that much shorter or taller (and said so)."""
     height = h_core + fixed
     target = height.sum(axis=0).mean()
     scale = (target - fixed.sum(axis=0)) / h_core.sum(axis=0)
-    if np.any(np.abs(scale - 1) > PERIODIC_HEIGHT_LIMIT):
+    if not strict:
+        off = np.abs(scale - 1) > PERIODIC_HEIGHT_LIMIT
+        if off.any():
+            scale = np.clip(scale, 1 - PERIODIC_HEIGHT_LIMIT, 1 + PERIODIC_HEIGHT_LIMIT)
+            misfit = (fixed + h_core * scale).sum(axis=0) - target
+            logger.warning(f"{int(off.sum())} file(s) could not be made as tall as the others within "
+                           f"{PERIODIC_HEIGHT_LIMIT:.0%} of their lumen heights; the faces of the section are "
+                           f"ragged by up to {np.abs(misfit).max():.1f} µm (grow more cells per file or another seed)")
+    elif np.any(np.abs(scale - 1) > PERIODIC_HEIGHT_LIMIT):
         worst = int(np.argmax(np.abs(scale - 1)))
         raise InputError(f"a periodic tile needs every file equally tall: file {worst} would have its lumens "
                          f"scaled by {scale[worst]:.2f} (at most 1 ± {PERIODIC_HEIGHT_LIMIT}); grow more cells per "

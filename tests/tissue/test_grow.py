@@ -8,7 +8,7 @@ import pytest
 
 from dolfdens import __version__
 from dolfdens.errors import InputError
-from dolfdens.tissue import polygons
+from dolfdens.tissue import descriptors, polygons
 from dolfdens.tissue.geometry import TissueGeometry
 from dolfdens.tissue.grow import CALIBRATED, GrowthParameters, default_parameters, grow_tissue
 
@@ -104,7 +104,9 @@ def test_geometry_is_valid_and_cml_has_the_designed_thickness():
 
 
 def test_large_samples_match_the_calibrated_means():
-    """Means of 1000 grown cells (200 files of 5) against the data means of each tissue type.
+    """Means of 1000 grown cells (the five inner rows of 200 files of 7: the cells at the two faces
+    are made taller to keep the faces flat, so they are not draws) against the data means of each
+    tissue type.
 
     Wall thickness is sampled directly: within 3 %. The lumen area is L_T·L_R with the file width
     and L_R drawn independently, while in the data they correlate a little (|r| < 0.25), which
@@ -115,10 +117,12 @@ def test_large_samples_match_the_calibrated_means():
     tolerance = {"EW": 0.06, "TW": 0.06, "LW": 0.10}
     means = {}
     for tissue in ("EW", "TW", "LW"):
-        g = grow_tissue(tissue, (200, 5), 2024)
-        means[tissue] = (g.lumen_areas.mean(), g.wall_thicknesses.mean())
-        assert g.lumen_areas.mean() == pytest.approx(data_area[tissue], rel=tolerance[tissue])
-        assert g.wall_thicknesses.mean() == pytest.approx(CALIBRATED[tissue]["wall_thickness_mean"], rel=0.03)
+        g = grow_tissue(tissue, (200, 7), 2024)
+        drawn = ~descriptors.face_cells(g)
+        assert drawn.sum() == 1000
+        means[tissue] = (g.lumen_areas[drawn].mean(), g.wall_thicknesses[drawn].mean())
+        assert means[tissue][0] == pytest.approx(data_area[tissue], rel=tolerance[tissue])
+        assert means[tissue][1] == pytest.approx(CALIBRATED[tissue]["wall_thickness_mean"], rel=0.03)
         # the grown lumen reaches its drawn area (exactly with straight walls, rounded corners
         # included; the wavy walls change it by a few per cent, zero on average)
         target = np.array([t.attributes["lumen_area_target_um2"] for t in g.tracheids])
@@ -132,12 +136,14 @@ def test_large_samples_match_the_calibrated_means():
 
 
 def test_ring_grows_from_earlywood_to_latewood():
-    g = grow_tissue("EW", (150, 9), 5, ring=True)  # 1350 cells: the thirds differ by > 4 standard errors
+    # 2160 drawn cells in the 18 inner rows (the face rows are made taller to keep the faces
+    # flat): the thirds differ by > 4 standard errors
+    g = grow_tissue("EW", (120, 20), 5, ring=True)
     rows = np.array([t.attributes["row"] for t in g.tracheids])
-    area = np.array([g.lumen_areas[rows == k].mean() for k in range(9)])
-    wall = np.array([g.wall_thicknesses[rows == k].mean() for k in range(9)])
-    thirds_area = area.reshape(3, 3).mean(axis=1)
-    thirds_wall = wall.reshape(3, 3).mean(axis=1)
+    area = np.array([g.lumen_areas[rows == k].mean() for k in range(1, 19)])
+    wall = np.array([g.wall_thicknesses[rows == k].mean() for k in range(1, 19)])
+    thirds_area = area.reshape(3, 6).mean(axis=1)
+    thirds_wall = wall.reshape(3, 6).mean(axis=1)
     assert thirds_area[0] > thirds_area[1] > thirds_area[2]
     assert thirds_wall[0] < thirds_wall[1] < thirds_wall[2]
     assert area[-1] < 0.3 * area[0]  # the last rows are latewood
@@ -204,6 +210,42 @@ def test_a_periodic_tile_tiles_the_plane(tissue):
 def test_periodic_pieces_refuse_an_outline_that_is_not_a_tile():
     from dolfdens.meshing.gmsh_tissue import periodic_pieces
 
-    g = grow_tissue("EW", (3, 3), 3)
-    with pytest.raises(InputError, match="no image on the opposite side"):
+    g = grow_tissue("EW", (3, 3), 3)  # a section with rounded corners: nothing to cut it at
+    with pytest.raises(InputError, match="no corner and no split point.*not a tile"):
         periodic_pieces(g.outlines[0], (100.0, 120.0), np.zeros((0, 2)))
+    square = np.array([[0, 0], [100, 0], [100, 100], [0, 100], [0, 50.0]])  # cut at its corners, but 100 µm wide
+    with pytest.raises(InputError, match="no image on the opposite side.*not a tile"):
+        periodic_pieces(square, (100.0, 120.0), np.zeros((0, 2)))
+
+
+def _face_heights(g: TissueGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """The highest point of each file's last cell and the lowest of its first (µm)."""
+    rows = np.array([t.attributes["row"] for t in g.tracheids])
+    top = np.array([t.outer[:, 1].max() for t, r in zip(g.tracheids, rows) if r == rows.max()])
+    bottom = np.array([t.outer[:, 1].min() for t, r in zip(g.tracheids, rows) if r == 0])
+    return top, bottom
+
+
+@pytest.mark.parametrize("tissue", ["EW", "TW", "LW"])
+def test_the_faces_the_plates_bear_on_are_flat_and_the_files_stay_staggered(tissue):
+    """By default every file ends at the same height at the top and the bottom (files too far
+    from the mean height drawn again, the lumens scaled, the end cells taking up the stagger), so
+    plates meet all files at once; inside, the cross walls of neighbouring files stay offset.
+    Without ``flatten`` latewood files, mostly wall, end tens of µm apart (the measure would
+    catch that)."""
+    for seed in (1, 2):
+        g = grow_tissue(tissue, (6, 6), seed)
+        g.check(min_wall_um=0.5)
+        top, bottom = _face_heights(g)
+        assert np.ptp(top) < 1e-6 and np.ptp(bottom) < 1e-6
+        outline = g.outlines[0]
+        assert outline[:, 1].max() == pytest.approx(top[0] + g.cml_thickness, abs=1e-6)
+        # the cross wall above the first row: staggered from file to file
+        rows = np.array([t.attributes["row"] for t in g.tracheids])
+        second = np.array([t.outer[:, 1].min() for t, r in zip(g.tracheids, rows) if r == 1])
+        assert np.ptp(second) > 0.1 * np.mean(top - bottom) / 6
+    ragged = grow_tissue(tissue, (6, 6), 1, params=dataclasses.replace(default_parameters(tissue), flatten=False))
+    top, _ = _face_heights(ragged)
+    if tissue == "LW":
+        assert np.ptp(top) > 10.0
+    assert np.ptp(top) > 1.0
