@@ -5,7 +5,9 @@ affine and minimal-kinematic conditions, on both area bases, dry, at ω = 12 % a
 with the window method (section basis) where it is asked for; writes every result to
 docs/images/homogenization_tables.csv and prints the tables of the docs in Markdown.
 Run with the project's venv on one rank: ``.venv/bin/python tools/homogenization_tables.py``
-(``--window`` adds the window estimate of every section, the slow part; ``--only ew_small`` for one).
+(``--window`` adds the window estimate of every section, the slow part — the committed table has it
+for ew_small and conifer_earlywood, from ``--window --only ew_small conifer_earlywood``; ``--only NAME``
+for one section).
 """
 from __future__ import annotations
 
