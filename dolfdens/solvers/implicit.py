@@ -100,7 +100,10 @@ class NewtonSettings:
         the round-off floor 64 ε_machine · mean(diag K) · ‖u‖ (a rigid rotation has no force to
         compare with).
     atol
-        Absolute residual tolerance, µN.
+        Absolute residual tolerance, µN. The residual of the committed meshes stalls at a
+        round-off floor of a few 10⁻¹⁰ µN whatever the load (meshes/ew_small with flat faces:
+        1.9·10⁻¹⁰ µN at strains 10⁻⁴ down to 10⁻⁶, where Newton had been asked for 10⁻¹⁰ and
+        failed), so the default asks for 10⁻⁸ µN — still 10⁻⁹ of the reaction at 10⁻⁴ strain.
     max_iterations
         Newton iterations allowed per load step.
     line_search
@@ -115,7 +118,7 @@ class NewtonSettings:
     """
 
     rtol: float = 1e-10
-    atol: float = 1e-10
+    atol: float = 1e-8
     max_iterations: int = 25
     line_search: str = "bt"
     max_cuts: int = 6
