@@ -122,7 +122,8 @@ FLATTEN_LIMIT = 0.3
 #: a section with flat faces, equally tall; files that would need more are drawn again (files of
 #: cells that follow each other in size differ much in height).
 PERIODIC_HEIGHT_LIMIT = 0.3
-#: How often the files of a periodic tile that are too short or too tall are drawn again.
+#: How often the files of a periodic tile, or of a section with flat faces, that are too short or
+#: too tall are drawn again.
 PERIODIC_REDRAWS = 200
 
 
@@ -596,12 +597,17 @@ def _wavy_walls(rng: np.random.Generator, boundaries: np.ndarray, file_walls: np
     return displacement
 
 
+def _file_height_scale(h_core: np.ndarray, fixed: np.ndarray) -> tuple[np.ndarray, float]:
+    """The factor on each file's lumen-core heights that makes it as tall as the mean file, and
+    that mean height (µm); ``fixed`` (n_r, n_t) is the part of each cell height the scale leaves."""
+    target = (h_core + fixed).sum(axis=0).mean()
+    return (target - fixed.sum(axis=0)) / h_core.sum(axis=0), float(target)
+
+
 def _file_height_misfit(h_core: np.ndarray, fixed: np.ndarray) -> np.ndarray:
     """Files whose lumens would have to be scaled by more than :data:`PERIODIC_HEIGHT_LIMIT` to
     make the file as tall as the mean file."""
-    target = (h_core + fixed).sum(axis=0).mean()
-    scale = (target - fixed.sum(axis=0)) / h_core.sum(axis=0)
-    return np.abs(scale - 1) > PERIODIC_HEIGHT_LIMIT
+    return np.abs(_file_height_scale(h_core, fixed)[0] - 1) > PERIODIC_HEIGHT_LIMIT
 
 
 def _equal_file_heights(h_core: np.ndarray, fixed: np.ndarray, strict: bool = True) -> tuple[np.ndarray, np.ndarray]:
@@ -610,22 +616,19 @@ def _equal_file_heights(h_core: np.ndarray, fixed: np.ndarray, strict: bool = Tr
     the part of each cell height the scale leaves. A file that needs more than
     :data:`PERIODIC_HEIGHT_LIMIT` is an error when ``strict`` (a tile cannot be made), otherwise
     scaled by the limit and left that much shorter or taller (and said so)."""
-    height = h_core + fixed
-    target = height.sum(axis=0).mean()
-    scale = (target - fixed.sum(axis=0)) / h_core.sum(axis=0)
-    if not strict:
-        off = np.abs(scale - 1) > PERIODIC_HEIGHT_LIMIT
-        if off.any():
-            scale = np.clip(scale, 1 - PERIODIC_HEIGHT_LIMIT, 1 + PERIODIC_HEIGHT_LIMIT)
-            misfit = (fixed + h_core * scale).sum(axis=0) - target
-            logger.warning(f"{int(off.sum())} file(s) could not be made as tall as the others within "
-                           f"{PERIODIC_HEIGHT_LIMIT:.0%} of their lumen heights; the faces of the section are "
-                           f"ragged by up to {np.abs(misfit).max():.1f} µm (grow more cells per file or another seed)")
-    elif np.any(np.abs(scale - 1) > PERIODIC_HEIGHT_LIMIT):
+    scale, target = _file_height_scale(h_core, fixed)
+    off = np.abs(scale - 1) > PERIODIC_HEIGHT_LIMIT
+    if off.any() and strict:
         worst = int(np.argmax(np.abs(scale - 1)))
         raise InputError(f"a periodic tile needs every file equally tall: file {worst} would have its lumens "
                          f"scaled by {scale[worst]:.2f} (at most 1 ± {PERIODIC_HEIGHT_LIMIT}); grow more cells per "
                          "file or another seed")
+    if off.any():
+        scale = np.clip(scale, 1 - PERIODIC_HEIGHT_LIMIT, 1 + PERIODIC_HEIGHT_LIMIT)
+        misfit = (fixed + h_core * scale).sum(axis=0) - target
+        logger.warning(f"{int(off.sum())} file(s) could not be made as tall as the others within "
+                       f"{PERIODIC_HEIGHT_LIMIT:.0%} of their lumen heights; the faces of the section are "
+                       f"ragged by up to {np.abs(misfit).max():.1f} µm (grow more cells per file or another seed)")
     h_core = h_core * scale
     return h_core, h_core + fixed
 
