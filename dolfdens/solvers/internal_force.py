@@ -129,6 +129,7 @@ class WallForces:
         #: owned cells that carry the inversion barrier's integral (see :meth:`watch_barrier`)
         self.watched = np.zeros(self.n_cells, dtype=bool)
         self._K = None
+        self._tangents: dict[bool, tuple] = {}  # deformed? -> (form, its matrix), see tangent()
         self.energy_form = None
 
     # ---------------------------------------------------------------- the step
@@ -208,23 +209,37 @@ class WallForces:
                 dolfinx.fem.form(materials.internal_force_form(du, w, self.body.stiffness, self.model, dx)))
             K.assemble()
             # 2 × 2 block storage: the same numbers, and K·u a third faster (a quarter of the indices)
+            # (in place: the same Mat object)
             self._K = K.convert("baij") if K.getBlockSize() == 2 else K
         return self._K
 
     def tangent(self, deformed: bool = True) -> PETSc.Mat:
         """Tangent stiffness of the internal force at the current state, or of the linearised law
-        at the reference state (linear law: K)."""
+        at the reference state (linear law: K).
+
+        The matrix belongs to this object and is assembled again in place at each call: use it
+        before the next call and do not destroy it. (A matrix made by ``assemble_matrix`` on a
+        form is not freed by the garbage collector in dolfinx 0.5; one made at every increment
+        refresh cost ~10 MB a refresh on the small EW section, and a densification run grew by
+        gigabytes.)
+        """
         if self.linear:
             return self.linear_stiffness()
-        du, w = ufl.TrialFunction(self.V), ufl.TestFunction(self.V)
-        dx = materials.measure(self.mesh, self.model)
-        if deformed:
-            residual = materials.internal_force_form(self.u, w, self.body.stiffness, self.model, dx)
-            tangent = ufl.derivative(residual, self.u, du)
-        else:
-            linear_model = dataclasses.replace(self.model, law="linear")
-            tangent = materials.internal_force_form(du, w, self.body.stiffness, linear_model, dx)
-        K = dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(tangent))
+        key = bool(deformed)
+        if key not in self._tangents:
+            du, w = ufl.TrialFunction(self.V), ufl.TestFunction(self.V)
+            dx = materials.measure(self.mesh, self.model)
+            if deformed:
+                residual = materials.internal_force_form(self.u, w, self.body.stiffness, self.model, dx)
+                tangent = ufl.derivative(residual, self.u, du)
+            else:
+                linear_model = dataclasses.replace(self.model, law="linear")
+                tangent = materials.internal_force_form(du, w, self.body.stiffness, linear_model, dx)
+            form = dolfinx.fem.form(tangent)
+            self._tangents[key] = (form, dolfinx.fem.petsc.create_matrix(form))
+        form, K = self._tangents[key]
+        K.zeroEntries()
+        dolfinx.fem.petsc.assemble_matrix(K, form)
         K.assemble()
         return K
 

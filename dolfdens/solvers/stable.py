@@ -171,34 +171,35 @@ def largest_eigenvalue(operator: PETSc.Mat, inverse_mass: PETSc.Vec, start: np.n
     A = operator.copy()
     A.diagonalScale(scale, scale)
     x = A.createVecRight()
-    if start is not None:
-        x.array[:] = start
-        x.scale(1.0 / x.norm())
+    vector, residual = A.createVecRight(), A.createVecLeft()
     eps = SLEPc.EPS().create(A.getComm())
-    eps.setOperators(A)
-    eps.setProblemType(SLEPc.EPS.ProblemType.HEP)
-    eps.setType(SLEPc.EPS.Type.KRYLOVSCHUR)
-    eps.setWhichEigenpairs(SLEPc.EPS.Which.LARGEST_REAL)
-    eps.setDimensions(1)
-    eps.setTolerances(rtol, max_iterations)
-    if start is not None:
-        eps.setInitialSpace([x])
-    eps.solve()
-    iterations = eps.getIterationNumber()
-    if eps.getConverged() < 1:
-        eps.destroy()
-        A.destroy()
-        return EigenEstimate(np.nan, np.nan, np.inf, iterations, False)
-    vector = A.createVecRight()
-    theta = eps.getEigenpair(0, vector).real
-    vector.scale(1.0 / vector.norm())
-    residual = A.createVecLeft()
-    A.mult(vector, residual)
-    residual.axpy(-theta, vector)
-    norm = residual.norm()
-    eps.destroy()
-    A.destroy()
-    return EigenEstimate(float(theta + norm), float(theta), float(norm), int(iterations), True)
+    try:
+        if start is not None:
+            x.array[:] = start
+            x.scale(1.0 / x.norm())
+        eps.setOperators(A)
+        eps.setProblemType(SLEPc.EPS.ProblemType.HEP)
+        eps.setType(SLEPc.EPS.Type.KRYLOVSCHUR)
+        eps.setWhichEigenpairs(SLEPc.EPS.Which.LARGEST_REAL)
+        eps.setDimensions(1)
+        eps.setTolerances(rtol, max_iterations)
+        if start is not None:
+            eps.setInitialSpace([x])
+        eps.solve()
+        iterations = eps.getIterationNumber()
+        if eps.getConverged() < 1:
+            return EigenEstimate(np.nan, np.nan, np.inf, iterations, False)
+        theta = eps.getEigenpair(0, vector).real
+        vector.scale(1.0 / vector.norm())
+        A.mult(vector, residual)
+        residual.axpy(-theta, vector)
+        norm = residual.norm()
+        return EigenEstimate(float(theta + norm), float(theta), float(norm), int(iterations), True)
+    finally:
+        # every PETSc object freed here: called at every few increment refreshes of a run, and
+        # what the garbage collector left of it added up (1.2 MB a call on the small EW section)
+        for obj in (eps, A, x, vector, residual, scale):
+            obj.destroy()
 
 
 def critical_time_increment(omega2: float, extra_omega2: float = 0.0) -> float:

@@ -157,6 +157,30 @@ def test_the_global_estimate_is_the_dense_largest_eigenvalue(law):
     assert found.omega2 >= dense * (1 - 1e-12)  # θ + ‖r‖ bounds it from above
 
 
+def test_the_tangent_matrix_is_reassembled_in_place_and_follows_the_state():
+    """The solver's tangent is one matrix assembled again at every call (dolfinx 0.5 never frees
+    a matrix made per call): after the state changes it equals a fresh assembly of the derivative
+    of ∫ P : ∇w dX at the new state (round-off), not the old values; the reference-state tangent
+    is a matrix of its own and does not change."""
+    solver = crushed_patch("hencky")
+    first = solver.forces.tangent(deformed=True)
+    reference = solver.forces.tangent(deformed=False)
+    reference_values = dense_array(reference)
+    solver.u.x.array[:] = deformed(solver.V, 0.2, seed=3)
+    second = solver.forces.tangent(deformed=True)
+    assert second is first
+    du, w = ufl.TrialFunction(solver.V), ufl.TestFunction(solver.V)
+    body = solver.forces.body
+    dx = materials.measure(body.mesh, body.model)
+    residual = materials.internal_force_form(solver.u, w, body.stiffness, body.model, dx)
+    fresh = dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(ufl.derivative(residual, solver.u, du)))
+    fresh.assemble()
+    expected = dense_array(fresh)
+    fresh.destroy()
+    assert np.abs(dense_array(second) - expected).max() <= 1e-12 * np.abs(expected).max()
+    assert np.array_equal(dense_array(solver.forces.tangent(deformed=False)), reference_values)
+
+
 def test_the_increment_on_a_squashed_tissue_section_is_below_the_lanczos_critical_one(tmp_path):
     """ew_small with delignified walls (red 0.2) and the run defaults (Hencky, bulk viscosity,
     contact and plates), squashed affinely by 40 % about its mid-height: after a refresh the
