@@ -28,6 +28,7 @@ from dolfdens.outputs.xdmf import DeformedSeries
 from dolfdens.protocols import setup
 from dolfdens.protocols.config import RunConfig, load_config, reaches_strain, to_toml
 from dolfdens.solvers import checkpoint
+from dolfdens.solvers.explicit import StopRequested
 from dolfdens.versions import stack_versions
 
 logger = get_logger("run")
@@ -239,19 +240,23 @@ class Recorder:
 
 
 class InterruptFlag:
-    """While it is installed, SIGINT and SIGTERM set a flag instead of raising.
+    """While it is installed, SIGINT, SIGTERM and SIGUSR1 set a flag instead of raising.
 
-    A loop checks :attr:`raised` at its safe points (the run loop at an output step, after an
-    allreduce, so that all ranks stop together; a sweep between runs) and calls :meth:`restore`
-    when done. Installing it off the main thread (where Python refuses signal handlers) leaves
-    the handlers as they are and the flag never rises.
+    A loop checks :attr:`raised` at its safe points (the run loop at every health check and
+    output step, after an allreduce, so that all ranks stop together; a sweep between runs) and
+    calls :meth:`restore` when done. Installing it off the main thread (where Python refuses
+    signal handlers) leaves the handlers as they are and the flag never rises.
+
+    SIGUSR1 is there for ``mpirun``: Open MPI forwards SIGUSR1 to every rank and lets them run on,
+    while on SIGINT or SIGTERM it kills the ranks one second after passing the signal on (its
+    ``odls_base_sigkill_timeout``), before most runs reach a safe point.
 
     Attributes
     ----------
     raised : bool
         Whether a signal came.
     name : str or None
-        The signal's name (``"SIGINT"``, ``"SIGTERM"``), None while none came.
+        The signal's name (``"SIGINT"``, ``"SIGTERM"``, ``"SIGUSR1"``), None while none came.
     """
 
     def __init__(self):
@@ -260,7 +265,7 @@ class InterruptFlag:
         self.raised = False
         self.name = None
         self._previous = {}
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1):
             try:
                 self._previous[sig] = signal.signal(sig, self._handle)
             except ValueError:  # not the main thread
@@ -297,6 +302,9 @@ class Run:
         self.dens = setup.build(config, self.out, comm)
         self.recorder = Recorder(self.dens, self.out, resume_time)
         self.output_index = 0
+        #: the step the current output interval ends at, while one is under way (a run stopped
+        #: inside an interval resumes to the same step, so that it goes on bit for bit)
+        self.interval_end: int | None = None
 
     # ---------------------------------------------------------------- checkpoints
     def save_checkpoint(self) -> None:
@@ -304,6 +312,7 @@ class Run:
         self.recorder.write_tables()
         if self.comm.rank == 0:
             state = {"output_index": self.output_index, "step": self.dens.solver.step,
+                     "interval_end_step": self.interval_end,
                      "configuration": _model_configuration(self.config), **self.recorder.state()}
             run_folder.write_checkpoint_state(self.out, state)
         self.comm.barrier()
@@ -318,6 +327,7 @@ class Run:
                              f"model and numerics — restore them, or start a new run in another folder")
         self.dens.solver.load_checkpoint(self.files.checkpoint)
         self.output_index = run_state["output_index"]
+        self.interval_end = run_state.get("interval_end_step")
         self.recorder.restore(run_state)
         logger.info(f"resumed from step {self.dens.solver.step}, t = {self.dens.solver.time:.6g} s "
                     f"(output {self.output_index} of {self.config.numerics.outputs})")
@@ -344,15 +354,26 @@ class Run:
                     self.save_checkpoint()
                     status, reason = run_folder.INTERRUPTED, f"stopped after output {self.output_index} on request"
                     break
-                if self.output_index + 1 == n_outputs:
-                    # the last step lands exactly on the step time, and the last row is the state
-                    # there (a step's record is of its start): the configured strain, exactly
-                    solver.run(t_end=numerics.step_time_s, land_on_end=True)
-                    records = [solver.energy()]
-                else:
-                    target = (self.output_index + 1) * interval
-                    steps = max(1, int(math.ceil((target - solver.time) / solver.dt - 1e-9)))
-                    records = solver.run(n_steps=steps)
+                stop = lambda: interrupted.raised  # noqa: E731 — asked at every health check
+                try:
+                    if self.output_index + 1 == n_outputs:
+                        # the last step lands exactly on the step time, and the last row is the state
+                        # there (a step's record is of its start): the configured strain, exactly
+                        solver.run(t_end=numerics.step_time_s, land_on_end=True, stop=stop)
+                        records = [solver.energy()]
+                    else:
+                        if self.interval_end is None:
+                            target = (self.output_index + 1) * interval
+                            steps = max(1, int(math.ceil((target - solver.time) / solver.dt - 1e-9)))
+                            self.interval_end = solver.step + steps
+                        records = solver.run(n_steps=self.interval_end - solver.step, stop=stop)
+                except StopRequested:
+                    # inside an output interval (an output can be minutes apart in a crushed
+                    # section): every rank stops at the same health check, the checkpoint is consistent
+                    self.save_checkpoint()
+                    status, reason = run_folder.INTERRUPTED, f"interrupted ({interrupted.name}) at t = {solver.time:.6g} s"
+                    break
+                self.interval_end = None
                 self.output_index += 1
                 row = recorder.row(records[-1])
                 if field_every and self.output_index % field_every == 0:

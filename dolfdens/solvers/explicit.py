@@ -49,7 +49,7 @@ from dolfdens.solvers.problem import Body, ForceHook, PrescribedMotion, StepStat
 
 logger = get_logger("explicit")
 
-__all__ = ["ExplicitSettings", "ExplicitSolver"]
+__all__ = ["ExplicitSettings", "ExplicitSolver", "StopRequested"]
 
 
 @dataclasses.dataclass
@@ -601,13 +601,17 @@ class ExplicitSolver:
     # ---------------------------------------------------------------- driving
     def run(self, n_steps: int | None = None, t_end: float | None = None, output_every: int | None = None,
             callback: Callable[["ExplicitSolver", EnergyRecord], None] | None = None,
-            progress=None, land_on_end: bool = False) -> list[EnergyRecord]:
+            progress=None, land_on_end: bool = False,
+            stop: Callable[[], bool] | None = None) -> list[EnergyRecord]:
         """Advance ``n_steps`` steps or until ``t_end`` (s); returns the energy records of output steps.
 
         Output steps (every ``output_every`` steps, and the last) compute energies, check the
         energy balance and call ``callback(solver, record)``; health checks run every
         ``settings.health_interval`` steps and at outputs. With ``land_on_end`` the last step is
         shortened so that the run ends exactly at ``t_end`` (otherwise within one increment of it).
+        ``stop`` is asked after every passed health check short of the end (collective: if it is
+        true on any rank, every rank raises :class:`StopRequested` at that step, whose state is a
+        good one to checkpoint and resume from).
         """
         if land_on_end and t_end is None:
             raise InputError("land_on_end needs t_end")
@@ -652,7 +656,20 @@ class ExplicitSolver:
                     callback(self, record)
             if progress is not None:
                 progress.update(self.step)
+            if (stop is not None and self.step % interval == 0 and remaining() > 0
+                    and self.comm.allreduce(bool(stop()), op=MPI.LOR)):
+                raise StopRequested(self.step, records)
         return records
+
+
+class StopRequested(Exception):
+    """Raised by :meth:`ExplicitSolver.run` when its ``stop`` asked for it, on every rank at the
+    same step (just after a passed health check); ``records`` are the run's records so far."""
+
+    def __init__(self, step: int, records: list):
+        super().__init__(f"stop requested at step {step}")
+        self.step = step
+        self.records = records
 
 
 class _SteppedBack(Exception):

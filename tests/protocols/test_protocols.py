@@ -215,3 +215,44 @@ def test_image_to_simulation_segments_meshes_and_runs(real_data, tmp_path):
     assert result.summary["mesh"]["tracheids"] == 13  # the segmentation's count on this section
     assert (tmp_path / "image" / "mesh" / "tissue.geometry.json").is_file()
     assert result.history[-1]["porosity"] == pytest.approx(0.725, abs=0.02)
+
+
+def test_a_signal_stops_the_run_inside_an_output_interval_and_it_resumes_bit_for_bit(short_p1_run, tmp_path,
+                                                                                        monkeypatch):
+    """SIGUSR1 (what mpirun passes on to the ranks without killing them) arriving between two
+    outputs stops the run at the next health check, not at the next output — an output of a
+    crushed section can be minutes away, and Open MPI kills the ranks a second after a SIGTERM —
+    with a checkpoint there; the resumed run ends the interval at the step the straight run ended
+    it and finishes with the straight run's history, bit for bit."""
+    import os
+    import signal
+
+    from dolfdens.outputs import run_folder
+    from dolfdens.protocols.config import load_config
+    from dolfdens.solvers.explicit import ExplicitSolver
+
+    config = load_config(short_p1_run / "config.toml")
+    straight = run_folder.read_history_rows(short_p1_run / "history.csv")
+    original = ExplicitSolver.check_health
+    sent = []
+
+    def check_health(solver):
+        if solver.step >= 1234 and not sent:  # once, in the third of the ten output intervals
+            sent.append(solver.step)
+            os.kill(os.getpid(), signal.SIGUSR1)
+        return original(solver)
+
+    monkeypatch.setattr(ExplicitSolver, "check_health", check_health)
+    stopped = runner.run(config, tmp_path / "signalled", MPI.COMM_SELF)
+    monkeypatch.setattr(ExplicitSolver, "check_health", original)
+    assert stopped.status == "interrupted" and "SIGUSR1" in stopped.summary["reason"]
+    state = run_folder.read_checkpoint_state(tmp_path / "signalled")
+    assert state["step"] == sent[0]  # stopped at that very health check
+    assert len(stopped.history) < 5 and state["interval_end_step"] > state["step"]  # inside an interval
+    assert signal.getsignal(signal.SIGUSR1) is signal.SIG_DFL  # the handler was put back
+    resumed = runner.resume(tmp_path / "signalled", MPI.COMM_SELF)
+    assert resumed.status == "finished"
+    assert len(resumed.history) == len(straight) == 11
+    for a, b in zip(straight, resumed.history):
+        for key in ("time_s", "strain", "stress_MPa", "porosity", "kinetic_pJ", "internal_pJ"):
+            assert a[key] == b[key], key
