@@ -8,7 +8,8 @@ Differences absorbed here (0.5.2 → 0.9):
 * function spaces: ``fem.FunctionSpace`` / ``fem.VectorFunctionSpace`` / ``fem.TensorFunctionSpace``
   → ``fem.functionspace(mesh, (family, degree, shape))``;
 * a UFL coordinate element for ``create_mesh``: ``ufl.VectorElement`` → ``basix.ufl.element``;
-* the PETSc vector of a Function: ``u.vector`` → ``u.x.petsc_vec``;
+* the PETSc vector of a Function: ``u.vector`` → ``u.x.petsc_vec`` (0.5 never frees it when the
+  Function goes, 0.9 does: :func:`borrowed_petsc_vec`);
 * reverse (add) scatter of a ``la.Vector``: ``la.ScatterMode.add`` → ``la.InsertMode.add``;
 * dofmaps: ``AdjacencyList_int32`` → 2-D ``numpy`` arrays;
 * the C++ mesh object: ``mesh._mesh`` → ``mesh._cpp_object``;
@@ -165,6 +166,26 @@ def petsc_vec(u: dolfinx.fem.Function) -> PETSc.Vec:
     if _NEW:  # pragma: no cover
         return u.x.petsc_vec
     return u.vector
+
+
+@contextlib.contextmanager
+def borrowed_petsc_vec(u: dolfinx.fem.Function):
+    """The PETSc vector sharing memory with ``u.x.array``, for one use (a ``with`` block), of a
+    Function made for one computation.
+
+    Both versions keep one wrapper per Function, but 0.5 never frees it when the Function goes
+    (0.9 does), so code that makes such a Function again and again (the lumped mass after each
+    variable mass scaling) lost a vector and its ghost scatter every time. In 0.5 the wrapper is
+    destroyed on leaving the block and forgotten (the Function makes a new one if asked again);
+    the array stays.
+    """
+    vec = petsc_vec(u)
+    try:
+        yield vec
+    finally:
+        if not _NEW:
+            vec.destroy()
+            u._petsc_x = None  # 0.5's cache of the wrapper (Function.vector)
 
 
 def scatter_reverse_add(x: dolfinx.la.Vector) -> None:

@@ -77,6 +77,20 @@ def test_petsc_vec_shares_memory_with_the_array():
     assert vec.sum() == pytest.approx(2.0 * u.x.array.size)
 
 
+def test_a_borrowed_petsc_vec_works_in_its_block_and_leaves_the_array_and_the_function_usable():
+    """The wrapper of one use is the array's (writes show in it); after the block the Function and
+    its array work on (0.5: that wrapper was destroyed, a new one comes at the next access)."""
+    mesh = two_triangle_square(MPI.COMM_SELF)
+    u = dolfinx.fem.Function(_compat.vector_function_space(mesh))
+    with _compat.borrowed_petsc_vec(u) as vec:
+        vec.set(3.0)
+    assert np.all(u.x.array == 3.0)
+    u.x.array[:] = 2.0
+    with _compat.borrowed_petsc_vec(u) as vec:
+        assert vec.sum() == pytest.approx(2.0 * u.x.array.size)
+    assert _compat.petsc_vec(u).sum() == pytest.approx(2.0 * u.x.array.size)
+
+
 def test_meshtags_sorts_and_selects():
     mesh = two_triangle_square(MPI.COMM_SELF)
     tags = _compat.meshtags(mesh, 2, [1, 0], [7, 5], name="cells")

@@ -61,7 +61,8 @@ def cell_areas(mesh: dolfinx.mesh.Mesh) -> np.ndarray:
     Q = _compat.function_space(mesh, "DG", 0)
     areas = dolfinx.fem.Function(Q)
     form = dolfinx.fem.form(ufl.TestFunction(Q) * ufl.dx(metadata={"quadrature_degree": 4}))
-    dolfinx.fem.petsc.assemble_vector(_compat.petsc_vec(areas), form)
+    with _compat.borrowed_petsc_vec(areas) as vec:
+        dolfinx.fem.petsc.assemble_vector(vec, form)
     areas.x.scatter_forward()
     return areas.x.array.copy()
 
@@ -71,7 +72,7 @@ def _num_owned_cells(mesh) -> int:
 
 
 def lumped_mass(V: dolfinx.fem.FunctionSpace, element_density: np.ndarray | float,
-                physical_density: np.ndarray | float | None = None) -> LumpedMass:
+                physical_density: np.ndarray | float | None = None, areas: np.ndarray | None = None) -> LumpedMass:
     """Assemble the HRZ lumped mass of the P2 vector space ``V``.
 
     Parameters
@@ -83,6 +84,12 @@ def lumped_mass(V: dolfinx.fem.FunctionSpace, element_density: np.ndarray | floa
         scaling.
     physical_density
         The unscaled density (same shapes) for the added-mass report; defaults to ``element_density``.
+    areas
+        The local cells' areas (µm², :func:`cell_areas`) when the caller has them: assembled here
+        otherwise.
+
+    The vectors belong to the caller, who destroys them when they are replaced (PETSc vectors
+    made from a Function's are not freed by the garbage collector in dolfinx 0.5).
     """
     mesh = V.mesh
     dofmap = _compat.dofmap_array(V)
@@ -90,7 +97,7 @@ def lumped_mass(V: dolfinx.fem.FunctionSpace, element_density: np.ndarray | floa
         raise InputError(f"HRZ lumping is defined here for 6-node triangles; this space has "
                          f"{dofmap.shape[1]} nodes per cell")
     n_owned = _num_owned_cells(mesh)
-    areas = cell_areas(mesh)
+    areas = cell_areas(mesh) if areas is None else np.asarray(areas, dtype=float)
     density = np.broadcast_to(np.asarray(element_density, dtype=float), areas.shape).copy()
     if np.any(~np.isfinite(density)) or np.any(density <= 0):
         raise InputError("element densities must be positive and finite (kg/µm³)")
@@ -106,7 +113,8 @@ def lumped_mass(V: dolfinx.fem.FunctionSpace, element_density: np.ndarray | floa
     node_mass.x.array[:] = np.repeat(nodal, bs)
     _compat.scatter_reverse_add(node_mass.x)
     node_mass.x.scatter_forward()
-    vector = _compat.petsc_vec(node_mass).copy()
+    with _compat.borrowed_petsc_vec(node_mass) as wrapped:
+        vector = wrapped.copy()
     if vector.min()[1] <= 0:
         raise InputError("a node has no mass: every node of the displacement space must belong to a cell")
     inverse = vector.copy()

@@ -86,7 +86,14 @@ class ScaledMass:
                 "variable_added_fraction": self.variable_added / self.initial_total}
 
     def _assemble(self) -> None:
-        self.lumped: LumpedMass = lumped_mass(self.V, self.density, self.physical_density)
+        previous = getattr(self, "lumped", None)
+        self.lumped: LumpedMass = lumped_mass(self.V, self.density, self.physical_density, self.areas)
+        if previous is not None:
+            # replaced at every variable mass scaling (every refresh of a crushed section): the
+            # garbage collector does not free these in dolfinx 0.5, and a crushing run grew by
+            # tens of MB a minute
+            previous.vector.destroy()
+            previous.inverse.destroy()
         #: the nodal mass (kg) and its inverse at the local dofs, owned and ghost
         self.m = local_values(self.lumped.vector)
         self.m_inv = local_values(self.lumped.inverse)

@@ -167,3 +167,29 @@ def test_the_refresh_interval_stays_when_nothing_stiffens_and_is_never_below_a_t
     assert control._steps_until_due(10, np.array([0.9, 0.5]), 100) == 100  # softening: the interval
     # the stiffest cell doubles per step: the refresh is due at once, but not sooner than 100 // 20
     assert control._steps_until_due(11, np.array([1.8, 0.5]), 100) == 5
+
+
+def test_scaling_cells_assembles_the_mass_again_and_frees_the_replaced_vectors():
+    """Variable mass scaling multiplies a cell's density and assembles the lumped mass again: the
+    cell's nodes gain its added mass (HRZ shares), the total grows by exactly the cell's added
+    mass, and the vectors of the replaced mass are destroyed (dolfinx 0.5's garbage collector
+    never freed them: a crushing run, which scales at every refresh, grew by tens of MB a minute)."""
+    from dolfdens.solvers.increment import ScaledMass
+
+    mesh = rectangle(MPI.COMM_SELF, 4.0, 2.0, 4, 2, "crossed")
+    V = _compat.vector_function_space(mesh)
+    areas = cell_areas(mesh)
+    density = np.full(len(areas), RHO_TEST)
+    mass = ScaledMass(V, density.copy(), density.copy(), areas)
+    before, total = mass.lumped, mass.lumped.total_mass
+    m_before = mass.m.copy()
+    scale = np.ones(len(areas))
+    scale[3] = 5.0
+    mass.scale_cells(scale)
+    assert mass.lumped.total_mass == pytest.approx(total + 4.0 * RHO_TEST * areas[3], rel=1e-12)
+    gained = (mass.m - m_before).reshape(-1, 2)[:, 0]
+    nodes = _compat.dofmap_array(V)[3]
+    assert np.all(gained[nodes] > 0) and np.count_nonzero(gained) == 6
+    assert gained.sum() == pytest.approx(4.0 * RHO_TEST * areas[3], rel=1e-12)
+    assert before.vector.handle == 0 and before.inverse.handle == 0  # destroyed
+    assert mass.lumped.vector.handle != 0
