@@ -90,6 +90,17 @@ def test_p2_with_zero_amplitude_is_p1_and_its_plates_follow_the_sine(tiny_ew, tm
     assert any(abs(a["stress_MPa"] - b["stress_MPa"]) > 1e-6 for a, b in zip(p1.history, p2.history))
 
 
+def assert_resumes_to(out, straight):
+    """The run in ``out`` resumed from its checkpoint finishes with the history ``straight`` of the
+    run that was not interrupted (11 rows), bit for bit in every column compared."""
+    resumed = runner.resume(out, MPI.COMM_SELF)
+    assert resumed.status == "finished"
+    assert len(resumed.history) == len(straight) == 11
+    for a, b in zip(straight, resumed.history):
+        for key in ("time_s", "strain", "stress_MPa", "porosity", "kinetic_pJ", "internal_pJ"):
+            assert a[key] == b[key], key
+
+
 def test_resumed_run_ends_with_the_same_history(short_p1_run, tmp_path):
     """The P1 run of the shared fixture, run again with the same configuration, stopped after 5 of
     its 10 outputs and resumed from its checkpoint (written every 5), ends with the history of the
@@ -102,12 +113,7 @@ def test_resumed_run_ends_with_the_same_history(short_p1_run, tmp_path):
     straight = run_folder.read_history_rows(short_p1_run / "history.csv")
     stopped = runner.run(config, tmp_path / "halves", MPI.COMM_SELF, stop_after_outputs=5)
     assert stopped.status == "interrupted" and "resume" in stopped.summary
-    resumed = runner.resume(tmp_path / "halves", MPI.COMM_SELF)
-    assert resumed.status == "finished"
-    assert len(resumed.history) == len(straight) == 11
-    for a, b in zip(straight, resumed.history):
-        for key in ("time_s", "strain", "stress_MPa", "porosity", "kinetic_pJ", "internal_pJ"):
-            assert a[key] == b[key], key
+    assert_resumes_to(tmp_path / "halves", straight)
 
 
 def test_a_resume_with_another_model_is_refused_naming_what_changed(tiny_ew, tmp_path):
@@ -250,9 +256,4 @@ def test_a_signal_stops_the_run_inside_an_output_interval_and_it_resumes_bit_for
     assert state["step"] == sent[0]  # stopped at that very health check
     assert len(stopped.history) < 5 and state["interval_end_step"] > state["step"]  # inside an interval
     assert signal.getsignal(signal.SIGUSR1) is signal.SIG_DFL  # the handler was put back
-    resumed = runner.resume(tmp_path / "signalled", MPI.COMM_SELF)
-    assert resumed.status == "finished"
-    assert len(resumed.history) == len(straight) == 11
-    for a, b in zip(straight, resumed.history):
-        for key in ("time_s", "strain", "stress_MPa", "porosity", "kinetic_pJ", "internal_pJ"):
-            assert a[key] == b[key], key
+    assert_resumes_to(tmp_path / "signalled", straight)
