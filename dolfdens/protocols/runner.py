@@ -344,6 +344,7 @@ class Run:
         progress = Progress(n_outputs, label=f"{self.config.protocol.name}", interval_s=10.0, comm=self.comm)
         status, reason = run_folder.FINISHED, None
         interrupted = InterruptFlag()
+        stop = lambda: interrupted.raised  # noqa: E731 — the solver asks at every health check
         try:
             if self.output_index == 0 and not recorder.rows:
                 record = solver.energy()
@@ -354,7 +355,6 @@ class Run:
                     self.save_checkpoint()
                     status, reason = run_folder.INTERRUPTED, f"stopped after output {self.output_index} on request"
                     break
-                stop = lambda: interrupted.raised  # noqa: E731 — asked at every health check
                 try:
                     if self.output_index + 1 == n_outputs:
                         # the last step lands exactly on the step time, and the last row is the state
