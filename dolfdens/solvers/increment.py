@@ -272,7 +272,10 @@ class IncrementControl:
         ``J_min`` is each owned cell's smallest det F. Every cell's element estimate follows its
         current tangent (:meth:`current_omega2`). With a target increment, any cell whose
         increment fell below it gets its density raised to restore it (ABAQUS's variable mass
-        scaling; mass is only ever added, and the added mass is reported). The element estimate is
+        scaling; mass is only ever added, and the added mass is reported) — except the cells the
+        inversion barrier watches: a collapsing cell stiffens like 1/J², and mass added to keep
+        its increment made it heavy enough that its inertia carried it through the barrier (the
+        LW demo's stop, docs/mechanics.md), so there the increment falls instead. The element estimate is
         scaled by the ratio of the last global eigen-solve, which is repeated when the element
         estimate has drifted (:attr:`GLOBAL_DRIFT`, :attr:`GLOBAL_EVERY`). Returns the new Δt (s).
         """
@@ -285,7 +288,7 @@ class IncrementControl:
         target = self.settings.target_time_increment
         if target is not None:
             dt_cell = 2.0 / np.sqrt(omega2)
-            low = dt_cell < target
+            low = (dt_cell < target) & ~self.forces.watched
             if self.comm.allreduce(bool(low.any()), op=MPI.LOR):
                 scale = np.where(low, (target / dt_cell) ** 2, 1.0)
                 first = self.mass.variable_added == 0.0

@@ -183,10 +183,11 @@ def test_the_tangent_matrix_is_reassembled_in_place_and_follows_the_state():
 
 def test_the_increment_on_a_squashed_tissue_section_is_below_the_lanczos_critical_one(tmp_path):
     """ew_small with delignified walls (red 0.2) and the run defaults (Hencky, bulk viscosity,
-    contact and plates), squashed affinely by 40 % about its mid-height: after a refresh the
-    increment is below 2/ω_max of the current M⁻¹K from a converged Lanczos solve (residual-checked),
-    with the contact penalties and the damping counted as the solver counts them, and the cells the
-    squash stiffened beyond the target increment got their mass raised."""
+    contact and plates), its lower 30 % squashed by 60 % (det F 0.4: under the barrier) and the
+    rest by 20 %: after a refresh the increment is below 2/ω_max of the current M⁻¹K from a
+    converged Lanczos solve (residual-checked), with the contact penalties and the damping counted
+    as the solver counts them; the squashed cells that fell below the target increment got their
+    mass raised (variable mass scaling), except those the barrier watches, which got none."""
     from dolfdens.protocols import setup
     from dolfdens.protocols.config import config_from_dict
     from tests.paths import MESHES
@@ -196,9 +197,10 @@ def test_the_increment_on_a_squashed_tissue_section_is_below_the_lanczos_critica
     dens = setup.build(config, tmp_path, MPI.COMM_SELF)
     solver = dens.solver
     y = solver.reference_positions[:, 1]
-    middle = 0.5 * (dens.tissue.bounding_box[0, 1] + dens.tissue.bounding_box[1, 1])
-    solver.u.x.array.reshape(-1, 2)[:, 1] = -0.4 * (y - middle)
-    initial = solver.dt
+    bottom, top = dens.tissue.bounding_box[0, 1], dens.tissue.bounding_box[1, 1]
+    band_top = bottom + 0.3 * (top - bottom)
+    solver.u.x.array.reshape(-1, 2)[:, 1] = np.where(y < band_top, -0.6, -0.2) * (y - band_top)
+    initial_density = solver.scaled_mass.density.copy()
     solver.refresh_time_increment()
     found = stable.largest_eigenvalue(solver.forces.tangent(deformed=True), solver.mass.inverse,
                                       solver.increment.start_vector)
@@ -206,6 +208,7 @@ def test_the_increment_on_a_squashed_tissue_section_is_below_the_lanczos_critica
     hooks = solver.increment.hooks_omega2(found.omega2)
     critical = stable.critical_time_increment(found.omega2, hooks) * solver.estimate["damping_factor"]
     assert solver.dt <= critical
-    # the squashed walls are stiffer: the cells that fell below the target increment got mass
-    # (variable mass scaling), so the increment could stay
-    assert solver.scaled_mass.variable_added > 0 and solver.dt <= initial
+    gained = solver.scaled_mass.density > initial_density
+    watched = solver.forces.watched
+    assert watched.sum() > 1000 and (~watched).sum() > 1000  # both bands are there
+    assert gained.any() and not (gained & watched).any()
