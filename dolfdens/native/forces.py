@@ -222,9 +222,15 @@ def barrier_force(nodes: np.ndarray, node_positions: np.ndarray, kappa: np.ndarr
     """The compiled barrier over cells with ``nodes`` (n, 6), reference ``node_positions`` (n, 6, 2)
     in µm and barrier modulus ``kappa`` (n,) in MPa, on ``rule`` (a degree, or ``"nodal"``: see
     :func:`dolfdens.p2_element.quadrature`)."""
-    per_point = point_records(node_positions, rule)
-    records = np.hstack([per_point, np.asarray(kappa, dtype=float).reshape(-1, 1)])
-    return BarrierForce(nodes, records, per_point.shape[1] // 13, j0)
+    records = barrier_records(node_positions, kappa, rule)
+    return BarrierForce(nodes, records, (records.shape[1] - 1) // 13, j0)
+
+
+def barrier_records(node_positions: np.ndarray, kappa: np.ndarray, rule: int | str) -> np.ndarray:
+    """What :class:`BarrierForce` holds per cell: the :func:`point_records` of ``rule`` and κ (MPa)
+    appended, (n, 13 · n_points + 1); ``node_positions`` (n, 6, 2) in µm. A row depends on its
+    cell alone, so rows made for one set of cells serve any other set that contains the cell."""
+    return np.hstack([point_records(node_positions, rule), np.asarray(kappa, dtype=float).reshape(-1, 1)])
 
 
 def internal_force(nodes: np.ndarray, node_positions: np.ndarray, stiffness: np.ndarray, quadrature_degree: int,

@@ -148,6 +148,8 @@ class WallForces:
 
     def internal_energy(self) -> float:
         """This rank's share of ∫ W(u) dX (pJ)."""
+        if self.energy_form is None:
+            self.energy_form = self._energy_form()
         return dolfinx.fem.assemble_scalar(self.energy_form)
 
     # ---------------------------------------------------------------- the barrier
@@ -186,14 +188,18 @@ class WallForces:
         return dx, materials.barrier_measure(self.mesh, self.model, tags, 1)
 
     def _build(self) -> None:
-        """(Re)build what depends on the watched cells: the energy form, and the path's force."""
+        """(Re)build what depends on the watched cells: the path's force; the energy form is made
+        again when next asked for (:meth:`internal_energy`) — in a crushed section the watched
+        cells change at almost every refresh, far more often than the energies are recorded."""
+        self.energy_form = None
+
+    def _energy_form(self) -> dolfinx.fem.Form:
+        """The form of ∫ W(u) dX over the owned cells, with the barrier over the watched cells."""
         if self.linear:
             dx = materials.measure(self.mesh, self.model)
-            self.energy_form = dolfinx.fem.form(materials.strain_energy(self.u, self.body.stiffness, self.model, dx))
-            return
+            return dolfinx.fem.form(materials.strain_energy(self.u, self.body.stiffness, self.model, dx))
         dx, barrier_dx = self._barrier_measures()
-        self.energy_form = dolfinx.fem.form(materials.strain_energy(self.u, self.body.stiffness, self.model, dx,
-                                                                    barrier_dx))
+        return dolfinx.fem.form(materials.strain_energy(self.u, self.body.stiffness, self.model, dx, barrier_dx))
 
     def barrier_modulus(self, stiffness: np.ndarray) -> np.ndarray:
         """κ of the inversion barrier per cell (MPa): the factor times the plane bulk modulus of (n, 3, 3) C."""
@@ -264,6 +270,9 @@ class CompiledForces(WallForces):
                                                     self.stiffness_values[: self.n_cells],
                                                     self.model.quadrature_degree, self.model.law, viscosity)
         self._barrier = None  # the compiled barrier over the watched cells (None while none is watched)
+        # the barrier's cells and their records, kept for the next build: in a crushed section the
+        # watched cells change at almost every refresh, a few at a time
+        self._barrier_cells, self._barrier_records = np.zeros(0, dtype=np.int64), None
         self.damping_local = np.zeros(self.u.x.array.size) if self.damping.active else None
         self._build()
 
@@ -277,10 +286,29 @@ class CompiledForces(WallForces):
         self._barrier = None
         if not self.linear and self.watched.any() and materials.has_barrier(self.model):
             cells = np.nonzero(self.watched)[0]
-            nodes = self.cell_nodes[cells]
-            self._barrier = native_forces.barrier_force(
-                nodes, self.reference_positions[nodes], self.barrier_modulus(self.stiffness_values[cells]),
-                self.model.barrier_rule, self.model.barrier_j0)
+            records = self._barrier_rows(cells)
+            self._barrier = native_forces.BarrierForce(self.cell_nodes[cells], records, (records.shape[1] - 1) // 13,
+                                                       self.model.barrier_j0)
+
+    def _barrier_rows(self, cells: np.ndarray) -> np.ndarray:
+        """The barrier records of ``cells`` (sorted), made only for those the last build did not have."""
+        known = self._barrier_cells
+        at = np.minimum(np.searchsorted(known, cells), max(len(known) - 1, 0))
+        have = (at < len(known)) & (known[at] == cells) if len(known) else np.zeros(len(cells), dtype=bool)
+        if have.all():
+            records = self._barrier_records[at]
+        else:
+            new = cells[~have]
+            nodes = self.cell_nodes[new]
+            made = native_forces.barrier_records(self.reference_positions[nodes],
+                                                 self.barrier_modulus(self.stiffness_values[new]),
+                                                 self.model.barrier_rule)
+            records = np.empty((len(cells), made.shape[1]))
+            records[~have] = made
+            if have.any():
+                records[have] = self._barrier_records[at[have]]
+        self._barrier_cells, self._barrier_records = cells, records
+        return records
 
     def subtract_local(self) -> None:
         u, f = self.u.x.array, self.force.x.array

@@ -96,6 +96,31 @@ def test_barrier_kernel_on_watched_cells_matches_the_ufl_form(rule):
     np.testing.assert_allclose(forces["native"], forces["ufl"], rtol=0, atol=RTOL * scale)
 
 
+def test_barrier_rows_kept_from_the_last_build_give_the_force_of_a_fresh_build():
+    """The compiled barrier is built again whenever the watched cells change, from the rows of the
+    last build where it has them: watching a first set and then an overlapping second set gives
+    bit for bit the force of watching the second set from the start (a row taken from the wrong
+    cell would put another cell's geometry and κ under the barrier)."""
+    mesh = rectangle(MPI.COMM_SELF, 6.0, 3.0, 6, 3, "crossed")
+    body = body_with_rotated_walls(mesh)
+    x = body.V.tabulate_dof_coordinates()[:, :2]
+    u = np.column_stack([-0.45 * x[:, 0] + 0.2 * x[:, 1], 0.1 * x[:, 0]]).ravel()  # J = 0.53 everywhere
+    forces = []
+    for sets in (((0.0, 0.5), (0.25, 1.0)), ((0.25, 1.0),)):
+        solver = ExplicitSolver(body, settings=ExplicitSettings(time_increment=1e-9, force_kernel="native",
+                                                                reestimate_interval=None))
+        n = solver.n_cells
+        for first, last in sets:
+            watched = np.zeros(n, dtype=bool)
+            watched[int(first * n):int(last * n)] = True
+            solver.forces.set_watched(watched)
+        solver.u.x.array[:] = u
+        solver.assemble_forces()
+        forces.append(solver.force.x.array.copy())
+    assert np.abs(forces[1]).max() > 0
+    assert np.array_equal(forces[0], forces[1])
+
+
 @pytest.mark.parametrize("n_cells", [1, 3, 4, 5, 9])
 def test_linear_kernel_is_minus_the_element_stiffness_times_u(n_cells):
     """Cells chained so that neighbours share a node within a batch of the kernel, counts that do and
