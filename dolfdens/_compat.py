@@ -19,7 +19,8 @@ Differences absorbed here (0.5.2 → 0.9):
   returns a C++ object in 0.5 and a Python wrapper in 0.9 (both expose ``indices``, ``values``,
   ``dim``);
 * bounding-box trees: ``BoundingBoxTree(mesh, dim)`` / ``compute_collisions`` →
-  ``bb_tree(mesh, dim)`` / ``compute_collisions_points``.
+  ``bb_tree(mesh, dim)`` / ``compute_collisions_points``;
+* the JIT options: ``jit.get_parameters`` → ``jit.get_options`` (:func:`jit_cache_dir`).
 """
 from __future__ import annotations
 
@@ -27,11 +28,13 @@ import contextlib
 import inspect
 import logging
 import pathlib
+import time
 
 import numpy as np
 import dolfinx
 import dolfinx.fem
 import dolfinx.io
+import dolfinx.jit
 import dolfinx.la
 import dolfinx.mesh
 import ufl
@@ -378,3 +381,41 @@ def colliding_cells(mesh: dolfinx.mesh.Mesh, points: np.ndarray) -> np.ndarray:
         if len(links):
             cells[i] = links[0]
     return cells
+
+
+# --------------------------------------------------------------------------------------------
+# the JIT cache
+
+def jit_cache_dir() -> pathlib.Path:
+    """The folder where FFCx keeps the compiled forms and expressions."""
+    options = dolfinx.jit.get_options() if _NEW else dolfinx.jit.get_parameters()
+    return pathlib.Path(options["cache_dir"]).expanduser()
+
+
+def remove_abandoned_jit_sources(older_than_s: float = 300.0, cache_dir: pathlib.Path | None = None) -> list[pathlib.Path]:
+    """Remove the C sources that a killed compile left in FFCx's cache; returns those removed.
+
+    FFCx claims a module by creating its ``.c`` file exclusively and marks it compiled with a
+    ``.c.cached`` file beside it. A process killed in between (Ctrl-C or a time limit during the
+    first compile of a form) leaves the ``.c`` alone, and every later compile of that form waits
+    for the mark and fails with "JIT compilation timed out" until the file is removed by hand. A
+    source without its mark older than ``older_than_s`` (s; a compile takes seconds, and FFCx's
+    own waiters give up after 10 s) is such a leftover.
+    """
+    folder = jit_cache_dir() if cache_dir is None else pathlib.Path(cache_dir)
+    removed = []
+    now = time.time()
+    try:
+        sources = list(folder.glob("libffcx_*.c"))
+    except OSError:
+        return removed
+    for source in sources:
+        try:
+            if (not source.with_suffix(".c.cached").exists()
+                    and now - source.stat().st_mtime > older_than_s):
+                source.unlink()
+                removed.append(source)
+        except FileNotFoundError:  # another process removed or finished it meanwhile
+            continue
+    return removed
+

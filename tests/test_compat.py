@@ -5,6 +5,8 @@ survive a gmsh → dolfinx → XDMF round trip, areas that are known exactly.
 """
 from __future__ import annotations
 
+import pathlib
+
 import numpy as np
 import pytest
 import ufl
@@ -188,3 +190,32 @@ def test_gmsh_mesh_distributes_with_tags():
         session.__exit__(None, None, None)
     assert area(mesh, cell_tags, 1) == pytest.approx(1.0, rel=1e-12)
     assert comm.allreduce(mesh.topology.index_map(2).size_local, op=MPI.SUM) > 0
+
+
+def test_jit_sources_an_interrupted_compile_left_are_removed_and_nothing_else(tmp_path):
+    """FFCx claims a module with its .c and marks it compiled with .c.cached: a claim without the
+    mark older than the limit is a leftover (removed); a compiled module, or a claim younger than
+    the limit (a compile in progress elsewhere), is kept."""
+    import os
+    import time
+
+    def source(name: str, age_s: float, compiled: bool) -> pathlib.Path:
+        path = tmp_path / f"libffcx_forms_{name}.c"
+        path.write_text("/* generated */")
+        os.utime(path, (time.time() - age_s,) * 2)
+        if compiled:
+            path.with_suffix(".c.cached").touch()
+        return path
+
+    abandoned = source("abandoned", 3600.0, compiled=False)
+    compiled = source("compiled", 3600.0, compiled=True)
+    in_progress = source("in_progress", 5.0, compiled=False)
+    assert _compat.remove_abandoned_jit_sources(300.0, cache_dir=tmp_path) == [abandoned]
+    assert not abandoned.exists() and compiled.exists() and in_progress.exists()
+    assert _compat.remove_abandoned_jit_sources(300.0, cache_dir=tmp_path / "missing") == []
+
+
+def test_the_jit_cache_dir_is_where_forms_are_compiled():
+    mesh = dolfinx.mesh.create_unit_square(MPI.COMM_SELF, 1, 1)
+    dolfinx.fem.assemble_scalar(dolfinx.fem.form(dolfinx.fem.Constant(mesh, 2.5) * ufl.dx(domain=mesh)))
+    assert any(_compat.jit_cache_dir().glob("libffcx_forms_*.c.cached"))
