@@ -294,7 +294,7 @@ class CompiledForces(WallForces):
         """The barrier records of ``cells`` (sorted), made only for those the last build did not have."""
         known = self._barrier_cells
         at = np.minimum(np.searchsorted(known, cells), max(len(known) - 1, 0))
-        have = (at < len(known)) & (known[at] == cells) if len(known) else np.zeros(len(cells), dtype=bool)
+        have = known[at] == cells if len(known) else np.zeros(len(cells), dtype=bool)
         if have.all():
             records = self._barrier_records[at]
         else:
