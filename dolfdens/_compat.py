@@ -417,5 +417,12 @@ def remove_abandoned_jit_sources(older_than_s: float = 300.0, cache_dir: pathlib
                 removed.append(source)
         except FileNotFoundError:  # another process removed or finished it meanwhile
             continue
+    for source in removed:
+        logging.getLogger("dolfdens").warning("removed %s, left in the JIT cache by an interrupted compile", source)
     return removed
+
+
+# once per process, before anything here compiles a form: every dolfdens module that builds forms
+# goes through this one (the renderer, which must not load FEniCSx, does not)
+remove_abandoned_jit_sources()
 

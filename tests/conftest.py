@@ -58,14 +58,6 @@ def short_p1_run(tiny_ew, tmp_path_factory) -> pathlib.Path:
     return result.out
 
 
-def pytest_sessionstart(session):
-    """A test run killed during a compile leaves FFCx's claim on that form, and the next run's
-    compile of it fails on "JIT compilation timed out": clear such leftovers first, as the CLI does."""
-    from dolfdens import _compat
-
-    _compat.remove_abandoned_jit_sources()
-
-
 def pytest_addoption(parser):
     parser.addoption("--long", action="store_true", default=False,
                      help="also run the full-length verification runs (marked long; make test-long)")

@@ -219,3 +219,20 @@ def test_the_jit_cache_dir_is_where_forms_are_compiled():
     mesh = dolfinx.mesh.create_unit_square(MPI.COMM_SELF, 1, 1)
     dolfinx.fem.assemble_scalar(dolfinx.fem.form(dolfinx.fem.Constant(mesh, 2.5) * ufl.dx(domain=mesh)))
     assert any(_compat.jit_cache_dir().glob("libffcx_forms_*.c.cached"))
+
+
+def test_a_new_process_clears_the_abandoned_claims_before_it_compiles(tmp_path):
+    """Importing the compatibility module (which every module that builds forms does) removes an
+    abandoned claim from the real JIT cache, so a killed compile cannot fail the next run."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    claim = _compat.jit_cache_dir() / "libffcx_forms_dolfdens_test_abandoned_claim.c"
+    claim.write_text("/* generated */")
+    os.utime(claim, (time.time() - 3600.0,) * 2)
+    result = subprocess.run([sys.executable, "-c", "import dolfdens._compat"], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert not claim.exists()
+    assert "interrupted compile" in result.stderr

@@ -48,7 +48,6 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0
     try:
-        _remove_jit_leftovers()
         return int(args.func(args) or 0)
     except (InputError, FileNotFoundError) as error:
         _report(f"dolfdens {args.command}: error: {error}")
@@ -62,15 +61,6 @@ def main(argv: list[str] | None = None) -> int:
     except Exception:
         _abort_other_ranks()
         raise
-
-
-def _remove_jit_leftovers() -> None:
-    """Clear FFCx's cache of the sources an interrupted compile left, which would otherwise make
-    this command fail on "JIT compilation timed out" (:func:`dolfdens._compat.remove_abandoned_jit_sources`)."""
-    from dolfdens import _compat
-
-    for source in _compat.remove_abandoned_jit_sources():
-        print(f"dolfdens: removed {source}, left in the JIT cache by an interrupted compile", file=sys.stderr)
 
 
 def _abort_other_ranks() -> None:
