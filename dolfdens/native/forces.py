@@ -217,12 +217,8 @@ class BarrierForce(_BatchedCells):
                                           self._records_pointer, u_p, f_p)
 
 
-def barrier_force(nodes: np.ndarray, node_positions: np.ndarray, kappa: np.ndarray, rule: int | str,
-                  j0: float) -> BarrierForce:
-    """The compiled barrier over cells with ``nodes`` (n, 6), reference ``node_positions`` (n, 6, 2)
-    in µm and barrier modulus ``kappa`` (n,) in MPa, on ``rule`` (a degree, or ``"nodal"``: see
-    :func:`dolfdens.p2_element.quadrature`)."""
-    records = barrier_records(node_positions, kappa, rule)
+def barrier_force(nodes: np.ndarray, records: np.ndarray, j0: float) -> BarrierForce:
+    """The compiled barrier over cells with ``nodes`` (n, 6) and their :func:`barrier_records`."""
     return BarrierForce(nodes, records, (records.shape[1] - 1) // 13, j0)
 
 

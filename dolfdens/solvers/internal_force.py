@@ -287,8 +287,7 @@ class CompiledForces(WallForces):
         if not self.linear and self.watched.any() and materials.has_barrier(self.model):
             cells = np.nonzero(self.watched)[0]
             records = self._barrier_rows(cells)
-            self._barrier = native_forces.BarrierForce(self.cell_nodes[cells], records, (records.shape[1] - 1) // 13,
-                                                       self.model.barrier_j0)
+            self._barrier = native_forces.barrier_force(self.cell_nodes[cells], records, self.model.barrier_j0)
 
     def _barrier_rows(self, cells: np.ndarray) -> np.ndarray:
         """The barrier records of ``cells`` (sorted), made only for those the last build did not have."""
