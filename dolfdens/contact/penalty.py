@@ -48,8 +48,9 @@ spring, whose period at the penalty cap is about seven increments; it never pull
 together (the normal force is max(k d + c a/Δt, 0)). Its work is part of the hook's work in the
 energy balance.
 
-Pair search: a KD-tree over the segment centres, queried from each slave node with the radius
-``margin + largest segment radius``. It is refreshed whenever some surface node has moved more than
+Pair search: the segment centres within ``margin + largest segment radius`` of each slave node —
+a grid search in C (:meth:`dolfdens.native.contact.CompiledSelfContact.pairs`), or its reference,
+a k-d tree query (:meth:`SelfContact._numpy_pairs`), which finds the same pairs in the same order. It is refreshed whenever some surface node has moved more than
 ``margin / 2`` since the last search, so no pair that comes into contact can have been farther
 apart than the search radius: no contact is missed at any velocity. Per step one pass over the
 candidate pairs: the compiled kernel of :mod:`dolfdens.native.contact`, or its numpy reference
@@ -232,10 +233,28 @@ class SelfContact:
         if not np.all(np.isfinite(travel)) or travel.max(initial=0.0) > _RUNAWAY * self._extent:
             raise RunawayMotion(f"contact search: surface nodes are NaN/Inf or have moved more than "
                                 f"{_RUNAWAY:g} times the section size ({self._extent:.3g} µm)")
-        centres = positions[segments].mean(axis=1)
-        radius = np.linalg.norm(positions[segments] - centres[:, None, :], axis=2).max()
+        ends = [positions[segments[:, j]] for j in range(3)]
+        centres = (ends[0] + ends[1] + ends[2]) / 3.0
+        radius = np.sqrt(max((np.square(end - centres).sum(axis=1).max(initial=0.0) for end in ends)))
+        if self._native is not None:
+            surface = self.surface
+            self._candidate_nodes, self._candidate_segments = self._native.pairs(
+                self._slaves, positions, centres, surface.reference_positions, segments, self.margin + radius,
+                surface.loop,
+                surface.loop_position, surface.loop_length, self.exclusion, surface.segment_thickness,
+                NEWTON_ITERATIONS, END_TOLERANCE)
+        else:
+            self._candidate_nodes, self._candidate_segments = self._numpy_pairs(positions, centres,
+                                                                                self.margin + radius)
+        self._search_positions = positions.copy()
+        self.searches += 1
+
+    def _numpy_pairs(self, positions: np.ndarray, centres: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+        """The reference of the compiled search: the (slave, segment) pairs whose segment centre lies
+        within ``radius`` (µm) of the slave, less those no contact can join, grouped by slave in the
+        order of the slaves, each slave's segments ascending."""
         tree = cKDTree(centres)
-        hits = tree.query_ball_point(positions[self._slaves], r=self.margin + radius)
+        hits = tree.query_ball_point(positions[self._slaves], r=radius, return_sorted=True)
         counts = np.fromiter((len(h) for h in hits), dtype=np.int64, count=len(hits))
         nodes = np.repeat(self._slaves, counts)
         segs = np.fromiter((s for h in hits for s in h), dtype=np.int64, count=int(counts.sum()))
@@ -254,10 +273,8 @@ class SelfContact:
         # corners together across its CML element (at a concave corner they lie in front, kept)
         beside = self.surface.loop_distance(nodes, segs) <= 4
         across = (ref.inside | beside) & (ref.gap < 0.0) & (ref.gap > -2.0 * self.surface.segment_thickness[segs])
-        # grouped by slave, in the order of the slaves (the compiled kernel relies on it)
-        self._candidate_nodes, self._candidate_segments = nodes[~across], segs[~across]
-        self._search_positions = positions.copy()
-        self.searches += 1
+        # grouped by slave, in the order of the slaves (the compiled force kernel relies on it)
+        return nodes[~across], segs[~across]
 
     @property
     def kernel(self) -> str:

@@ -174,3 +174,80 @@ int64_t self_contact_forces(int64_t n_pairs, const int64_t *pair_nodes, const in
     *n_engaging = n_limited;
     return n_active;
 }
+
+/* The candidate pairs of a contact search: for each slave node, the segments whose centre lies
+ * within radius of it, on a uniform grid of the segment centres (cells of at least radius, so the
+ * 3 x 3 cells around a slave hold every such centre; cell_segments lists the segments cell by cell,
+ * cell c's from cell_start[c] to cell_start[c + 1]). Of these it keeps, as
+ * dolfdens.contact.penalty.SelfContact.search does:
+ * - the segments farther than 2 exclusion half-segments from the node along their common loop
+ *   (any segment of another loop), so a node is never in contact with its own neighbourhood;
+ * - none that the node lies just behind in the reference configuration (its reference gap in
+ *   (-2 thickness, 0), with the closest point within the segment or the segment within 4
+ *   half-segments along the loop): such a node is on the other face of a thin strip of solid.
+ * Pairs come grouped by slave in the order of slaves, each slave's segments ascending. Returns
+ * the number of pairs; only the first capacity of them are written (call again with more room).
+ * A NaN slave position finds no pairs. */
+int64_t self_contact_pairs(int64_t n_slaves, const int64_t *slaves, const double *positions, const double *reference,
+                           const int64_t *segments, const double *centres, double radius, double x0, double y0,
+                           double cell, int64_t nx, int64_t ny, const int64_t *cell_start,
+                           const int64_t *cell_segments, const int64_t *loop, const int64_t *loop_position,
+                           const int64_t *loop_length, double exclusion, const double *thickness, int iterations,
+                           double end_tolerance, int64_t capacity, int64_t *pair_nodes, int64_t *pair_segments)
+{
+    const double radius2 = radius * radius;
+    int64_t count = 0;
+    for (int64_t s = 0; s < n_slaves; ++s) {
+        const int64_t node = slaves[s];
+        const double px = positions[2 * node], py = positions[2 * node + 1];
+        if (px != px || py != py)
+            continue;
+        /* the slave's cell, clamped just outside the grid (a slave farther out finds nothing) */
+        const double fx = clip(floor((px - x0) / cell), -2.0, (double)nx + 1.0);
+        const double fy = clip(floor((py - y0) / cell), -2.0, (double)ny + 1.0);
+        const int64_t ix = (int64_t)fx, iy = (int64_t)fy;
+        const int64_t first = count;
+        for (int64_t jy = iy - 1; jy <= iy + 1; ++jy) {
+            if (jy < 0 || jy >= ny)
+                continue;
+            for (int64_t jx = ix - 1; jx <= ix + 1; ++jx) {
+                if (jx < 0 || jx >= nx)
+                    continue;
+                const int64_t c = jy * nx + jx;
+                for (int64_t k = cell_start[c]; k < cell_start[c + 1]; ++k) {
+                    const int64_t segment = cell_segments[k];
+                    const double dx = centres[2 * segment] - px, dy = centres[2 * segment + 1] - py;
+                    if (!(dx * dx + dy * dy <= radius2))
+                        continue;
+                    const int64_t *nodes = segments + 3 * segment;
+                    double distance = INFINITY; /* along the loop, node to the segment's mid-side node */
+                    if (loop[node] == loop[nodes[2]]) {
+                        int64_t raw = loop_position[node] - loop_position[nodes[2]];
+                        raw = raw < 0 ? -raw : raw;
+                        const int64_t around = loop_length[loop[node]] - raw;
+                        distance = (double)(raw < around ? raw : around);
+                    }
+                    if (!(distance > 2.0 * exclusion))
+                        continue;
+                    double xi, normal[2], gap;
+                    const int inside = project(reference + 2 * node, reference + 2 * nodes[0],
+                                               reference + 2 * nodes[1], reference + 2 * nodes[2], iterations,
+                                               end_tolerance, &xi, normal, &gap);
+                    if ((inside || distance <= 4.0) && gap < 0.0 && gap > -2.0 * thickness[segment])
+                        continue;
+                    if (count < capacity) { /* insert in ascending order among this slave's pairs */
+                        int64_t j = count;
+                        for (; j > first && pair_segments[j - 1] > segment; --j) {
+                            pair_segments[j] = pair_segments[j - 1];
+                            pair_nodes[j] = pair_nodes[j - 1];
+                        }
+                        pair_segments[j] = segment;
+                        pair_nodes[j] = node;
+                    }
+                    ++count;
+                }
+            }
+        }
+    }
+    return count;
+}

@@ -212,3 +212,84 @@ def test_contact_damping_is_a_fraction_of_critical_and_checked():
     np.testing.assert_allclose(contact._damping_coefficient, 2 * 0.05 * np.sqrt(m * contact.penalty), rtol=1e-14)
     with pytest.raises(InputError, match="contact damping 1.5"):
         SelfContact("lumen", surface, damping=1.5)
+
+
+def searched(contact: SelfContact, positions: np.ndarray) -> dict:
+    """The candidate pairs each path's search finds at ``positions`` (surface nodes, µm)."""
+    pairs = {}
+    for kernel in ("native", "numpy"):
+        contact.use_kernel(kernel)
+        contact.search(positions)
+        pairs[kernel] = (contact._candidate_nodes.copy(), contact._candidate_segments.copy())
+    return pairs
+
+
+@pytest.fixture(scope="module")
+def tissue_contacts(tmp_path_factory):
+    """The lumen and outline contacts of ew_small at the run defaults (an outline of CML skins over
+    holes and thin walls: many pairs the reference-gap filter leaves out)."""
+    from dolfdens.protocols import setup
+    from dolfdens.protocols.config import config_from_dict
+    from tests.paths import MESHES
+
+    config = config_from_dict({"tissue": {"mesh": str(MESHES / "ew_small")}})
+    dens = setup.build(config, tmp_path_factory.mktemp("search"), MPI.COMM_SELF)
+    return dens.lumen_contact, dens.outer_contact
+
+
+@pytest.mark.parametrize("state", ["reference", "squashed"])
+@pytest.mark.parametrize("which", ["lumens", "outline"])
+def test_the_compiled_search_finds_the_pairs_of_the_reference_search(tissue_contacts, which, state):
+    """On ew_small, undeformed and squashed by 40 % with a random jitter of 0.3 µm, with a search
+    margin of 3 µm (pairs across the walls and the CML skins, which the reference-gap filter must
+    leave out): the grid search in C gives exactly the pairs of the k-d tree search and numpy
+    filters, in the same order (the force kernel takes a slave's pairs in order, and its choice
+    among equal gaps is the first)."""
+    surface = tissue_contacts[0 if which == "lumens" else 1].surface
+    contact = SelfContact(which, surface, margin=3.0)
+    X = surface.reference_positions
+    positions = X.copy()
+    if state == "squashed":
+        rng = np.random.default_rng(7)
+        middle = 0.5 * (X[:, 1].min() + X[:, 1].max())
+        positions[:, 1] = middle + 0.6 * (X[:, 1] - middle)
+        positions += rng.uniform(-0.3, 0.3, positions.shape)
+    pairs = searched(contact, positions)
+    assert len(pairs["numpy"][0]) > 1000, "the state must have many candidates to compare"
+    for native, reference in zip(pairs["native"], pairs["numpy"]):
+        assert np.array_equal(native, reference)
+
+
+def test_the_compiled_search_finds_the_pairs_on_an_overlapping_fold():
+    """The folded hollow square (walls overlapping along their length): the same pairs by both paths,
+    and the forces on them as before."""
+    results = squeezed(hollow_square_geometry(10.0, 1.0, 1.0), 0.5, square_fold, [1001])
+    mesh, _, facet_tags = gmsh_mesh(MPI.COMM_SELF, hollow_square_geometry(10.0, 1.0, 1.0), 0.5)
+    V = _compat.vector_function_space(mesh)
+    surface = contact_surface(V, facet_tags, [1001], materials.stiffness_function(mesh, isotropic_stiffness()))
+    x = V.tabulate_dof_coordinates()[:, :2]
+    positions = surface.gather_positions(x + square_fold(x))
+    pairs = searched(SelfContact("lumen", surface), positions)
+    assert len(pairs["numpy"][0]) == results["numpy"][4] > 100
+    for native, reference in zip(pairs["native"], pairs["numpy"]):
+        assert np.array_equal(native, reference)
+
+
+def test_the_search_grid_holds_every_centre_once_and_stays_small():
+    """The grid of the compiled search: every segment in the cell of its centre, exactly once; cells
+    no smaller than the search radius; and no more cells than GRID_CELLS_PER_SEGMENT per segment
+    when the radius is tiny against the spread of the centres (a ring-size section)."""
+    from dolfdens.native.contact import GRID_CELLS_PER_SEGMENT, centre_grid
+
+    rng = np.random.default_rng(3)
+    centres = rng.uniform([-50.0, 10.0], [950.0, 210.0], (5000, 2))
+    for radius in (20.0, 1e-3):
+        x0, y0, cell, nx, ny, cell_start, cell_segments = centre_grid(centres, radius)
+        assert cell >= radius
+        assert nx * ny <= GRID_CELLS_PER_SEGMENT * len(centres) + nx + ny + 1
+        assert np.array_equal(np.sort(cell_segments), np.arange(len(centres)))
+        cell_of = np.repeat(np.arange(nx * ny), np.diff(cell_start))
+        ix, iy = cell_of % nx, cell_of // nx
+        c = centres[cell_segments]
+        assert np.all((x0 + ix * cell <= c[:, 0] + 1e-9) & (c[:, 0] < x0 + (ix + 1) * cell + 1e-9))
+        assert np.all((y0 + iy * cell <= c[:, 1] + 1e-9) & (c[:, 1] < y0 + (iy + 1) * cell + 1e-9))
