@@ -69,6 +69,7 @@ from dolfdens.contact.surfaces import ContactSurface
 from dolfdens.errors import InputError, RunawayMotion
 from dolfdens.log import get_logger
 from dolfdens.native.contact import CompiledSelfContact, NativeKernelUnavailable
+from dolfdens.native.loader import on_every_rank
 
 logger = get_logger("contact")
 
@@ -127,11 +128,8 @@ def choose_kernel(kernel: str, comm: MPI.Comm):
         raise InputError(f"contact kernel {kernel!r}: choose 'auto', 'native' or 'numpy'")
     if kernel == "numpy":
         return None
-    try:
-        compiled, reason = CompiledSelfContact.load(), ""
-    except NativeKernelUnavailable as error:
-        compiled, reason = None, str(error)
-    everywhere = comm.allreduce(compiled is not None, op=MPI.LAND)
+    compiled, reason = on_every_rank(CompiledSelfContact.load, comm)
+    everywhere = compiled is not None
     if kernel == "native" and not everywhere:
         raise NativeKernelUnavailable(f"the compiled self-contact kernel is not available on every rank: "
                                       f"{reason or 'another rank failed to build it'}")

@@ -16,6 +16,13 @@ cache — compile once instead of once each. A lock older than :data:`STALE_LOCK
 killed while compiling) is taken over; if the holder's compile fails, the waiters try themselves
 and report their own error.
 
+Under MPI, :func:`on_every_rank` goes further: the first rank of each node (each shared-memory
+communicator) builds the kernel while the node's other ranks wait at a barrier, then they load it
+from the cache — one compile per node even where a cache is node-local or cannot hold a lock —, and
+whether to take a kernel at all is decided for all ranks together: a kernel that one rank cannot
+build (a compiler missing on one node) is taken by none, so no two ranks take different paths into
+the collectives of a step.
+
 Anything that keeps a kernel from loading — no compiler, no cffi, a source missing from an
 installation — raises :class:`NativeKernelUnavailable`, on which callers fall back to their
 numpy or dolfinx path.
@@ -32,8 +39,11 @@ import sys
 import sysconfig
 import tempfile
 import time
+from typing import Callable, TypeVar
 
 import numpy as np
+
+T = TypeVar("T")
 
 COMPILE_ARGS = ("-O3", "-std=c99")
 #: Seconds after which another process's compile lock counts as abandoned.
@@ -111,6 +121,37 @@ def load(name: str):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def on_every_rank(build: Callable[[], T], comm) -> tuple[T | None, str]:
+    """``build()`` (a kernel's loader) on every rank of ``comm``, the first rank of each node first.
+
+    Returns its result on every rank if it succeeded on all, else ``(None, reason)`` on every rank,
+    with the reason this rank's :class:`NativeKernelUnavailable` gave (empty where only another
+    rank failed). Collective over ``comm``.
+    """
+    from mpi4py import MPI
+
+    def attempt() -> tuple[T | None, str]:
+        try:
+            return build(), ""
+        except NativeKernelUnavailable as error:
+            return None, str(error)
+
+    node = comm.Split_type(MPI.COMM_TYPE_SHARED) if comm.size > 1 else None
+    try:
+        if node is None or node.rank == 0:
+            result, reason = attempt()
+        if node is not None:
+            node.Barrier()  # the node's first rank has compiled into the cache (or failed)
+            if node.rank != 0:
+                result, reason = attempt()
+    finally:
+        if node is not None:
+            node.Free()
+    if comm.allreduce(result is not None, op=MPI.LAND):
+        return result, ""
+    return None, reason
 
 
 def _compile(name: str, module_name: str, source: str, header: str, directory: pathlib.Path,

@@ -40,7 +40,8 @@ from dolfdens.errors import InputError, RunawayMotion, SimulationAborted
 from dolfdens.log import get_logger
 from dolfdens.model import materials
 from dolfdens.model.mass import LumpedMass, cell_areas
-from dolfdens.native.update import CompiledUpdate, NativeKernelUnavailable
+from dolfdens.native.loader import on_every_rank
+from dolfdens.native.update import CompiledUpdate
 from dolfdens.solvers import checkpoint, diagnostics, stable
 from dolfdens.solvers.energies import EnergyAccounts, EnergyRecord
 from dolfdens.solvers.increment import IncrementControl, ScaledMass, initial_density, round_increment, start_vector
@@ -684,11 +685,8 @@ def _copied(state: dict) -> dict:
 def _compiled_update(comm: MPI.Comm) -> CompiledUpdate | None:
     """The compiled update, or None (numpy does it, to the same bits) if it cannot be compiled on
     every rank (a collective choice, like the force path's)."""
-    try:
-        update, reason = CompiledUpdate.load(), ""
-    except NativeKernelUnavailable as error:
-        update, reason = None, str(error)
-    if comm.allreduce(update is not None, op=MPI.LAND):
+    update, reason = on_every_rank(CompiledUpdate.load, comm)
+    if update is not None:
         return update
     logger.warning(f"{reason or 'the update kernel cannot be built on another rank'}; the central-difference "
                    "update runs in numpy")

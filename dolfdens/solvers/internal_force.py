@@ -36,6 +36,7 @@ from dolfdens import _compat
 from dolfdens.log import get_logger
 from dolfdens.model import materials
 from dolfdens.native import forces as native_forces
+from dolfdens.native.loader import on_every_rank
 from dolfdens.solvers.problem import Body
 
 logger = get_logger("explicit")
@@ -435,12 +436,8 @@ def wall_forces(kernel: str, body, *args, **kwargs) -> WallForces:
     from UFL, so that no two ranks take different paths into the collectives of a step.
     """
     if kernel == "native":
-        try:
-            native_forces.library()
-            reason = ""
-        except native_forces.NativeKernelUnavailable as error:
-            reason = str(error)
-        if body.V.mesh.comm.allreduce(not reason, op=MPI.LAND):
+        built, reason = on_every_rank(native_forces.library, body.V.mesh.comm)
+        if built is not None:
             return CompiledForces(body, *args, **kwargs)
         logger.warning(f"{reason or 'the force kernel cannot be built on another rank'}; the internal force is "
                        "assembled from UFL instead (force_kernel='ufl')")

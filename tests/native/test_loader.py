@@ -63,3 +63,49 @@ def test_an_abandoned_lock_is_taken_over(fresh_cache):
     loader.load.__wrapped__("central_difference")
     assert target.exists() and not lock.exists()
     assert time.monotonic() - start < loader.STALE_LOCK_S / 10
+
+
+def test_on_every_rank_gives_the_kernel_or_the_reason():
+    """On one rank: the loader's result when it builds, (None, its reason) when it cannot."""
+    from mpi4py import MPI
+
+    assert loader.on_every_rank(lambda: "kernel", MPI.COMM_SELF) == ("kernel", "")
+
+    def unavailable():
+        raise loader.NativeKernelUnavailable("no C compiler (test)")
+
+    assert loader.on_every_rank(unavailable, MPI.COMM_SELF) == (None, "no C compiler (test)")
+
+
+@pytest.mark.mpi(min_size=2)
+def test_the_first_rank_of_a_node_compiles_and_the_others_load(tmp_path_factory, monkeypatch):
+    """Ranks of one node on an empty cache: the node's first rank compiles the kernel, the others start
+    loading only once it has finished, and find it built — one compile on the node."""
+    from mpi4py import MPI
+
+    comm = MPI.COMM_WORLD
+    directory = comm.bcast(str(tmp_path_factory.mktemp("cache")) if comm.rank == 0 else None)
+    monkeypatch.setenv("DOLFDENS_CACHE_DIR", directory)
+    compiled = []
+    real_compile = loader._compile
+    monkeypatch.setattr(loader, "_compile", lambda *a: (compiled.append(comm.rank), real_compile(*a)))
+    span = {}
+
+    def build():
+        span["start"] = time.time()
+        module = loader.load("central_difference")
+        span["end"] = time.time()
+        return module
+
+    loader.load.cache_clear()  # forget the kernel this process loaded from the usual cache
+    try:
+        module, reason = loader.on_every_rank(build, comm)
+    finally:
+        loader.load.cache_clear()  # and the one from this temporary cache
+    assert module is not None and reason == ""
+    node = comm.Split_type(MPI.COMM_TYPE_SHARED)
+    compiles = node.allgather(len(compiled))
+    spans = node.allgather((span["start"], span["end"]))
+    node.Free()
+    assert sum(compiles) == 1 and compiles[0] == 1
+    assert all(start >= spans[0][1] for start, _ in spans[1:])
