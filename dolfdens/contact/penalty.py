@@ -329,7 +329,7 @@ class SelfContact:
         self._engaged, self._engaged_next = engaged, self._engaged
         if self.surface.comm.size > 1:
             self.surface.comm.Allreduce(MPI.IN_PLACE, forces, op=MPI.SUM)
-        return self._owned_dofs, forces[self._slaves].ravel()
+        return self._owned_dofs, np.take(forces, self._slaves, axis=0).ravel()
 
     def _numpy_forces(self, positions: np.ndarray, forces: np.ndarray, engaged: np.ndarray,
                       inverse_dt: float) -> tuple[np.ndarray, np.ndarray, float, int]:
@@ -498,7 +498,8 @@ class RigidPlate:
         self._capped = False
         self.thickness = surface.node_thickness()[surface.owned_surface_nodes]
         self._nodes = surface.owned_local_nodes
-        self._dofs = _owned_dofs(surface)
+        self._dofs = _owned_dofs(surface)  # (x, y) dof of each node in turn
+        self._y_dofs = np.ascontiguousarray(self._dofs[1::2])
         self._anchor = np.full(len(self._nodes), np.nan)  # x of the node relative to the plate at first touch
         start_gap = self.sign * (surface.reference_positions[surface.owned_surface_nodes, 1] - self.position)
         self._tieable = np.ones(len(self._nodes), dtype=bool) if tie_depth is None else start_gap <= tie_depth
@@ -520,39 +521,48 @@ class RigidPlate:
         return float(dx), self.position + float(dy)
 
     def compute(self, state) -> tuple[np.ndarray, np.ndarray]:
-        x = state.positions[self._nodes]
+        positions = state.positions.reshape(-1)  # flat (x, y) per node: flat takes are fast, column takes copy
         dx, y_plate = self.plate_position(state.time)
-        gap = self.sign * (x[:, 1] - y_plate)
-        touching = gap < 0.0
-        values = np.zeros((len(self._nodes), 2))
-        k = self.penalty
-        values[:, 1] = np.where(touching, -k * gap * self.sign, 0.0)
-        energy = 0.5 * np.sum(np.where(touching, k * gap * gap, 0.0))
+        gap = self.sign * (np.take(positions, self._y_dofs) - y_plate)
+        # only the nodes that touch get a force: the rest of the step's work is on them alone
+        touching = np.flatnonzero(gap < 0.0)
+        gap = gap[touching]
+        k = self.penalty[touching]
+        values = np.zeros((len(touching), 2))
+        values[:, 1] = -k * gap * self.sign
+        energy = 0.5 * np.sum(k * gap * gap)
         if self.tie_tangential:
-            new = touching & np.isnan(self._anchor) & self._tieable
-            self._anchor[new] = x[new, 0] - dx
-            self._anchor[~touching] = np.nan
-            slip = np.where(touching & self._tieable, x[:, 0] - dx - self._anchor, 0.0)
+            x = np.take(positions, 2 * np.take(self._nodes, touching))
+            tieable = self._tieable[touching]
+            anchor = self._anchor[touching]
+            new = np.isnan(anchor) & tieable
+            anchor[new] = x[new] - dx
+            slip = np.where(tieable, x - dx - anchor, 0.0)
             if self.tie_friction is not None:
                 # Coulomb: the tie holds up to μ × the normal force; beyond it the node slides and its
                 # anchor follows, so that the spring's pull stays at the limit
-                limit = self.tie_friction * np.maximum(-gap, 0.0)
+                limit = self.tie_friction * -gap
                 sliding = np.abs(slip) > limit
                 if np.any(sliding):
                     held = np.sign(slip[sliding]) * limit[sliding]
                     self._friction_work += float(np.sum(k[sliding] * limit[sliding]
                                                         * np.abs(slip[sliding] - held)))
-                    self._anchor[sliding] += slip[sliding] - held
+                    anchor[sliding] += slip[sliding] - held
                     slip[sliding] = held
                 self._sliding = int(sliding.sum())
+            # a node that leaves the plate lets go of its anchor
+            self._anchor.fill(np.nan)
+            self._anchor[touching] = anchor
             values[:, 0] = -k * slip
             energy += 0.5 * np.sum(k * slip * slip)
         self._energy = float(energy)
         self._force = -values.sum(axis=0)
-        self._active = int(touching.sum())
-        self._depth = float(-gap[touching].min()) if self._active else 0.0
-        self._relative_depth = float(np.max(-gap[touching] / self.thickness[touching])) if self._active else 0.0
-        return self._dofs, values.ravel()
+        self._active = len(touching)
+        self._depth = float(-gap.min()) if self._active else 0.0
+        self._relative_depth = float(np.max(-gap / self.thickness[touching])) if self._active else 0.0
+        full = np.zeros((len(self._nodes), 2))  # every owned node's force, zero off the plate
+        full[touching] = values
+        return self._dofs, full.ravel()
 
     def stored_energy(self) -> float:
         return self._energy

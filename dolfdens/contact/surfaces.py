@@ -79,6 +79,7 @@ class ContactSurface:
     segment_penalty: np.ndarray
     segment_thickness: np.ndarray
     space: object = dataclasses.field(default=None, repr=False)
+    _flat_orders: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
 
     @property
     def n_nodes(self) -> int:
@@ -90,24 +91,34 @@ class ContactSurface:
 
     def gather_positions(self, local_positions: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Current positions (n_nodes, 2) of all surface nodes, from each rank's local node positions."""
-        mine = np.ascontiguousarray(local_positions[self.owned_local_nodes], dtype=np.float64)
+        # np.take of rows, not fancy indexing: several times faster per step on numpy ≤ 1.24
+        mine = np.take(np.asarray(local_positions, dtype=np.float64), self.owned_local_nodes, axis=0)
         return self.gather_node_values(mine, out)
 
     def gather_node_values(self, owned_values: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """All-gather per-node values (owned nodes of each rank, (n_owned, k)) into surface order."""
         owned_values = np.ascontiguousarray(owned_values, dtype=np.float64).reshape(len(self.owned_surface_nodes), -1)
         width = owned_values.shape[1]
-        gathered = np.empty((self.n_nodes, width))
         if self.comm.size == 1:
-            gathered[:] = owned_values
+            gathered = owned_values
         else:
+            gathered = np.empty((self.n_nodes, width))
             counts = self.counts * width
             displacements = np.concatenate([[0], np.cumsum(counts)[:-1]])
             self.comm.Allgatherv(owned_values, [gathered, counts, displacements, MPI.DOUBLE])
         if out is None:
-            out = np.empty_like(gathered)
-        out[self.gather_order] = gathered
+            out = np.empty((self.n_nodes, width))
+        out.reshape(-1)[self._flat_order(width)] = gathered.reshape(-1)
         return out
+
+    def _flat_order(self, width: int) -> np.ndarray:
+        """:attr:`gather_order` as flat indices of an (n_nodes, width) array (flat indexing is
+        several times faster than indexing rows)."""
+        order = self._flat_orders.get(width)
+        if order is None:
+            order = (self.gather_order[:, None] * width + np.arange(width)).ravel()
+            self._flat_orders[width] = order
+        return order
 
     def loop_distance(self, nodes: np.ndarray, segments: np.ndarray) -> np.ndarray:
         """Distance along the loop (half-segments) from each node to the mid-side node of each segment;
