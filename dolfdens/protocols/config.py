@@ -33,7 +33,7 @@ fit the key is refused. Defaults reproduce the study's set-up (docs/running.md):
     temperature_end = "15 C"      # P3 only (the study: 15 EW, 35 TW, 85 LW)
 
     [numerics]
-    step_time = "1 s"
+    step_time = "1 s"             # or "auto": 3 lowest periods of the section (docs/running.md)
     mass_scaling = 1e12           # fixed factor on the whole model
     target_time_increment = ...   # optional: scale only elements below it
     safety = 0.9
@@ -159,7 +159,8 @@ class ProtocolConfig:
 class NumericsConfig:
     """Step time (s), mass scaling, increment control, damping, contact penalty, output intervals."""
 
-    step_time_s: float = 1.0
+    #: s, or "auto": a multiple of the section's lowest natural period (dolfdens.protocols.step_time)
+    step_time_s: float | str = 1.0
     mass_scaling: float = 1e12
     target_time_increment_s: float | None = None
     time_increment_s: float | None = None
@@ -310,6 +311,19 @@ def _tie_friction(value, key):
     return coefficient
 
 
+#: The value of ``numerics.step_time`` that chooses it from the section's lowest period.
+AUTO = "auto"
+
+
+def _step_time(value, key):
+    if value == AUTO:
+        return AUTO
+    try:
+        return _positive("time")(value, key)
+    except InputError as error:
+        raise InputError(f"{error}; or \"{AUTO}\" for a multiple of the section's lowest natural period") from None
+
+
 def _strain(value, key):
     strain = _fraction(value, key)
     if not 0.0 < strain < 1.0:
@@ -376,7 +390,7 @@ def schema(base: pathlib.Path) -> dict[str, dict[str, tuple[str, Any]]]:
                      "temperature_end": ("temperature_end_c", _plain("temperature")),
                      "fluid_bulk_modulus": ("fluid_bulk_modulus_mpa", _positive("stress")),
                      "fluid_thermal_expansion": ("fluid_thermal_expansion", _plain("expansion"))},
-        "numerics": {"step_time": ("step_time_s", _positive("time")), "mass_scaling": ("mass_scaling", _number(1.0)),
+        "numerics": {"step_time": ("step_time_s", _step_time), "mass_scaling": ("mass_scaling", _number(1.0)),
                      "target_time_increment": ("target_time_increment_s", _positive("time")),
                      "time_increment": ("time_increment_s", _positive("time")),
                      "safety": ("safety", _number(1e-3, 1.0)),

@@ -336,7 +336,7 @@ class Run:
     def execute(self, stop_after_outputs: int | None = None) -> RunResult:
         """Step to the end of the protocol; returns how it ended. ``stop_after_outputs`` stops early
         (with a checkpoint), as an interruption would."""
-        numerics = self.config.numerics
+        numerics = self.dens.config.numerics  # with the step time resolved
         dens, solver, recorder = self.dens, self.dens.solver, self.recorder
         n_outputs = numerics.outputs
         interval = numerics.step_time_s / n_outputs
@@ -430,6 +430,9 @@ class Run:
                      "height_um": dens.tissue.height, "section_area_um2": dens.tissue.section_area,
                      "initial_porosity": dens.porosity(dens.initial_lumen_areas)},
             "law": dens.body.model.law,
+            "step_time": {"setting": self.config.numerics.step_time_s,
+                          "step_time_s": dens.config.numerics.step_time_s,
+                          **(dens.step_time_choice.to_dict() if dens.step_time_choice else {})},
             "kernels": {"internal_force": solver.force_kernel,
                         "update": "native" if solver.compiled_update is not None else "numpy",
                         "contact": dens.lumen_contact.kernel},

@@ -30,7 +30,8 @@ from dolfdens.micromechanics import CellWallParameters
 from dolfdens.model import materials
 from dolfdens.model.tissue import tissue_stiffness, wall_density
 from dolfdens.outputs import run_folder
-from dolfdens.protocols.config import RunConfig
+from dolfdens.protocols import step_time
+from dolfdens.protocols.config import AUTO, RunConfig
 from dolfdens.solvers import amplitudes
 from dolfdens.solvers.explicit import ExplicitSettings, ExplicitSolver
 from dolfdens.solvers.problem import Body
@@ -54,6 +55,9 @@ class Densification:
     solver: ExplicitSolver
     lumen_ids: np.ndarray  # tracheid id of each lumen loop
     initial_lumen_areas: np.ndarray
+    #: how ``numerics.step_time = "auto"`` was resolved (None for a step time given in seconds);
+    #: ``config`` holds the resolved step time either way
+    step_time_choice: step_time.StepTimeChoice | None = None
 
     @property
     def hooks(self):
@@ -142,6 +146,16 @@ def build(config: RunConfig, out: pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,
     hooks: list = [lumen_contact, outer_contact]
     plates: dict[str, RigidPlate] = {}
     cavities = None
+    choice = None
+    if numerics.step_time_s == AUTO:
+        box = tissue.bounding_box
+        held = step_time.held_row_dofs(V, outer.owned_local_nodes, (box[0, 1], box[1, 1]),
+                                       step_time.HELD_ROW_BAND * tissue.height)
+        choice = step_time.automatic_step_time(body, numerics.mass_scaling, held)
+        numerics = dataclasses.replace(numerics, step_time_s=choice.step_time_s)
+        config = dataclasses.replace(config, numerics=numerics)
+        logger.info(f"step time {choice.step_time_s:.4g} s: {choice.periods_per_step:g} × the lowest period "
+                    f"{choice.lowest_period_s:.4g} s of the section held at its top and bottom rows")
     ramp_end = numerics.step_time_s
     if protocol.name in ("P1", "P2"):
         travel = 0.5 * protocol.strain * tissue.height
@@ -178,4 +192,4 @@ def build(config: RunConfig, out: pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,
     solver = ExplicitSolver(body, [], hooks, settings, failure_dir=run_folder.RunFolder(out).checkpoint_failed)
     initial_areas = lumens.enclosed_areas(lumens.reference_positions)
     return Densification(config, tissue, body, outer, lumens, plates, lumen_contact, outer_contact, cavities,
-                         solver, lumen_ids, initial_areas)
+                         solver, lumen_ids, initial_areas, choice)

@@ -1,0 +1,100 @@
+"""The step time from the section's lowest natural period (dolfdens.protocols.step_time).
+
+References: the lowest mode of a wide layer held at its top and bottom is its shear mode,
+ω₁ = (π/H) √(C66/ρ) (a fixed–fixed shear beam); and two exact scalings that hold for any section
+(dimensional analysis of K φ = ω² M φ): T₁ ∝ √(mass) and T₁ ∝ size at a fixed shape and stiffness."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from dolfdens import _compat
+from dolfdens.errors import InputError
+from dolfdens.model import materials
+from dolfdens.protocols import runner, step_time
+from dolfdens.protocols.config import config_from_dict, load_config, to_toml
+from dolfdens.solvers.problem import Body
+
+from tests.mechanics_util import RHO_TEST, isotropic_stiffness, rectangle
+
+
+def held_layer(width: float, height: float, nx: int, ny: int, scale: float = 1.0):
+    """A [0, width] × [0, height] layer (times ``scale``) and the dofs of its top and bottom rows."""
+    mesh = rectangle(MPI.COMM_SELF, width * scale, height * scale, nx, ny)
+    V = _compat.vector_function_space(mesh)
+    C = isotropic_stiffness()
+    body = Body(V, materials.stiffness_function(mesh, C), RHO_TEST)
+    nodes = np.arange(V.dofmap.index_map.size_local)
+    held = step_time.held_row_dofs(V, nodes, (0.0, height * scale), 1e-9 * scale)
+    return body, held, C
+
+
+def test_a_wide_layer_held_at_top_and_bottom_has_the_shear_period():
+    """A layer 40 × 1 µm (P2, 2 elements through its height) held at both faces: T₁ = 2π/ω₁ of its
+    shear mode, ω₁ = (π/H) √(C66/ρ) — to 2 %: the free ends of a finite layer carry no shear, which
+    softens it by about H/W."""
+    body, held, C = held_layer(40.0, 1.0, 160, 2)
+    period = step_time.lowest_period(body, 1.0, held)
+    expected = 2.0 * np.pi / (np.pi / 1.0 * np.sqrt(C[2, 2] / RHO_TEST))
+    assert period == pytest.approx(expected, rel=0.02)
+    assert period >= expected * (1 - 1e-6)  # free ends only soften it
+
+
+def test_the_period_scales_with_the_root_of_the_mass_and_with_the_size():
+    """T₁ × √2 for twice the mass scaling, × 3 for the section three times the size (same mesh shape):
+    exact up to the iteration's tolerance (1e-4 in ω² → 5e-5 in T)."""
+    body, held, _ = held_layer(4.0, 2.0, 8, 4)
+    base = step_time.lowest_period(body, 1.0, held)
+    assert step_time.lowest_period(body, 2.0, held) == pytest.approx(np.sqrt(2.0) * base, rel=2e-4)
+    larger, held_larger, _ = held_layer(4.0, 2.0, 8, 4, scale=3.0)
+    assert step_time.lowest_period(larger, 1.0, held_larger) == pytest.approx(3.0 * base, rel=2e-4)
+    choice = step_time.automatic_step_time(body, 1.0, held)
+    assert choice.step_time_s == pytest.approx(step_time.LOWEST_PERIODS_PER_STEP * base, rel=2e-4)
+
+
+def test_a_free_section_is_refused():
+    body, _, _ = held_layer(4.0, 2.0, 8, 4)
+    with pytest.raises(InputError, match="rigid-body modes"):
+        step_time.lowest_period(body, 1.0, np.zeros(0, dtype=np.int32))
+
+
+def test_step_time_auto_is_read_written_and_checked():
+    from tests.paths import MESHES
+
+    def numerics(value):
+        return config_from_dict({"tissue": {"mesh": str(MESHES / "ew_small")}, "numerics": {"step_time": value}})
+
+    assert numerics("auto").numerics.step_time_s == "auto"
+    assert 'step_time = "auto"' in to_toml(numerics("auto"))
+    assert numerics("2 s").numerics.step_time_s == 2.0
+    for bad in ("fast", "-1 s", 0):
+        with pytest.raises(InputError, match="step_time.*auto"):
+            numerics(bad)
+
+
+def test_a_run_with_step_time_auto_records_its_choice_and_resumes_with_it(tiny_ew, tmp_path):
+    """A P1 run on the tiny EW section with step_time = "auto", stopped after 1 of 200 outputs and
+    resumed for one more: summary.json gives the lowest period, the factor and the step time (their
+    product); the run folder's configuration keeps "auto"; the resumed run goes on with the same
+    step time (its second output at 2/200 of it)."""
+    config = config_from_dict({"tissue": {"mesh": str(tiny_ew)},
+                               "numerics": {"step_time": "auto", "outputs": 200, "target_time_increment": "6e-5 s"},
+                               "output": {"field_frames": 0, "snapshot_strains": [], "plots": False}})
+    out = tmp_path / "run"
+    first = runner.run(config, out, MPI.COMM_SELF, stop_after_outputs=1)
+    assert first.status == "interrupted"
+    chosen = first.summary["step_time"]
+    assert chosen["setting"] == "auto"
+    assert chosen["periods_per_step"] == step_time.LOWEST_PERIODS_PER_STEP
+    assert chosen["step_time_s"] == pytest.approx(chosen["periods_per_step"] * chosen["lowest_period_s"], rel=1e-12)
+    assert 0.01 < chosen["lowest_period_s"] < 10.0
+    assert load_config(out / "config.toml").numerics.step_time_s == "auto"
+    second = runner.resume(out, MPI.COMM_SELF, stop_after_outputs=2)  # outputs counted from the start
+    assert second.summary["step_time"]["step_time_s"] == chosen["step_time_s"]
+    # outputs fall on the first step at or after each output time
+    assert 0.0 <= second.summary["time_s"] - 2 * chosen["step_time_s"] / 200 <= second.summary["time_increment_s"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["step_time"]["lowest_period_s"] == chosen["lowest_period_s"]
