@@ -50,10 +50,10 @@ energy balance.
 
 Pair search: the segment centres within ``margin + largest segment radius`` of each slave node —
 a grid search in C (:meth:`dolfdens.native.contact.CompiledSelfContact.pairs`), or its reference,
-a k-d tree query (:meth:`SelfContact._numpy_pairs`), which finds the same pairs in the same order. It is refreshed whenever some surface node has moved more than
-``margin / 2`` since the last search, so no pair that comes into contact can have been farther
-apart than the search radius: no contact is missed at any velocity. Per step one pass over the
-candidate pairs: the compiled kernel of :mod:`dolfdens.native.contact`, or its numpy reference
+a k-d tree query (:meth:`SelfContact._numpy_pairs`), which finds the same pairs in the same order.
+It is refreshed whenever some surface node has moved more than ``margin / 2`` since the last
+search, so no pair that comes into contact can have been farther apart than the search radius: no
+contact is missed at any velocity. Per step one pass over the candidate pairs: the compiled kernel of :mod:`dolfdens.native.contact`, or its numpy reference
 (:meth:`SelfContact._numpy_forces`; the two agree to round-off).
 
 Units: µm, µN, pJ.
@@ -238,9 +238,8 @@ class SelfContact:
             surface = self.surface
             self._candidate_nodes, self._candidate_segments = self._native.pairs(
                 self._slaves, positions, centres, surface.reference_positions, segments, self.margin + radius,
-                surface.loop,
-                surface.loop_position, surface.loop_length, self.exclusion, surface.segment_thickness,
-                NEWTON_ITERATIONS, END_TOLERANCE)
+                surface.loop, surface.loop_position, surface.loop_length, self.exclusion,
+                surface.segment_thickness, NEWTON_ITERATIONS, END_TOLERANCE)
         else:
             self._candidate_nodes, self._candidate_segments = self._numpy_pairs(positions, centres,
                                                                                 self.margin + radius)
