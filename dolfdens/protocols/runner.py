@@ -463,17 +463,33 @@ def run(config: RunConfig, out: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WO
     return Run(config, out, comm).execute(stop_after_outputs)
 
 
+#: The tables that define the model and its time stepping (the output table may change on a resume).
+_MODEL_TABLES = ("tissue", "material", "protocol", "numerics")
+
+
 def _model_configuration(config) -> dict:
-    """The tables that define the model and its time stepping, as JSON data (the output table may
-    change on a resume)."""
+    """The model's tables as JSON data, file paths absolute: the run folder's config.toml holds
+    them absolute, and a run started with a relative path is resumed from that file."""
     data = config.to_dict()
-    return json.loads(json.dumps({table: data[table] for table in ("tissue", "material", "protocol", "numerics")}))
+    for table in _MODEL_TABLES:
+        for key, value in dataclasses.asdict(getattr(config, table)).items():
+            if isinstance(value, pathlib.Path):
+                data[table][key] = str(value.resolve())
+    return json.loads(json.dumps({table: data[table] for table in _MODEL_TABLES}))
 
 
 def _changed_keys(saved: dict | None, current: dict) -> list[str]:
-    """``table.key: saved → current`` for every entry that differs (none if nothing was saved)."""
+    """``table.key: saved → current`` for every entry that differs (none if nothing was saved).
+
+    A path the checkpoint holds relative (checkpoints written before paths were recorded absolute)
+    is taken relative to the working directory — where such a run was started and is resumed from.
+    """
     if saved is None:
         return []
+    saved = {table: dict(values) for table, values in saved.items()}
+    for key, value in saved.get("tissue", {}).items():
+        if key in ("mesh", "geometry", "image") and isinstance(value, str):
+            saved["tissue"][key] = str(pathlib.Path(value).resolve())
     changed = []
     for table in sorted(set(saved) | set(current)):
         old, new = saved.get(table, {}), current.get(table, {})

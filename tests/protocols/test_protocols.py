@@ -135,6 +135,33 @@ def test_a_resume_with_another_model_is_refused_naming_what_changed(tiny_ew, tmp
     assert runner.resume(tmp_path / "run", MPI.COMM_SELF).status == "finished"
 
 
+@pytest.mark.parametrize("recorded", ["absolute", "relative"])
+def test_a_run_started_with_a_relative_mesh_path_resumes(tiny_ew, tmp_path, monkeypatch, recorded):
+    """The mesh given relative to the working directory, as the demos give it: the run folder's
+    config.toml holds it absolute, and the checkpoint records it absolute too, so the resume goes
+    on (it refused a "changed" mesh path before). A checkpoint written before paths were recorded
+    absolute holds the relative path; resumed from the directory the run was started in, it goes
+    on as well."""
+    import json
+
+    from dolfdens.outputs import run_folder
+
+    monkeypatch.chdir(tiny_ew.parent)
+    config = run_config(pathlib.Path(tiny_ew.name), protocol={"strain": 0.002},
+                        numerics={"step_time": "0.02 s", "outputs": 4, "checkpoint_outputs": 1},
+                        output={"field_frames": 0, "snapshot_strains": [], "plots": False})
+    assert not config.tissue.mesh.is_absolute()
+    out = tmp_path / "run"
+    assert runner.run(config, out, MPI.COMM_SELF, stop_after_outputs=2).status == "interrupted"
+    state_file = run_folder.RunFolder(out).checkpoint_state
+    state = json.loads(state_file.read_text())
+    assert state["configuration"]["tissue"]["mesh"] == str(tiny_ew.resolve())
+    if recorded == "relative":
+        state["configuration"]["tissue"]["mesh"] = tiny_ew.name
+        state_file.write_text(json.dumps(state))
+    assert runner.resume(out, MPI.COMM_SELF).status == "finished"
+
+
 def single_cell_mesh(directory: pathlib.Path) -> pathlib.Path:
     """One square tracheid (30 µm, 2 µm wall) in its CML, meshed at 1.5 µm."""
     from dolfdens.meshing.gmsh_tissue import mesh_tissue
