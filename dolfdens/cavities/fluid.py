@@ -87,8 +87,10 @@ def segment_pressure_loads(positions: np.ndarray, segments: np.ndarray, pressure
 class FluidCavities:
     """One fluid cavity per lumen loop of a surface, as a force hook of the explicit stepper.
 
-    The surface is replicated on every rank, so every rank computes every cavity's volume and
-    pressure identically (no reduction needed) and adds the pressure loads of the nodes it owns.
+    Each rank integrates the cavity volumes over the segments of its own cells and one all-reduce of
+    a number per cavity adds them up (:meth:`ContactSurface.local_enclosed_areas`); every rank then
+    has every pressure, and loads the segments of its own cells, at their local nodes (owned or
+    ghost: the stepper sums them into the owners). Nothing per step grows with the whole surface.
 
     Parameters
     ----------
@@ -111,34 +113,37 @@ class FluidCavities:
         self.fluid = fluid
         self.temperature = temperature
         self.initial_temperature = float(initial_temperature)
-        self.initial_volumes = self.volumes(surface.reference_positions)
+        self.initial_volumes = self.volumes(surface.space.tabulate_dof_coordinates()[:, :2])
         if np.any(self.initial_volumes <= 0):
             raise InputError("a lumen encloses no volume; check the lumen facet orientation")
-        self._positions = np.empty((surface.n_nodes, 2))
-        self._owned = surface.owned_surface_nodes
-        self._owned_dofs = (surface.owned_local_nodes[:, None] * 2 + np.arange(2)).ravel()
+        # the local nodes the own segments load, and each segment node's place among them
+        self._nodes, inverse = np.unique(surface.own_segment_nodes, return_inverse=True)
+        self._segment_nodes = inverse.reshape(-1, 3)
+        self._dofs = (self._nodes[:, None] * 2 + np.arange(2)).ravel()
+        self._segment_loop = surface.own_segment_loop
         self.pressures = self.fluid.pressure(self.initial_volumes, self.initial_volumes, self.initial_temperature,
                                              self.initial_temperature)
         self.current_volumes = self.initial_volumes.copy()
         self.current_temperature = self.initial_temperature
 
-    def volumes(self, positions: np.ndarray) -> np.ndarray:
-        """Volume (enclosed area × 1 µm) of each cavity, µm³ per µm of depth."""
-        return self.surface.enclosed_areas(positions)
+    def volumes(self, local_positions: np.ndarray) -> np.ndarray:
+        """Volume (enclosed area × 1 µm) of each cavity, µm³ per µm of depth, from the positions (µm)
+        of this rank's local nodes (owned and ghost). Collective."""
+        return self.surface.local_enclosed_areas(local_positions)
 
     def compute(self, state) -> tuple[np.ndarray, np.ndarray]:
-        positions = self.surface.gather_positions(state.positions, out=self._positions)
-        self.current_volumes = self.volumes(positions)
+        self.current_volumes = self.volumes(state.positions)
         self.current_temperature = float(self.temperature(state.time))
         self.pressures = self.fluid.pressure(self.current_volumes, self.initial_volumes, self.current_temperature,
                                              self.initial_temperature)
-        loads = segment_pressure_loads(positions, self.surface.segments, self.pressures[self.surface.segment_loop])
-        n = self.surface.n_nodes
+        positions = np.take(state.positions, self._nodes, axis=0)
+        loads = segment_pressure_loads(positions, self._segment_nodes, self.pressures[self._segment_loop])
+        n = len(self._nodes)
         forces = np.zeros((n, 2))
         for c in range(2):
             for j in range(3):
-                forces[:, c] += np.bincount(self.surface.segments[:, j], loads[:, j, c], n)
-        return self._owned_dofs, forces[self._owned].ravel()
+                forces[:, c] += np.bincount(self._segment_nodes[:, j], loads[:, j, c], n)
+        return self._dofs, forces.ravel()
 
     def stored_energy(self) -> float:
         return 0.0  # the fluid's work is reported as the hook's work (fluid-cavity work)

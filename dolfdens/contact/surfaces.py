@@ -79,6 +79,10 @@ class ContactSurface:
     segment_penalty: np.ndarray
     segment_thickness: np.ndarray
     space: object = dataclasses.field(default=None, repr=False)
+    #: the segments of this rank's own cells: their rows [start, stop) of :attr:`segments`, and their
+    #: nodes as local node indices of the displacement space (owned and ghost)
+    own_segment_range: tuple[int, int] = (0, 0)
+    own_segment_nodes: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 3), dtype=np.int64))
     _flat_orders: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -157,6 +161,23 @@ class ContactSurface:
     def segment_loop(self) -> np.ndarray:
         """Loop id of each segment."""
         return self.loop[self.segments[:, 2]]
+
+    @property
+    def own_segment_loop(self) -> np.ndarray:
+        """Loop id of each of this rank's own segments (:attr:`own_segment_nodes`)."""
+        start, stop = self.own_segment_range
+        return self.loop[self.segments[start:stop, 2]]
+
+    def local_enclosed_areas(self, local_positions: np.ndarray) -> np.ndarray:
+        """:meth:`enclosed_areas` from each rank's own segments: ``local_positions`` are the positions
+        (µm) of this rank's local nodes (owned and ghost, e.g. a step's positions); each rank sums
+        the boundary integral over the segments of its cells and one all-reduce of a number per
+        loop adds them up — nothing that grows with the whole surface is exchanged. Collective."""
+        partial = np.bincount(self.own_segment_loop, quadratic_segment_areas(local_positions, self.own_segment_nodes),
+                              minlength=len(self.loop_length))
+        if self.comm.size > 1:
+            self.comm.Allreduce(MPI.IN_PLACE, partial, op=MPI.SUM)
+        return np.abs(partial)
 
     def loop_tags(self) -> np.ndarray:
         """The facet tag of each loop (its segments all share one tag when loops are single lumens)."""
@@ -362,8 +383,11 @@ def contact_surface(V: dolfinx.fem.FunctionSpace, facet_tags, tag_values, stiffn
     if len(gather_order) != len(node_global) or len(np.unique(gather_order)) != len(node_global):
         raise RuntimeError("contact surface nodes are not owned exactly once across ranks")
     loop, position, lengths = _loops(segments, len(node_global))
+    # rank r's segments are block r of the all-gathered list
+    own_start = int(np.sum(comm.allgather(len(nodes_local))[: comm.rank])) if comm.size > 1 else 0
     surface = ContactSurface(segments, all_tags, node_global, owned.astype(np.int64), owned_surface.astype(np.int64),
                              gather_order.astype(np.int64), counts, loop, position, lengths, comm,
-                             np.zeros((len(node_global), 2)), all_penalty, all_thickness, V)
+                             np.zeros((len(node_global), 2)), all_penalty, all_thickness, V,
+                             (own_start, own_start + len(nodes_local)), nodes_local.astype(np.int64))
     surface.reference_positions = surface.gather_positions(x)
     return surface

@@ -85,7 +85,7 @@ class Densification:
 
     def lumen_areas(self) -> np.ndarray:
         """Current area of each lumen (µm²), in the order of :attr:`lumen_ids`."""
-        return self.lumens.enclosed_areas(self.lumens.gather_positions(self.solver.positions()))
+        return self.lumens.local_enclosed_areas(self.solver.positions())
 
     def porosity(self, areas: np.ndarray | None = None) -> float:
         """Σ current lumen areas / initial section area (docs/theory.md §6)."""
