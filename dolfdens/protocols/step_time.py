@@ -3,9 +3,10 @@
 An explicit run is quasi-static when its loading is slow against the section's slowest vibration:
 a smooth-step ramp over a step time of many lowest periods T₁ excites the lowest mode only a little,
 and the kinetic energy stays a small fraction of the internal energy. T₁ grows with the section's
-height H and falls with its stiffness, T₁ ∝ H √(ρ/E_R) (a bar between two plates, fixed at both
-ends: T₁ = 2H/c, c = √(E_R/ρ)), so the step time that keeps a 4 × 4 tracheid section quasi-static is
-far too short for a growth ring ten times as tall.
+height H and falls with its stiffness: held at its top and bottom, a section's lowest mode is its
+shear (sway) mode — the tissue is far softer in shear than in radial compression —, for a wide layer
+T₁ = 2H/c with c = √(G/ρ), so the step time that keeps a 4 × 4 tracheid section quasi-static is far
+too short for a growth ring ten times as tall.
 
 :func:`lowest_period` finds T₁ = 2π/ω₁ of K φ = ω² M φ — K the section's small-strain stiffness,
 M the lumped mass of the run (mass scaling included) — with the node rows the plates hold at the
