@@ -29,7 +29,8 @@ def contact_benchmark(mesh: str | pathlib.Path = "meshes/ew", run: str | pathlib
     ``mesh`` is squashed radially by the strain ``squash``. The set-up writes to ``out``. Returns
     the mesh, the state, ranks, steps, elements, the step time without and with contact (s), the
     overhead (a fraction) — with the compiled contact kernel and, timed on the same state before it,
-    with its numpy reference —, candidate pairs, active lumen contacts, lumen surface nodes and searches.
+    with its numpy reference —, candidate pairs, active lumen contacts, lumen surface nodes, the largest frame of a rank and
+    searches.
     """
     from dolfdens.protocols import setup
     from dolfdens.protocols.config import config_from_dict
@@ -88,4 +89,6 @@ def contact_benchmark(mesh: str | pathlib.Path = "meshes/ew", run: str | pathlib
             "overhead_numpy": None if numpy_path is None else numpy_path / without - 1.0,
             "candidate_pairs": report["candidate_pairs"] + outer["candidate_pairs"],
             "active_lumen_contacts": report["active"], "lumen_surface_nodes": dens.lumens.n_nodes,
+            # the most lumen-surface nodes one rank works on (its frame: owned nodes and their halo)
+            "lumen_frame_nodes_max": comm.allreduce(dens.lumen_contact.frame_nodes, op=MPI.MAX),
             "searches": searches}

@@ -53,7 +53,10 @@ a grid search in C (:meth:`dolfdens.native.contact.CompiledSelfContact.pairs`), 
 a k-d tree query (:meth:`SelfContact._numpy_pairs`), which finds the same pairs in the same order.
 It is refreshed whenever some surface node has moved more than ``margin / 2`` since the last
 search, so no pair that comes into contact can have been farther apart than the search radius: no
-contact is missed at any velocity. Per step one pass over the candidate pairs: the compiled kernel of :mod:`dolfdens.native.contact`, or its numpy reference
+contact is missed at any velocity. Under MPI each rank searches its frame — the segments whose
+centres lie within the search radius of the box of its slaves, sent by the ranks whose cells hold
+them — and gets the positions of the frame's nodes from their owners each step
+(:mod:`dolfdens.contact.halo`): the same pairs as a search of the whole surface. Per step one pass over the candidate pairs: the compiled kernel of :mod:`dolfdens.native.contact`, or its numpy reference
 (:meth:`SelfContact._numpy_forces`; the two agree to round-off).
 
 Units: µm, µN, pJ.
@@ -65,6 +68,7 @@ from mpi4py import MPI
 from scipy.spatial import cKDTree
 
 from dolfdens.contact.projection import END_TOLERANCE, NEWTON_ITERATIONS, project, segment_normals, shape_functions
+from dolfdens.contact.halo import build_halo, node_owners, segments_near
 from dolfdens.contact.surfaces import ContactSurface
 from dolfdens.errors import InputError, RunawayMotion
 from dolfdens.log import get_logger
@@ -80,10 +84,10 @@ def _owned_dofs(surface: ContactSurface) -> np.ndarray:
     return (surface.owned_local_nodes[:, None] * 2 + np.arange(2)).ravel()
 
 
-def _surface_node_masses(surface: ContactSurface, mass) -> np.ndarray:
+def _owned_node_masses(surface: ContactSurface, mass) -> np.ndarray:
+    """The (lumped, scaled) masses of this rank's owned surface nodes, in the order of its slaves."""
     with mass.vector.localForm() as local:
-        nodal = local.array.reshape(-1, 2)[:, 0]
-    return surface.gather_node_values(nodal[surface.owned_local_nodes])[:, 0]
+        return local.array.reshape(-1, 2)[surface.owned_local_nodes, 0].copy()
 
 
 #: A slave node and its master segment are in contact only if the outward normal of one of the
@@ -120,6 +124,13 @@ def cap_penalty(penalty: np.ndarray, masses: np.ndarray, omega2_material: float,
     limit = cap * masses * omega2_material
     capped = penalty > limit
     return np.where(capped, limit, penalty), int(capped.sum())
+
+
+#: How the ranks share a surface: ``"halo"`` — each rank works on the segments near its slaves and
+#: exchanges their nodes with the owners (:mod:`dolfdens.contact.halo`); ``"replicated"`` — each
+#: rank all-gathers the whole surface every step and the forces are summed with one all-reduce
+#: (the reference of the halo exchange, and what one rank does); ``"auto"`` — halo under MPI.
+EXCHANGES = ("auto", "halo", "replicated")
 
 
 def choose_kernel(kernel: str, comm: MPI.Comm):
@@ -169,107 +180,193 @@ class SelfContact:
         built), ``"numpy"`` (the reference) or ``"auto"`` (native where every rank can build it,
         else numpy on all ranks — the choice is collective, so the ranks never take different
         paths).
+    exchange
+        How the ranks share the surface (:data:`EXCHANGES`): ``"auto"`` (the halo exchange under
+        MPI, the whole surface on one rank), ``"halo"`` or ``"replicated"``. Both give the same
+        pairs, in the same order, and the same forces up to the order of summation.
     """
 
     def __init__(self, name: str, surface: ContactSurface, margin: float | None = None, exclusion: float = 1.0,
                  max_penetration: float = 0.5, penalty_cap: float = DEFAULT_PENALTY_CAP,
-                 engagement_rate: float = ENGAGEMENT_RATE, damping: float = CONTACT_DAMPING, kernel: str = "auto"):
+                 engagement_rate: float = ENGAGEMENT_RATE, damping: float = CONTACT_DAMPING, kernel: str = "auto",
+                 exchange: str = "auto"):
         self.name = name
         self.surface = surface
         lengths = surface.reference_lengths()
         self.margin = float(0.5 * lengths.min()) if margin is None else float(margin)
         if not self.margin > 0:
             raise InputError(f"contact search margin {self.margin!r} must be positive (µm)")
+        if exchange not in EXCHANGES:
+            raise InputError(f"contact exchange {exchange!r}: choose one of {', '.join(map(repr, EXCHANGES))}")
+        self.exchange = ("halo" if surface.comm.size > 1 else "replicated") if exchange == "auto" else exchange
         self.exclusion = float(exclusion)
         self.max_penetration = float(max_penetration)
-        self.penalty = surface.node_penalty()
         self.penalty_cap = float(penalty_cap)
         self.capped_nodes = 0
         self._capped = False
-        self.thickness = surface.node_thickness()
-        self._depth = self.max_penetration * surface.segment_thickness
         self._native = choose_kernel(kernel, surface.comm)
-        self._slaves = surface.owned_surface_nodes
-        self._node_faces, self._node_face_xi = surface.node_faces()
         X = surface.reference_positions
         self._extent = float(np.ptp(X, axis=0).max()) if len(X) else 1.0
         self._owned_dofs = _owned_dofs(surface)
-        self._positions = np.empty((surface.n_nodes, 2))
-        self._search_positions = None
+        if not engagement_rate > 0:
+            raise InputError(f"contact engagement rate {engagement_rate!r} must be positive (a fraction of the "
+                             f"wall thickness per increment; inf for none)")
+        self.engagement_rate = float(engagement_rate)
+        if not 0.0 <= damping < 1.0:
+            raise InputError(f"contact damping {damping!r} must lie in [0, 1) (a fraction of critical damping)")
+        self.damping = float(damping)
+        # the slaves' static data (the owned surface nodes, in their order)
+        slaves = surface.owned_surface_nodes
+        faces, xi = surface.node_faces()
+        self._slave_penalty = surface.node_penalty()[slaves]
+        self._slave_thickness = surface.node_thickness()[slaves]
+        self._slave_faces, self._slave_face_xi = faces[slaves], xi[slaves]
+        self._search_positions = None  # the slaves' positions at the last search
         self._candidate_nodes = np.zeros(0, dtype=np.int64)
         self._candidate_segments = np.zeros(0, dtype=np.int64)
         self.searches = 0
         self._energy = 0.0
         self._active = np.zeros(0, dtype=np.int64)
         self._gaps = np.zeros(0)
-        self._forces = np.zeros((surface.n_nodes, 2))
-        # the depth each slave's force acted on at the last step (0 without contact), and its growth limit
-        self._engaged = np.zeros(surface.n_nodes)
-        self._engaged_next = np.zeros(surface.n_nodes)
-        if not engagement_rate > 0:
-            raise InputError(f"contact engagement rate {engagement_rate!r} must be positive (a fraction of the "
-                             f"wall thickness per increment; inf for none)")
-        self.engagement_rate = float(engagement_rate)
-        self._engagement_step = self.engagement_rate * self.thickness
-        if not 0.0 <= damping < 1.0:
-            raise InputError(f"contact damping {damping!r} must lie in [0, 1) (a fraction of critical damping)")
-        self.damping = float(damping)
-        #: c = 2 ξ √(m k) of every surface node (µN·s/µm), from the masses of the last refresh
-        self._damping_coefficient = np.zeros(surface.n_nodes)
-        self._previous = None  # surface positions at the last step
+        # per slave: the depth its force acted on at the last step (0 without contact), and
+        # c = 2 ξ √(m k) (µN·s/µm) from the masses of the last refresh of the increment
+        self._engaged = np.zeros(len(slaves))
+        self._damping_coefficient = np.zeros(len(slaves))
+        self._previous = None  # the slaves' positions at the last step
         self._previous_time = None
-        self._displacement = np.zeros((surface.n_nodes, 2))
         self.engaging = 0
+        self._frame = None
+        if self.exchange == "halo":
+            self._owners = node_owners(surface)
+            self._set_frame(build_halo(surface, self._slave_faces.ravel(), self._owners))
+        else:
+            self._set_frame(surface)
+
+    # ---------------------------------------------------------------- the frame
+    def _set_frame(self, frame) -> None:
+        """Work on ``frame`` from now on: the whole surface (it never changes), or this rank's
+        :class:`~dolfdens.contact.halo.SurfaceHalo`. Per-node arrays are in its numbering; the
+        slaves' state carries over (a halo numbers the slaves first, in their order)."""
+        engaged = None if self._engaged is None else self._slave_values(self._engaged)
+        damping = self._slave_values(self._damping_coefficient)
+        self._frame = frame
+        n = frame.n_nodes
+        if frame is self.surface:
+            self._slaves = self.surface.owned_surface_nodes
+            self._node_faces = self._spread(self._slave_faces)
+        else:
+            self._slaves = np.arange(len(self.surface.owned_surface_nodes), dtype=np.int64)
+            self._node_faces = self._spread(np.searchsorted(frame.segment_ids, self._slave_faces))
+        self._node_face_xi = self._spread(self._slave_face_xi)
+        self.penalty = self._spread(self._slave_penalty)
+        self.thickness = self._spread(self._slave_thickness, np.inf)
+        self._engagement_step = self.engagement_rate * self.thickness
+        self._depth = self.max_penetration * frame.segment_thickness
+        self._engaged = None if engaged is None else self._spread(engaged)
+        self._engaged_next = np.zeros(n)
+        self._damping_coefficient = self._spread(damping)
+        self._positions = np.empty((n, 2))
+        self._displacement = np.zeros((n, 2))
+        self._forces = np.zeros((n, 2))
+        self._exchanged = np.empty((n, 4))
+
+    def _spread(self, slave_values: np.ndarray, fill: float = 0.0) -> np.ndarray:
+        """A per-node array of the frame with the slaves' ``slave_values`` and ``fill`` elsewhere."""
+        slave_values = np.asarray(slave_values)
+        out = np.full((self._frame.n_nodes,) + slave_values.shape[1:], fill, dtype=slave_values.dtype)
+        out[self._slaves] = slave_values
+        return out
+
+    def _slave_values(self, values: np.ndarray) -> np.ndarray:
+        """The slaves' entries of a per-node array of the frame (the array itself before there is one)."""
+        return values if self._frame is None else values[self._slaves]
+
+    @property
+    def frame_nodes(self) -> int:
+        """Surface nodes this rank works on: the whole surface (replicated exchange), or its owned
+        nodes and their halo."""
+        return self._frame.n_nodes
 
     # ---------------------------------------------------------------- search
-    def search(self, positions: np.ndarray) -> None:
-        """Find the candidate (slave node, segment) pairs around the current positions."""
-        segments = self.surface.segments
-        # an unstable increment makes positions grow without bound before they turn NaN; the tree
-        # cannot be built on them, and no contact means anything there
-        travel = np.abs(positions - self.surface.reference_positions)
-        if not np.all(np.isfinite(travel)) or travel.max(initial=0.0) > _RUNAWAY * self._extent:
+    def _check_motion(self, slave_positions: np.ndarray) -> None:
+        # an unstable increment makes positions grow without bound before they turn NaN; the grid
+        # cannot be built on them, and no contact means anything there. Decided on all ranks at once
+        travel = np.abs(slave_positions - self.surface.reference_positions[self.surface.owned_surface_nodes])
+        runaway = not np.all(np.isfinite(travel)) or travel.max(initial=0.0) > _RUNAWAY * self._extent
+        if self.surface.comm.size > 1:
+            runaway = self.surface.comm.allreduce(runaway, op=MPI.LOR)
+        if runaway:
             raise RunawayMotion(f"contact search: surface nodes are NaN/Inf or have moved more than "
                                 f"{_RUNAWAY:g} times the section size ({self._extent:.3g} µm)")
+
+    def search(self, positions: np.ndarray) -> None:
+        """Find the candidate (slave node, segment) pairs around the current positions.
+
+        ``positions``: the current positions (µm) of the nodes of the frame — the whole surface
+        (replicated exchange), or, with the halo exchange, of this rank's local mesh nodes (owned
+        and ghost), from which the frame is made anew. Collective under MPI.
+        """
+        if self.exchange == "halo":
+            positions = self._halo_search_positions(positions)
+        else:
+            self._check_motion(positions[self._slaves])
+        frame = self._frame
+        segments = frame.segments
         ends = [positions[segments[:, j]] for j in range(3)]
         centres = (ends[0] + ends[1] + ends[2]) / 3.0
-        radius = np.sqrt(max((np.square(end - centres).sum(axis=1).max(initial=0.0) for end in ends)))
+        radius = self._radius if self.exchange == "halo" else \
+            np.sqrt(max((np.square(end - centres).sum(axis=1).max(initial=0.0) for end in ends)))
         if self._native is not None:
-            surface = self.surface
             self._candidate_nodes, self._candidate_segments = self._native.pairs(
-                self._slaves, positions, centres, surface.reference_positions, segments, self.margin + radius,
-                surface.loop, surface.loop_position, surface.loop_length, self.exclusion,
-                surface.segment_thickness, NEWTON_ITERATIONS, END_TOLERANCE)
+                self._slaves, positions, centres, frame.reference_positions, segments, self.margin + radius,
+                frame.loop, frame.loop_position, frame.loop_length, self.exclusion,
+                frame.segment_thickness, NEWTON_ITERATIONS, END_TOLERANCE)
         else:
             self._candidate_nodes, self._candidate_segments = self._numpy_pairs(positions, centres,
                                                                                 self.margin + radius)
-        self._search_positions = positions.copy()
+        self._search_positions = positions[self._slaves].copy()
         self.searches += 1
+
+    def _halo_search_positions(self, local_positions: np.ndarray) -> np.ndarray:
+        """Make this rank's frame anew around its slaves; returns the frame's current positions."""
+        surface, comm = self.surface, self.surface.comm
+        slave_positions = np.take(local_positions, surface.owned_local_nodes, axis=0)
+        self._check_motion(slave_positions)
+        own = surface.own_segment_nodes
+        ends = [np.take(local_positions, own[:, j], axis=0) for j in range(3)]
+        centres = (ends[0] + ends[1] + ends[2]) / 3.0
+        # the largest segment radius of the whole surface, as a search of the whole surface takes it
+        squared = max((np.square(end - centres).sum(axis=1).max(initial=0.0) for end in ends))
+        self._radius = float(np.sqrt(comm.allreduce(squared, op=MPI.MAX)))
+        wanted = segments_near(surface, local_positions, slave_positions, self.margin + self._radius)
+        self._set_frame(build_halo(surface, np.union1d(wanted, self._slave_faces.ravel()), self._owners))
+        return self._frame.forward(slave_positions, np.empty((self._frame.n_nodes, 2)))
 
     def _numpy_pairs(self, positions: np.ndarray, centres: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
         """The reference of the compiled search: the (slave, segment) pairs whose segment centre lies
         within ``radius`` (µm) of the slave, less those no contact can join, grouped by slave in the
-        order of the slaves, each slave's segments ascending."""
+        order of the slaves, each slave's segments ascending (frame numbering)."""
+        frame = self._frame
         tree = cKDTree(centres)
         hits = tree.query_ball_point(positions[self._slaves], r=radius, return_sorted=True)
         counts = np.fromiter((len(h) for h in hits), dtype=np.int64, count=len(hits))
         nodes = np.repeat(self._slaves, counts)
         segs = np.fromiter((s for h in hits for s in h), dtype=np.int64, count=int(counts.sum()))
-        keep = self.surface.loop_distance(nodes, segs) > 2 * self.exclusion
+        keep = frame.loop_distance(nodes, segs) > 2 * self.exclusion
         nodes, segs = nodes[keep], segs[keep]
         # a node that lies just behind a segment in the undeformed section is on the other face of a
         # thin strip of solid (a CML skin between the outline and a hole, a thin wall), not in front
         # of it: such a pair can never touch, and would otherwise push the strip apart from the start
-        X = self.surface.reference_positions
-        segment_nodes = self.surface.segments[segs]
+        X = frame.reference_positions
+        segment_nodes = frame.segments[segs]
         ref = project(X[nodes], X[segment_nodes[:, 0]], X[segment_nodes[:, 1]], X[segment_nodes[:, 2]])
         # so is a node behind the line of a segment across one corner from it (within two segments
         # along the loop): at a convex corner the two faces' nodes lie behind each other's lines
         # from the start and can never touch — a ledge of an outline flattened by a plate brought
         # them within the penetration depth of each other, and the pair pulled the ledge's two
         # corners together across its CML element (at a concave corner they lie in front, kept)
-        beside = self.surface.loop_distance(nodes, segs) <= 4
-        across = (ref.inside | beside) & (ref.gap < 0.0) & (ref.gap > -2.0 * self.surface.segment_thickness[segs])
+        beside = frame.loop_distance(nodes, segs) <= 4
+        across = (ref.inside | beside) & (ref.gap < 0.0) & (ref.gap > -2.0 * frame.segment_thickness[segs])
         # grouped by slave, in the order of the slaves (the compiled force kernel relies on it)
         return nodes[~across], segs[~across]
 
@@ -294,31 +391,52 @@ class SelfContact:
 
     # ---------------------------------------------------------------- forces
     def compute(self, state) -> tuple[np.ndarray, np.ndarray]:
-        positions = self.surface.gather_positions(state.positions, out=self._positions)
-        if self._search_positions is None or \
-                np.max(np.abs(positions - self._search_positions), initial=0.0) * 2.0 > self.margin:
-            self.search(positions)
+        surface = self.surface
+        if self.exchange == "halo":
+            slave_positions = np.take(state.positions, surface.owned_local_nodes, axis=0)
+        else:
+            positions = surface.gather_positions(state.positions, out=self._positions)
+            slave_positions = positions[self._slaves]
+        # search again once some surface node has moved more than half the margin (on any rank)
+        moved = np.inf if self._search_positions is None else \
+            np.max(np.abs(slave_positions - self._search_positions), initial=0.0)
+        if not np.isfinite(moved):  # NaN: search, which stops the run on every rank
+            moved = np.inf
+        if surface.comm.size > 1:
+            moved = surface.comm.allreduce(moved, op=MPI.MAX)
+        if moved * 2.0 > self.margin:
+            self.search(state.positions if self.exchange == "halo" else positions)
+        # the displacement of every frame node since the last step (its owner's difference)
+        if self._previous is None:
+            self._previous = slave_positions.copy()
+        slave_displacement = slave_positions - self._previous
+        self._previous[:] = slave_positions
+        if self.exchange == "halo":
+            exchanged = self._frame.forward(np.hstack([slave_positions, slave_displacement]), self._exchanged)
+            positions = self._positions
+            positions[:] = exchanged[:, :2]
+            self._displacement[:] = exchanged[:, 2:]
+        else:
+            self._displacement[self._slaves] = slave_displacement
+            # the other ranks' nodes: their displacements are all-gathered with the positions
+            self._gather_displacement(slave_displacement)
         forces = self._forces
         forces[:] = 0.0
         # a contact that lapses for an increment (its slave passing to another master, a pair turning
         # invalid for a step in a tight fold) keeps its hold, which fades at the rate it grows
         engaged = self._engaged_next
         if self._engaged is None:  # resumed from a checkpoint without holds: its contacts hold as they are
-            self._engaged = np.full(self.surface.n_nodes, np.inf)
+            self._engaged = np.full(self._frame.n_nodes, np.inf)
             engaged[:] = 0.0
         else:
             np.subtract(self._engaged, self._engagement_step, out=engaged)
             np.maximum(engaged, 0.0, out=engaged)
-        if self._previous is None:
-            self._previous = positions.copy()
-        np.subtract(positions, self._previous, out=self._displacement)
-        self._previous[:] = positions
         elapsed = None if self._previous_time is None else state.time - self._previous_time
         inverse_dt = 1.0 / elapsed if elapsed is not None and elapsed > 0.0 else 0.0
         self._previous_time = state.time
         if self._native is not None:
             self._active, self._gaps, self._energy, self.engaging = self._native.forces(
-                self._candidate_nodes, self._candidate_segments, self.surface.segments, positions, self.penalty,
+                self._candidate_nodes, self._candidate_segments, self._frame.segments, positions, self.penalty,
                 self._depth, self._node_faces, self._node_face_xi, np.cos(np.radians(FACING_ANGLE)), END_TOLERANCE,
                 NEWTON_ITERATIONS, self._engaged, self._engagement_step, self._displacement,
                 self._damping_coefficient, inverse_dt, forces, engaged)
@@ -326,9 +444,16 @@ class SelfContact:
             self._active, self._gaps, self._energy, self.engaging = self._numpy_forces(positions, forces, engaged,
                                                                                        inverse_dt)
         self._engaged, self._engaged_next = engaged, self._engaged
-        if self.surface.comm.size > 1:
-            self.surface.comm.Allreduce(MPI.IN_PLACE, forces, op=MPI.SUM)
+        if self.exchange == "halo":
+            return self._owned_dofs, self._frame.reverse(forces).ravel()
+        if surface.comm.size > 1:
+            surface.comm.Allreduce(MPI.IN_PLACE, forces, op=MPI.SUM)
         return self._owned_dofs, np.take(forces, self._slaves, axis=0).ravel()
+
+    def _gather_displacement(self, slave_displacement: np.ndarray) -> None:
+        """The whole surface's displacements since the last step, all-gathered (replicated exchange)."""
+        if self.surface.comm.size > 1:
+            self.surface.gather_node_values(slave_displacement, out=self._displacement)
 
     def _numpy_forces(self, positions: np.ndarray, forces: np.ndarray, engaged: np.ndarray,
                       inverse_dt: float) -> tuple[np.ndarray, np.ndarray, float, int]:
@@ -336,12 +461,12 @@ class SelfContact:
         the depths they act on into ``engaged`` (``inverse_dt``: 1/Δt of the last increment, for the
         damping; the nodes' displacements since then are ``self._displacement``); returns the
         active slaves, their gaps, the penalty energy and how many slaves' depths the engagement
-        limit held back."""
+        limit held back (frame numbering)."""
         nodes, segs = self._candidate_nodes, self._candidate_segments
         none = (np.zeros(0, dtype=np.int64), np.zeros(0), 0.0, 0)
         if not len(nodes):
             return none
-        segment_nodes = self.surface.segments[segs]
+        segment_nodes = self._frame.segments[segs]
         p = project(positions[nodes], positions[segment_nodes[:, 0]], positions[segment_nodes[:, 1]],
                     positions[segment_nodes[:, 2]])
         valid = p.inside & (p.gap < 0.0) & (p.gap > -self._depth[segs])
@@ -372,7 +497,7 @@ class SelfContact:
         engaged[slave] = held
         magnitude = np.maximum(k * held + self._damping_coefficient[slave] * approach * inverse_dt, 0.0)
         force = magnitude[:, None] * normal
-        n = self.surface.n_nodes
+        n = self._frame.n_nodes
         for c in range(2):
             forces[:, c] += np.bincount(slave, force[:, c], n)
             for j in range(3):
@@ -382,7 +507,7 @@ class SelfContact:
     def _slave_face_normals(self, positions: np.ndarray, slaves: np.ndarray) -> np.ndarray:
         """Outward normals (n, 2, 2) of the two segments at each slave node, at the node."""
         faces, xi = self._node_faces[slaves].ravel(), self._node_face_xi[slaves].ravel()
-        ends = self.surface.segments[faces]
+        ends = self._frame.segments[faces]
         normals = segment_normals(xi, positions[ends[:, 0]], positions[ends[:, 1]], positions[ends[:, 2]])
         return normals.reshape(len(slaves), 2, 2)
 
@@ -392,13 +517,17 @@ class SelfContact:
 
     def omega2_bound(self, mass, omega2_material: float) -> float:
         """The ω² a penalty spring adds: k (1/m_slave + Σ N_j²/m_j) ≈ 2 max_i k_i/m_i (masters taken as
-        heavy as slaves). On the first call the penalties are capped (:func:`cap_penalty`)."""
-        masses = _surface_node_masses(self.surface, mass)
+        heavy as slaves). On the first call the penalties are capped (:func:`cap_penalty`). Collective."""
+        masses = _owned_node_masses(self.surface, mass)
+        comm = self.surface.comm
         if not self._capped:
-            self.penalty, self.capped_nodes = cap_penalty(self.penalty, masses, omega2_material, self.penalty_cap)
+            self._slave_penalty, capped = cap_penalty(self._slave_penalty, masses, omega2_material, self.penalty_cap)
+            self.capped_nodes = comm.allreduce(capped, op=MPI.SUM)
+            self.penalty[self._slaves] = self._slave_penalty
             self._capped = True
-        self._damping_coefficient = 2.0 * self.damping * np.sqrt(masses * self.penalty)
-        return float(2.0 * np.max(self.penalty / masses))
+        self._damping_coefficient[self._slaves] = 2.0 * self.damping * np.sqrt(masses * self._slave_penalty)
+        local = float(np.max(self._slave_penalty / masses)) if len(masses) else 0.0
+        return 2.0 * comm.allreduce(local, op=MPI.MAX)
 
     def report(self) -> dict:
         """Active contacts, deepest penetration (µm and fraction of the local wall), candidate pairs and
@@ -413,32 +542,62 @@ class SelfContact:
                 "candidate_pairs": comm.allreduce(self.candidate_pairs, op=MPI.SUM),
                 "engaging": comm.allreduce(self.engaging, op=MPI.SUM)}
 
+    # ---------------------------------------------------------------- checkpoints
     def state_dict(self) -> dict:
-        held = {} if self._engaged is None else {"engaged": self._engaged}
+        """This rank's contact state: the slaves' holds, damping and last positions, and the pairs of
+        the last search (in frame numbering, with the frame's segments under the halo exchange)."""
+        held = {"exchange": self.exchange, "damping_coefficient": self._slave_values(self._damping_coefficient)}
+        if self._engaged is not None:
+            held["engaged"] = self._slave_values(self._engaged)
         if self._previous is not None:
             held["previous_positions"] = self._previous
             if self._previous_time is not None:
                 held["previous_time"] = float(self._previous_time)
-        held["damping_coefficient"] = self._damping_coefficient
         if self._search_positions is None:
             return held
-        return {"search_positions": self._search_positions, "candidate_nodes": self._candidate_nodes,
-                "candidate_segments": self._candidate_segments, **held}
+        held.update(search_positions=self._search_positions, candidate_nodes=self._candidate_nodes,
+                    candidate_segments=self._candidate_segments)
+        if self.exchange == "halo":
+            held["frame_segments"] = self._frame.segment_ids
+        return held
 
     def load_state_dict(self, state: dict) -> None:
+        """Continue from :meth:`state_dict` — of either exchange, or of a version that kept whole-surface
+        arrays (its checkpoints have no ``exchange``). Collective under the halo exchange."""
+        surface = self.surface
+        whole = "exchange" not in state  # per-node arrays of the whole surface
+        saved_frame = np.asarray(state["frame_segments"], dtype=np.int64) if "frame_segments" in state else None
+
+        def slave_rows(key):
+            values = np.array(state[key], dtype=float)
+            return values[surface.owned_surface_nodes] if whole else values
+
+        # the pairs of the last search, numbered on the whole surface
+        nodes = segments = None
+        if "search_positions" in state:
+            nodes = np.asarray(state["candidate_nodes"], dtype=np.int64)
+            segments = np.asarray(state["candidate_segments"], dtype=np.int64)
+            if saved_frame is not None:  # saved by the halo exchange: nodes are slave numbers
+                nodes, segments = surface.owned_surface_nodes[nodes], saved_frame[segments]
+        if self.exchange == "halo":
+            frame_segments = saved_frame if saved_frame is not None else \
+                (segments if segments is not None else np.zeros(0, dtype=np.int64))
+            self._set_frame(build_halo(surface, np.union1d(frame_segments, self._slave_faces.ravel()), self._owners))
         # a checkpoint written before the engagement limit existed: its contacts are taken as fully held
-        self._engaged = np.array(state["engaged"], dtype=float) if "engaged" in state else None
-        previous = state.get("previous_positions")
-        self._previous = None if previous is None else np.array(previous, dtype=float)
+        self._engaged = self._spread(slave_rows("engaged")) if "engaged" in state else None
+        self._previous = slave_rows("previous_positions") if "previous_positions" in state else None
         self._previous_time = float(state["previous_time"]) if "previous_time" in state else None
         if "damping_coefficient" in state:
-            self._damping_coefficient = np.array(state["damping_coefficient"], dtype=float)
-        if "search_positions" not in state:
+            self._damping_coefficient = self._spread(slave_rows("damping_coefficient"))
+        if nodes is None:
             self._search_positions = None
             return
-        self._search_positions = np.asarray(state["search_positions"], dtype=float)
-        self._candidate_nodes = np.asarray(state["candidate_nodes"], dtype=np.int64)
-        self._candidate_segments = np.asarray(state["candidate_segments"], dtype=np.int64)
+        self._search_positions = slave_rows("search_positions")
+        if self.exchange == "halo":
+            slave_number = np.empty(surface.n_nodes, dtype=np.int64)
+            slave_number[surface.owned_surface_nodes] = np.arange(len(surface.owned_surface_nodes))
+            nodes, segments = slave_number[nodes], np.searchsorted(self._frame.segment_ids, segments)
+        self._candidate_nodes, self._candidate_segments = nodes, segments
 
 
 class RigidPlate:
@@ -568,7 +727,7 @@ class RigidPlate:
 
     def omega2_bound(self, mass, omega2_material: float) -> float:
         """k_i/m_i of the stiffest node (a rigid plate has no mass of its own); penalties capped first."""
-        masses = _surface_node_masses(self.surface, mass)[self.surface.owned_surface_nodes]
+        masses = _owned_node_masses(self.surface, mass)
         if not self._capped:
             self.penalty, self.capped_nodes = cap_penalty(self.penalty, masses, omega2_material, 2 * self.penalty_cap)
             self._capped = True

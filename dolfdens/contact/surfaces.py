@@ -5,12 +5,13 @@ A contact surface is a set of tagged boundary facets of the 6-node triangle mesh
 that the solid lies on its left going from A to B: its outward normal (out of the solid, into the
 lumen or the surroundings) is the tangent turned clockwise.
 
-Every rank holds the whole surface (all segments, in a global numbering of the surface nodes), so
-the search and the gap computation need no halo logic: each step, the positions of the surface
-nodes are all-gathered (each rank contributes the nodes it owns), each rank treats the nodes it
-owns as slaves, and the contact forces are summed over ranks with one all-reduce. For the
-surfaces of a tissue section (a few ten thousand nodes) this costs a fraction of the element
-assembly.
+Every rank holds the surface's topology (all segments, in a global numbering of the surface
+nodes, with their loops, penalties and thicknesses), built once at set-up. Each rank treats the
+surface nodes it owns as slaves. On one rank the contact works on the whole surface; under MPI,
+each rank works on its frame (:mod:`dolfdens.contact.halo`): the segments near its slaves and
+their nodes, whose positions their owners send it each step — nothing per step grows with the
+whole surface. (:meth:`ContactSurface.gather_positions` all-gathers the whole surface: for
+set-up, tests and pictures, not for the step.)
 
 Units: µm.
 """
@@ -127,13 +128,7 @@ class ContactSurface:
     def loop_distance(self, nodes: np.ndarray, segments: np.ndarray) -> np.ndarray:
         """Distance along the loop (half-segments) from each node to the mid-side node of each segment;
         ``inf`` for a node and a segment on different loops."""
-        mid = self.segments[segments, 2]
-        same = self.loop[nodes] == self.loop[mid]
-        length = self.loop_length[self.loop[nodes]]
-        raw = np.abs(self.loop_position[nodes] - self.loop_position[mid])
-        distance = np.minimum(raw, length - raw).astype(float)
-        distance[~same] = np.inf
-        return distance
+        return loop_distance(self.loop, self.loop_position, self.loop_length, self.segments, nodes, segments)
 
     def loop_polygons(self, positions: np.ndarray) -> list[np.ndarray]:
         """The closed polygon of each loop through all its nodes (ends and mid-side), in loop order.
@@ -223,6 +218,19 @@ class ContactSurface:
         for column in range(3):
             np.minimum.at(t, self.segments[:, column], self.segment_thickness)
         return t
+
+
+def loop_distance(loop: np.ndarray, loop_position: np.ndarray, loop_length: np.ndarray, segments: np.ndarray,
+                  nodes: np.ndarray, segs: np.ndarray) -> np.ndarray:
+    """Distance along the loop (half-segments) from each node to the mid-side node of each segment;
+    ``inf`` for a node and a segment on different loops (the arrays of one numbering of the nodes:
+    a whole surface's, or a rank's frame of it)."""
+    mid = segments[segs, 2]
+    length = loop_length[loop[nodes]]
+    raw = np.abs(loop_position[nodes] - loop_position[mid])
+    distance = np.minimum(raw, length - raw).astype(float)
+    distance[loop[nodes] != loop[mid]] = np.inf
+    return distance
 
 
 #: 3-point Gauss rule on [−1, 1] (exact to degree 5).

@@ -337,7 +337,7 @@ class ExplicitSolver:
             try:
                 dofs, values = hook.compute(state)
             except RunawayMotion as error:
-                # every rank sees the same replicated contact surface, so every rank gets here
+                # contact decides runaway motion on all ranks at once, so every rank gets here
                 problem = f"NaN/Inf or runaway displacement ({error}; the increment may be unstable)"
                 if self._retry(problem):
                     raise _SteppedBack from None
