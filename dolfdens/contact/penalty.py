@@ -546,7 +546,8 @@ class SelfContact:
     def state_dict(self) -> dict:
         """This rank's contact state: the slaves' holds, damping and last positions, and the pairs of
         the last search (in frame numbering, with the frame's segments under the halo exchange)."""
-        held = {"exchange": self.exchange, "damping_coefficient": self._slave_values(self._damping_coefficient)}
+        # "slave_rows" marks per-slave arrays (checkpoints hold numbers and arrays only)
+        held = {"slave_rows": 1, "damping_coefficient": self._slave_values(self._damping_coefficient)}
         if self._engaged is not None:
             held["engaged"] = self._slave_values(self._engaged)
         if self._previous is not None:
@@ -563,9 +564,9 @@ class SelfContact:
 
     def load_state_dict(self, state: dict) -> None:
         """Continue from :meth:`state_dict` — of either exchange, or of a version that kept whole-surface
-        arrays (its checkpoints have no ``exchange``). Collective under the halo exchange."""
+        arrays (its checkpoints have no ``slave_rows``). Collective under the halo exchange."""
         surface = self.surface
-        whole = "exchange" not in state  # per-node arrays of the whole surface
+        whole = "slave_rows" not in state  # per-node arrays of the whole surface
         saved_frame = np.asarray(state["frame_segments"], dtype=np.int64) if "frame_segments" in state else None
 
         def slave_rows(key):

@@ -167,7 +167,7 @@ def test_a_restart_goes_on_as_the_run_would_have(tmp_path, comm):
 
 def test_a_checkpoint_of_whole_surface_arrays_is_taken_up(tmp_path):
     """Checkpoints written before the halo exchange held the contact's arrays for the whole surface
-    and no ``exchange`` entry; a resume takes the slaves' rows of them."""
+    and no ``slave_rows`` entry; a resume takes the slaves' rows of them."""
     dens, state, contacts = run_both(MPI.COMM_SELF, tmp_path)
     contact = contacts["replicated"]
     for step in range(26):
@@ -176,7 +176,7 @@ def test_a_checkpoint_of_whole_surface_arrays_is_taken_up(tmp_path):
     order = np.argsort(contact.surface.owned_surface_nodes)  # whole-surface rows: by surface node
     old = {key: (value[order] if key in ("engaged", "damping_coefficient", "previous_positions",
                                          "search_positions") else value)
-           for key, value in saved.items() if key != "exchange"}
+           for key, value in saved.items() if key != "slave_rows"}
     expected = surface_forces(contact, contact.compute(state(26))[1])
     for exchange in ("replicated", "halo"):
         fresh = SelfContact("lumens", dens.lumens, exchange=exchange)
