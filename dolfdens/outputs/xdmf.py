@@ -4,8 +4,13 @@ dolfinx's XDMF writer keeps one mesh and attaches the displacement, so ParaView 
 Vector filter to show the folds. This writer stores, for each output frame, the *deformed*
 positions of the 6-node triangles (topology written once), so opening ``fields.xdmf`` shows the
 folding directly; the displacement, its horizontal component, a stress measure and the tracheid
-of each cell come with it. Data are gathered to rank 0, which writes the files (the meshes of a
-tissue section are small enough).
+of each cell come with it.
+
+Under MPI no rank gathers the section: the owned nodes and cells of a rank are contiguous ranges
+of the global numbering (dolfinx's index maps), so each rank writes its own rows of every dataset
+— rank 0 creates them, the others follow in rank order (Debian's h5py is built without MPI, so
+one file is written by one rank at a time; the memory and the messages of a rank scale with its
+part). Rank 0 writes the small XDMF text.
 
 Units: µm, MPa.
 """
@@ -19,6 +24,8 @@ from mpi4py import MPI
 
 from dolfdens import _compat
 
+#: Message tag of the turn a rank passes on to the next when it has written its rows.
+_TURN_TAG = 7311
 #: DOLFINx 6-node triangle order (v0 v1 v2, mid-sides of (1,2), (0,2), (0,1)) → VTK/XDMF Triangle_6.
 _TO_XDMF = np.array([0, 1, 2, 5, 3, 4])
 
@@ -43,59 +50,75 @@ class DeformedSeries:
         self.path = pathlib.Path(path)
         self.h5_path = self.path.with_suffix(".h5")
         self.comm = V.mesh.comm
+        # held because ``comm`` is the mesh's communicator, which the mesh frees with itself: a
+        # series that outlived its mesh would call MPI on a freed communicator (a crash, not an error)
+        self._space = V
         index_map = V.dofmap.index_map
+        cell_map = V.mesh.topology.index_map(2)
         self.n_owned_nodes = index_map.size_local
-        self.n_cells = V.mesh.topology.index_map(2).size_local
-        self._owned_global = index_map.local_to_global(np.arange(self.n_owned_nodes, dtype=np.int32))
+        self.n_cells = cell_map.size_local
+        self.n_nodes = index_map.size_global
+        self.n_cells_global = cell_map.size_global
+        #: this rank's rows [start, stop) of the node and the cell datasets
+        self.node_rows = slice(*(int(i) for i in index_map.local_range))
+        self.cell_rows = slice(*(int(i) for i in cell_map.local_range))
+        owned_global = index_map.local_to_global(np.arange(self.n_owned_nodes, dtype=np.int32))
+        if not np.array_equal(owned_global, np.arange(self.node_rows.start, self.node_rows.stop)):
+            raise RuntimeError("the owned nodes of a rank are not a contiguous range of the global numbering")
         cells = _compat.dofmap_array(V)[: self.n_cells]
-        cells_global = index_map.local_to_global(cells.ravel().astype(np.int32)).reshape(-1, 6)[:, _TO_XDMF]
-        self.n_nodes = self.comm.allreduce(self.n_owned_nodes, op=MPI.SUM)
-        self.reference = V.tabulate_dof_coordinates()[: self.n_owned_nodes, :2]
-        topology = self._gather_rows(cells_global.astype(np.int64))
-        reference = self._gather_nodes(self.reference)
-        fields = {name: self._gather_rows(np.asarray(values[: self.n_cells])) for name, values in (cell_fields or {}).items()}
-        self.frames: list[tuple[float, str]] = []
+        topology = index_map.local_to_global(cells.ravel().astype(np.int32)).reshape(-1, 6)[:, _TO_XDMF]
+        self.reference = V.tabulate_dof_coordinates()[: self.n_owned_nodes, :2].copy()
+        fields = {name: np.asarray(values[: self.n_cells]) for name, values in (cell_fields or {}).items()}
         self.cell_field_names = list(fields)
-        self.topology = topology  # rank 0 only (XDMF node order)
-        self.reference_global = reference
-        if self.comm.rank == 0 and resume_time is not None and self.h5_path.is_file():
-            with h5py.File(self.h5_path, "a") as h5:
-                for name in sorted(k for k in h5 if k.startswith("frame")):
-                    t = float(h5[name].attrs["time"])
-                    if t <= resume_time * (1 + 1e-12):
-                        self.frames.append((t, name))
-                    else:
-                        del h5[name]
-        elif self.comm.rank == 0:
+        self.frames: list[tuple[float, str]] = []
+        if resume_time is not None:  # continue the series of the file, if there is one
+            frames = None
+            if self.comm.rank == 0 and self.h5_path.is_file():
+                frames = []
+                with h5py.File(self.h5_path, "a") as h5:
+                    for name in sorted(k for k in h5 if k.startswith("frame")):
+                        t = float(h5[name].attrs["time"])
+                        if t <= resume_time * (1 + 1e-12):
+                            frames.append((t, name))
+                        else:
+                            del h5[name]
+            frames = self.comm.bcast(frames, root=0)
+            if frames is not None:
+                self.frames = frames
+                return
+        if self.comm.rank == 0:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            with h5py.File(self.h5_path, "w") as h5:
-                h5.create_dataset("topology", data=topology)
-                h5.create_dataset("reference", data=reference)
-                for name, values in fields.items():
-                    h5.create_dataset(f"cells/{name}", data=values)
-        self.n_cells_global = self.comm.allreduce(self.n_cells, op=MPI.SUM)
+        self._in_turn("w", lambda h5: self._write_rows(h5, {
+            "topology": (topology.astype(np.int64), self.cell_rows, self.n_cells_global),
+            "reference": (self.reference, self.node_rows, self.n_nodes),
+            **{f"cells/{name}": (values, self.cell_rows, self.n_cells_global) for name, values in fields.items()}}))
 
-    def _gather_rows(self, rows: np.ndarray) -> np.ndarray | None:
-        gathered = self.comm.gather(rows, root=0)
-        return np.concatenate(gathered) if self.comm.rank == 0 else None
+    def _in_turn(self, mode: str, write) -> None:
+        """Open ``fields.h5`` on each rank in turn (rank 0 with ``mode``, the others appending) and
+        call ``write(h5)``: one writer at a time, none holding more than its own rows. Collective."""
+        comm = self.comm
+        failure = comm.recv(source=comm.rank - 1, tag=_TURN_TAG) if comm.rank > 0 else None
+        if failure is None:  # a rank before this one failed: pass its failure on, write nothing
+            try:
+                with h5py.File(self.h5_path, mode if comm.rank == 0 else "a") as h5:
+                    write(h5)
+            except OSError as error:  # a full disk or a lost folder: every rank must hear of it
+                failure = f"rank {comm.rank} could not write {self.h5_path}: {error}"
+        if comm.rank < comm.size - 1:
+            comm.send(failure, dest=comm.rank + 1, tag=_TURN_TAG)
+        # the last rank knows whether every rank wrote (a failure is passed on down the line)
+        failure = comm.bcast(failure if comm.rank == comm.size - 1 else None, root=comm.size - 1)
+        if failure is not None:
+            raise OSError(failure)
 
-    def _gather_nodes(self, values: np.ndarray) -> np.ndarray | None:
-        """Owned node values (n_owned, k) → global node order on rank 0."""
-        values = np.asarray(values)
-        gathered = self.comm.gather((self._owned_global, values), root=0)
-        if self.comm.rank != 0:
-            return None
-        out = np.zeros((self.n_nodes,) + values.shape[1:], dtype=values.dtype)
-        for index, block in gathered:
-            out[index] = block
-        return out
-
-    def gather(self, displacement: np.ndarray) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
-        """(deformed positions, displacement) of all nodes in global order, on rank 0 (None elsewhere)."""
-        u = self._gather_nodes(np.asarray(displacement).reshape(-1, 2)[: self.n_owned_nodes])
-        if self.comm.rank != 0:
-            return None, None
-        return self.reference_global + u, u
+    def _write_rows(self, h5, datasets: dict[str, tuple[np.ndarray, slice, int]]) -> None:
+        """Write this rank's ``rows`` of each dataset (``name → (values, rows, total rows)``); the first
+        writer creates them."""
+        for name, (values, rows, total) in datasets.items():
+            values = np.asarray(values)
+            if name not in h5:
+                h5.create_dataset(name, shape=(total,) + values.shape[1:], dtype=values.dtype)
+            h5[name][rows] = values
 
     def write(self, time: float, displacement: np.ndarray, cell_stress: np.ndarray | None = None,
               extra_node_fields: dict[str, np.ndarray] | None = None,
@@ -103,38 +126,39 @@ class DeformedSeries:
         """Add a frame at ``time`` (s): displacement (local nodes, 2), an optional stress per cell,
         nodal scalars, and symmetric in-plane tensors per cell (name → (local cells, 3) as
         [11, 22, 12]; written as full 3 × 3 tensors, row by row, with the out-of-plane entries zero,
-        as plane strain has them for a strain).
+        as plane strain has them for a strain). Collective.
 
         Not as XDMF's symmetric Tensor6: ParaView's readers disagree on its order — its XDMF Reader
         (VTK's vtkXdmfReader) takes the six values as xx, xy, xz, yy, yz, zz, its Xdmf3 readers pass
         them on as VTK's xx, yy, zz, xy, yz, xz (checked with ParaView 5.11 and VTK 9.7) — so one
         of them would swap the components; a full tensor reads the same in both."""
-        u = self._gather_nodes(np.asarray(displacement).reshape(-1, 2)[: self.n_owned_nodes])
-        stress = self._gather_rows(np.asarray(cell_stress)[: self.n_cells]) if cell_stress is not None else None
-        tensors = {name: self._gather_rows(np.asarray(v)[: self.n_cells]) for name, v in (cell_tensors or {}).items()}
-        extra = {name: self._gather_nodes(np.asarray(v)[: self.n_owned_nodes]) for name, v in (extra_node_fields or {}).items()}
+        u = np.asarray(displacement).reshape(-1, 2)[: self.n_owned_nodes]
+        zeros = np.zeros((self.n_owned_nodes, 1))
         name = f"frame{len(self.frames):05d}"
+        nodes, cells = (self.node_rows, self.n_nodes), (self.cell_rows, self.n_cells_global)
+        datasets = {f"{name}/geometry": (np.hstack([self.reference + u, zeros]), *nodes),
+                    f"{name}/displacement": (np.hstack([u, zeros]), *nodes),
+                    f"{name}/horizontal_displacement": (u[:, 0].copy(), *nodes)}
+        if cell_stress is not None:
+            datasets[f"{name}/stress"] = (np.asarray(cell_stress)[: self.n_cells], *cells)
+        for key, values in (extra_node_fields or {}).items():
+            datasets[f"{name}/{key}"] = (np.asarray(values)[: self.n_owned_nodes], *nodes)
+        for key, values in (cell_tensors or {}).items():
+            values = np.asarray(values)[: self.n_cells]
+            full = np.zeros((len(values), 9))  # xx xy xz, yx yy yz, zx zy zz
+            full[:, 0], full[:, 4] = values[:, 0], values[:, 1]
+            full[:, 1] = full[:, 3] = values[:, 2]
+            datasets[f"{name}/{key}"] = (full, *cells)
+
+        def write_frame(h5):
+            if name not in h5:
+                h5.create_group(name).attrs["time"] = float(time)
+            self._write_rows(h5, datasets)
+
+        self._in_turn("a", write_frame)
         self.frames.append((float(time), name))
-        self.frames = self.comm.bcast(self.frames, root=0)
         if self.comm.rank == 0:
-            with h5py.File(self.h5_path, "a") as h5:
-                group = h5.create_group(name)
-                group.attrs["time"] = float(time)
-                reference = h5["reference"][()]
-                positions = np.column_stack([reference + u, np.zeros(self.n_nodes)])
-                group.create_dataset("geometry", data=positions)
-                group.create_dataset("displacement", data=np.column_stack([u, np.zeros(self.n_nodes)]))
-                group.create_dataset("horizontal_displacement", data=u[:, 0])
-                if stress is not None:
-                    group.create_dataset("stress", data=stress)
-                for key, values in extra.items():
-                    group.create_dataset(key, data=values)
-                for key, values in tensors.items():
-                    full = np.zeros((len(values), 9))  # xx xy xz, yx yy yz, zx zy zz
-                    full[:, 0], full[:, 4] = values[:, 0], values[:, 1]
-                    full[:, 1] = full[:, 3] = values[:, 2]
-                    group.create_dataset(key, data=full)
-            self._write_xdmf(stress is not None, list(extra), list(tensors))
+            self._write_xdmf(cell_stress is not None, list(extra_node_fields or {}), list(cell_tensors or {}))
 
     def _write_xdmf(self, has_stress: bool, extra: list[str], tensors: list[str] = ()) -> None:
         h5 = self.h5_path.name
