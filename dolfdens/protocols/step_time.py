@@ -80,6 +80,7 @@ def lowest_period(body: Body, mass_scaling: float, held_dofs: np.ndarray, rtol: 
     finally:
         mass.vector.destroy()
         mass.inverse.destroy()
+        solver.destroy()
     return float(2.0 * np.pi / omega)
 
 

@@ -408,6 +408,14 @@ class LinearStaticSolver:
         """Re-assemble K and refactorise after the stiffness field's values changed."""
         self._build_operator()
 
+    def destroy(self) -> None:
+        """Free the PETSc matrices and the solver (their factorisation is most of the solver's
+        memory); the solver cannot solve afterwards. Collective."""
+        for handle in (self.ksp, self.A, self.K):
+            if handle is not None:
+                handle.destroy()
+        self.ksp = self.A = self.K = None
+
     def rhs(self, t: float = 1.0, load: PETSc.Vec | None = None) -> PETSc.Vec:
         """b = f − K g̃ on the free rows and d·g on the prescribed rows (the symmetric lifting)."""
         g = self.K.createVecRight()
