@@ -108,7 +108,7 @@ def test_study_files_are_refused_naming_the_key(tiny_mesh, tmp_path, change, mes
 
 @pytest.mark.parametrize("name, runs, protocol", [
     ("p1_moisture_red", 30, "P1"), ("p2_frequency_amplitude", 16, "P2"), ("p3_tissues", 3, "P3"),
-    ("p1_ew_small", 6, "P1"), ("p1_tissues_small", 3, "P1")])
+    ("p1_ew_small", 6, "P1"), ("p1_tissues_small", 3, "P1"), ("step_time_auto_small", 3, "P1")])
 def test_the_study_files_of_the_spec_table_are_valid(name, runs, protocol):
     """demos/studies: docs/theory.md §6 table (ω and red of P1, ω 24 %/red 0.8 and the (freq, amp) grid of P2,
     ω 30 %/red 0.2 and each tissue with its own end temperature in P3)."""
@@ -122,6 +122,11 @@ def test_the_study_files_of_the_spec_table_are_valid(name, runs, protocol):
         assert {(c.material.moisture, c.material.red) for c in configs} == {(0.24, 0.8)}
         assert sorted({c.protocol.frequency_hz for c in configs}) == [0, 3, 6, 9]
         assert sorted({c.protocol.amplitude_um for c in configs}) == [0, 3, 6, 9]
+    if name == "step_time_auto_small":
+        from dolfdens.protocols.config import AUTO
+
+        assert {c.numerics.step_time_s for c in configs} == {AUTO}
+        assert [c.tissue.mesh.name for c in configs] == ["ew_small", "tw_small", "lw_small"]
     if name == "p3_tissues":
         assert {(c.material.moisture, c.material.red) for c in configs} == {(0.30, 0.2)}
         assert [(c.tissue.mesh.name, c.protocol.temperature_end_c) for c in configs] == [
