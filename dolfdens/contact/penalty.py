@@ -420,6 +420,22 @@ class SelfContact:
             self._displacement[self._slaves] = slave_displacement
             # the other ranks' nodes: their displacements are all-gathered with the positions
             self._gather_displacement(slave_displacement)
+        elapsed = None if self._previous_time is None else state.time - self._previous_time
+        inverse_dt = 1.0 / elapsed if elapsed is not None and elapsed > 0.0 else 0.0
+        self._previous_time = state.time
+        forces = self.pair_forces(positions, inverse_dt)
+        if self.exchange == "halo":
+            return self._owned_dofs, self._frame.reverse(forces).ravel()
+        if surface.comm.size > 1:
+            surface.comm.Allreduce(MPI.IN_PLACE, forces, op=MPI.SUM)
+        return self._owned_dofs, np.take(forces, self._slaves, axis=0).ravel()
+
+    def pair_forces(self, positions: np.ndarray, inverse_dt: float) -> np.ndarray:
+        """The forces (µN, (frame nodes, 2), this rank's pairs only) of the candidate pairs of the
+        last search at the frame's ``positions`` (µm), with the nodes' displacements since the last
+        step in ``self._displacement`` and ``inverse_dt`` = 1/Δt of the last increment (1/s; 0: no
+        damping force). The per-step pass of :meth:`compute`, without the exchange and the search;
+        NaN positions give NaN forces on their pairs only."""
         forces = self._forces
         forces[:] = 0.0
         # a contact that lapses for an increment (its slave passing to another master, a pair turning
@@ -431,9 +447,6 @@ class SelfContact:
         else:
             np.subtract(self._engaged, self._engagement_step, out=engaged)
             np.maximum(engaged, 0.0, out=engaged)
-        elapsed = None if self._previous_time is None else state.time - self._previous_time
-        inverse_dt = 1.0 / elapsed if elapsed is not None and elapsed > 0.0 else 0.0
-        self._previous_time = state.time
         if self._native is not None:
             self._active, self._gaps, self._energy, self.engaging = self._native.forces(
                 self._candidate_nodes, self._candidate_segments, self._frame.segments, positions, self.penalty,
@@ -444,11 +457,7 @@ class SelfContact:
             self._active, self._gaps, self._energy, self.engaging = self._numpy_forces(positions, forces, engaged,
                                                                                        inverse_dt)
         self._engaged, self._engaged_next = engaged, self._engaged
-        if self.exchange == "halo":
-            return self._owned_dofs, self._frame.reverse(forces).ravel()
-        if surface.comm.size > 1:
-            surface.comm.Allreduce(MPI.IN_PLACE, forces, op=MPI.SUM)
-        return self._owned_dofs, np.take(forces, self._slaves, axis=0).ravel()
+        return forces
 
     def _gather_displacement(self, slave_displacement: np.ndarray) -> None:
         """The whole surface's displacements since the last step, all-gathered (replicated exchange)."""

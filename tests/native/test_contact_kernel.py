@@ -11,7 +11,7 @@ from mpi4py import MPI
 from dolfdens import _compat
 from dolfdens.contact import SelfContact, contact_surface
 from dolfdens.contact.penalty import choose_kernel
-from dolfdens.errors import InputError
+from dolfdens.errors import InputError, RunawayMotion
 from dolfdens.model import materials
 from dolfdens.solvers.problem import StepState
 
@@ -103,20 +103,34 @@ def test_the_kernel_and_numpy_take_hold_of_a_deep_contact_alike():
 
 
 def test_nan_positions_are_treated_alike():
-    """A state in which some lumen nodes are NaN (a run blowing up between two health checks): no
-    pair with a NaN node is a contact in either path, and the rest agrees — the kernel does not turn
-    NaN into a finite position by clamping."""
-    def nan_squeeze(x):
-        u = ring_squeeze(x)
-        u[(x[:, 0] > 0.15) & (x[:, 0] < 0.4)] = np.nan
-        return u
-
-    results = squeezed(ring_geometry(4.0, 3.2), 0.4, ring_squeeze, [1001], then=nan_squeeze)
-    native, reference = results["native"], results["numpy"]
-    assert np.array_equal(np.isnan(native[0]), np.isnan(reference[0]))
-    finite = np.isfinite(reference[0])
-    assert np.abs(native[0][finite] - reference[0][finite]).max() <= RTOL * np.abs(reference[0][finite]).max()
-    assert len(native[2]) == len(reference[2]) > 0
+    """A state in which some lumen nodes are NaN (a run blowing up between two health checks), on the
+    pairs of the last search: no pair with a NaN node is a contact in either path, and the rest
+    agrees — the kernel does not turn NaN into a finite position by clamping. The step itself
+    refuses such a state at once, on every rank (RunawayMotion: the stepper retries)."""
+    mesh, _, facet_tags = gmsh_mesh(MPI.COMM_SELF, ring_geometry(4.0, 3.2), 0.4)
+    V = _compat.vector_function_space(mesh)
+    surface = contact_surface(V, facet_tags, [1001], materials.stiffness_function(mesh, isotropic_stiffness()))
+    x = V.tabulate_dof_coordinates()[:, :2]
+    squeezed_x = x + ring_squeeze(x)
+    broken = squeezed_x.copy()
+    broken[(x[:, 0] > 0.15) & (x[:, 0] < 0.4)] = np.nan
+    results = {}
+    for kernel in ("native", "numpy"):
+        contact = SelfContact("lumen", surface, kernel=kernel)
+        contact.compute(StepState(0, 0.0, 1e-6, ring_squeeze(x).ravel(), np.zeros(x.size), x))
+        positions = surface.gather_positions(broken)
+        nan_nodes = np.isnan(positions[:, 0])
+        pair_nodes = np.column_stack([contact._candidate_nodes, surface.segments[contact._candidate_segments]])
+        assert nan_nodes[pair_nodes].any(axis=1).sum() > 10, "some pairs of the search must have NaN nodes"
+        forces = contact.pair_forces(positions, 0.0).copy()
+        results[kernel] = (forces, contact._active.copy())
+        with pytest.raises(RunawayMotion, match="NaN"):
+            contact.compute(StepState(1, 1e-6, 1e-6, (broken - x).ravel(), np.zeros(x.size), x))
+    (native, native_active), (reference, reference_active) = results["native"], results["numpy"]
+    assert np.isfinite(native).all() and np.isfinite(reference).all()
+    assert not nan_nodes[native_active].any() and not nan_nodes[reference_active].any()
+    assert np.abs(native - reference).max() <= RTOL * np.abs(reference).max()
+    assert np.array_equal(np.sort(native_active), np.sort(reference_active)) and len(reference_active) > 0
 
 
 def test_the_kernel_choice_is_checked_and_collective():
