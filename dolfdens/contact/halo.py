@@ -153,7 +153,7 @@ class SurfaceHalo:
         MPI.Request.Waitall(requests)
         owned = values[: self.n_owned].copy()
         for (_, indices), block in zip(self.send, received):
-            np.add.at(owned, indices, block)
+            owned[indices] += block  # a rank asks for each node once: no repeated index in a block
         return owned
 
 

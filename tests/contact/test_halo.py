@@ -133,6 +133,9 @@ def test_a_rank_works_on_part_of_the_surface(tmp_path):
     frame = contact._frame
     assert frame.n_halo > 0 and comm.allreduce(frame.n_halo, op=MPI.SUM) > 50
     assert comm.allreduce(frame.n_nodes, op=MPI.MAX) < 0.75 * dens.lumens.n_nodes
+    # the forces come back with one row per node and rank (summed by plain indexed addition)
+    assert all(len(np.unique(indices)) == len(indices) for _, indices in frame.send)
+    assert len(np.unique(frame.node_ids)) == frame.n_nodes
 
 
 @pytest.mark.parametrize("comm", [MPI.COMM_SELF, pytest.param(MPI.COMM_WORLD, marks=pytest.mark.mpi(min_size=2))],
