@@ -6,8 +6,8 @@ with the window method (section basis) where it is asked for; writes every resul
 docs/images/homogenization_tables.csv and prints the tables of the docs in Markdown.
 Run with the project's venv on one rank: ``.venv/bin/python tools/homogenization_tables.py``
 (``--window`` adds the window estimate of every section, the slow part — the committed table has it
-for ew_small and conifer_earlywood, from ``--window --only ew_small conifer_earlywood``; ``--only NAME``
-for one section).
+for every section, from ``--window --only ew_small conifer_earlywood`` and ``--window --only ew tw lw``
+merged; ``--only NAME`` for one section; ``--out`` to write the rows elsewhere).
 """
 from __future__ import annotations
 
