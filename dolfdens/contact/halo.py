@@ -52,13 +52,13 @@ def alltoallv(comm: MPI.Comm, blocks: list[np.ndarray]) -> list[np.ndarray]:
     return np.split(received, np.cumsum(recv_counts)[:-1])
 
 
-def segments_near(surface: ContactSurface, local_positions: np.ndarray, slave_positions: np.ndarray,
+def segments_near(surface: ContactSurface, own_centres: np.ndarray, slave_positions: np.ndarray,
                   radius: float) -> np.ndarray:
     """The segments (numbers on the whole surface, ascending) whose centres lie within ``radius`` (µm)
     of this rank's box of ``slave_positions`` (n, 2), from the segments of every rank's own cells.
 
-    ``local_positions`` are the current positions (µm) of this rank's local nodes (owned and
-    ghost), which hold the nodes of its own segments. Collective; exchanges four numbers a rank
+    ``own_centres`` (µm) are the current centres (the mean of the three nodes) of this rank's own
+    segments, :attr:`ContactSurface.own_segment_nodes`. Collective; exchanges four numbers a rank
     and the segment numbers each rank needs.
     """
     comm = surface.comm
@@ -68,8 +68,7 @@ def segments_near(surface: ContactSurface, local_positions: np.ndarray, slave_po
         box = np.array([np.inf, np.inf, -np.inf, -np.inf])
     boxes = np.empty((comm.size, 4))
     comm.Allgather(box, boxes)
-    own = surface.own_segment_nodes
-    centres = (local_positions[own[:, 0]] + local_positions[own[:, 1]] + local_positions[own[:, 2]]) / 3.0
+    centres = own_centres
     first = surface.own_segment_range[0]
     blocks = []
     for low_x, low_y, high_x, high_y in boxes:

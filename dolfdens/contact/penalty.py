@@ -268,7 +268,8 @@ class SelfContact:
         self._positions = np.empty((n, 2))
         self._displacement = np.zeros((n, 2))
         self._forces = np.zeros((n, 2))
-        self._exchanged = np.empty((n, 4))
+        # what the owners send each step (positions and displacements): the halo exchange only
+        self._exchanged = None if frame is self.surface else np.empty((n, 4))
 
     def _spread(self, slave_values: np.ndarray, fill: float = 0.0) -> np.ndarray:
         """A per-node array of the frame with the slaves' ``slave_values`` and ``fill`` elsewhere."""
@@ -338,7 +339,7 @@ class SelfContact:
         # the largest segment radius of the whole surface, as a search of the whole surface takes it
         squared = max((np.square(end - centres).sum(axis=1).max(initial=0.0) for end in ends))
         self._radius = float(np.sqrt(comm.allreduce(squared, op=MPI.MAX)))
-        wanted = segments_near(surface, local_positions, slave_positions, self.margin + self._radius)
+        wanted = segments_near(surface, centres, slave_positions, self.margin + self._radius)
         self._set_frame(build_halo(surface, np.union1d(wanted, self._slave_faces.ravel()), self._owners))
         return self._frame.forward(slave_positions, np.empty((self._frame.n_nodes, 2)))
 
