@@ -23,6 +23,7 @@ import numpy as np
 
 from dolfdens.contact.surfaces import GAUSS_3, ContactSurface
 from dolfdens.errors import InputError
+from dolfdens.model.dofs import node_dofs
 from dolfdens.units import KPA_TO_MPA
 
 #: docs/theory.md §6 fluid: bulk modulus 1e-6 GPa = 1 kPa (MPa), density 500 kg/m³, linear expansion −1000 /°C.
@@ -119,7 +120,7 @@ class FluidCavities:
         # the local nodes the own segments load, and each segment node's place among them
         self._nodes, inverse = np.unique(surface.own_segment_nodes, return_inverse=True)
         self._segment_nodes = inverse.reshape(-1, 3)
-        self._dofs = (self._nodes[:, None] * 2 + np.arange(2)).ravel()
+        self._dofs = node_dofs(self._nodes)
         self._segment_loop = surface.own_segment_loop
         self.pressures = self.fluid.pressure(self.initial_volumes, self.initial_volumes, self.initial_temperature,
                                              self.initial_temperature)

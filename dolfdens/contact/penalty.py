@@ -72,16 +72,13 @@ from dolfdens.contact.halo import build_halo, node_owners, segments_near
 from dolfdens.contact.surfaces import ContactSurface
 from dolfdens.errors import InputError, RunawayMotion
 from dolfdens.log import get_logger
+from dolfdens.model.dofs import node_dofs
 from dolfdens.native.contact import CompiledSelfContact, NativeKernelUnavailable
 from dolfdens.native.loader import on_every_rank
 
 logger = get_logger("contact")
 
 _RUNAWAY = 100.0  # node travel, in section sizes, beyond which the motion has clearly blown up
-
-
-def _owned_dofs(surface: ContactSurface) -> np.ndarray:
-    return (surface.owned_local_nodes[:, None] * 2 + np.arange(2)).ravel()
 
 
 def _owned_node_masses(surface: ContactSurface, mass) -> np.ndarray:
@@ -207,7 +204,7 @@ class SelfContact:
         self._native = choose_kernel(kernel, surface.comm)
         X = surface.reference_positions
         self._extent = float(np.ptp(X, axis=0).max()) if len(X) else 1.0
-        self._owned_dofs = _owned_dofs(surface)
+        self._owned_dofs = node_dofs(surface.owned_local_nodes)
         if not engagement_rate > 0:
             raise InputError(f"contact engagement rate {engagement_rate!r} must be positive (a fraction of the "
                              f"wall thickness per increment; inf for none)")
@@ -667,7 +664,7 @@ class RigidPlate:
         self._capped = False
         self.thickness = surface.node_thickness()[surface.owned_surface_nodes]
         self._nodes = surface.owned_local_nodes
-        self._dofs = _owned_dofs(surface)  # (x, y) dof of each node in turn
+        self._dofs = node_dofs(surface.owned_local_nodes)  # (x, y) dof of each node in turn
         self._y_dofs = np.ascontiguousarray(self._dofs[1::2])
         self._anchor = np.full(len(self._nodes), np.nan)  # x of the node relative to the plate at first touch
         start_gap = self.sign * (surface.reference_positions[surface.owned_surface_nodes, 1] - self.position)

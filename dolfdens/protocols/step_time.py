@@ -23,6 +23,7 @@ import numpy as np
 
 import dolfinx
 from dolfdens.errors import InputError
+from dolfdens.model.dofs import node_dofs
 from dolfdens.model.mass import lumped_mass
 from dolfdens.solvers import implicit
 from dolfdens.solvers.problem import Body, PrescribedMotion
@@ -60,7 +61,7 @@ def held_row_dofs(V: dolfinx.fem.FunctionSpace, outer_nodes: np.ndarray, heights
     for height in heights:
         near |= np.abs(y - height) <= depth
     nodes = np.asarray(outer_nodes)[near]
-    return (nodes[:, None] * 2 + np.arange(2)).ravel().astype(np.int32)
+    return node_dofs(nodes).astype(np.int32)
 
 
 def lowest_period(body: Body, mass_scaling: float, held_dofs: np.ndarray, rtol: float = PERIOD_RTOL) -> float:

@@ -35,6 +35,7 @@ import dolfinx.fem.petsc
 from dolfdens import _compat
 from dolfdens.log import get_logger
 from dolfdens.model import materials
+from dolfdens.model.dofs import node_dofs
 from dolfdens.native import forces as native_forces
 from dolfdens.native.loader import on_every_rank
 from dolfdens.solvers.problem import Body
@@ -387,7 +388,7 @@ class AssembledForces(WallForces):
                 return
             if len(cells) == 0:  # an integral over no cells on this rank (no watched cells yet)
                 continue
-            index = (self.cell_nodes[cells, :, None] * 2 + np.arange(2)).reshape(len(cells), -1)
+            index = node_dofs(self.cell_nodes[cells])
             if index.shape[1] != columns.stop - columns.start or not np.array_equal(probe[key][:, columns], pattern[index]):
                 return
             # write straight into the packed array's columns (mode="clip" lets take fill a strided view)
