@@ -293,23 +293,44 @@ class ExplicitSolver:
             self._collapse_reference = np.where(J_min < self.body.model.barrier_j0, J_min, np.inf)
         return self.dt
 
-    #: A cell under the barrier whose smallest det F has fallen below this fraction of its value at
-    #: the last refresh brings the next refresh forward to the next step.
+    #: A cell under the barrier whose smallest det F has fallen below this fraction of its value
+    #: when last looked at has its increment evaluated again at once (:meth:`_follow_collapses`).
     COLLAPSE_REFRESH = 0.95
 
-    def _collapse_due(self) -> bool:
-        """Whether a cell the barrier holds is collapsing faster than the refresh schedule foresaw
-        (collective). The barrier's stiffness grows like 1/J²: a fall of J by 5 % raises the cell's
-        λ_max by about 11 %, half the room between the increment in use and the stable one, which
-        is what the schedule plans for; a crushed corner can use it within a few increments, faster
-        than its growth since the last refresh foretold (in the LW demo a CML element's stable
-        increment fell to 0.54 × the one in use between two refreshes, and it inverted)."""
+    def _follow_collapses(self) -> None:
+        """Lower the increment at once for the cells the barrier holds whose det F has fallen by
+        more than 5 % since they were last looked at (:meth:`_collapsing_cells`): only they are
+        evaluated again (:meth:`IncrementControl.tighten`), and the schedule of full refreshes
+        stays. Collective."""
+        cells, J_now = self._collapsing_cells()
+        if not self.comm.allreduce(bool(len(cells)), op=MPI.LOR):
+            return
+        if self.increment.refresh_basis is None:  # resumed from a state saved without it
+            self.increment.next_refresh = self.step
+            return
+        dt = self.increment.tighten(cells)
+        self._collapse_reference[cells] = J_now
+        if dt is not None:
+            if self._cutback < 1.0:
+                dt = round_increment(self._cutback * dt)
+            self.dt = min(self.dt, dt)
+
+    def _collapsing_cells(self) -> tuple[np.ndarray, np.ndarray]:
+        """This rank's cells under the barrier whose smallest det F has fallen below
+        :attr:`COLLAPSE_REFRESH` × its value when they were last looked at (the last refresh, or
+        the last time they fell), and that det F now.
+
+        The barrier's stiffness grows like 1/J²: a fall of J by 5 % raises the cell's λ_max by about
+        11 %, half the room between the increment in use and the stable one, which is what the
+        schedule plans for; a crushed corner can use it within a few increments, faster than its
+        growth since the last refresh foretold (in the LW demo a CML element's stable increment fell
+        to 0.54 × the one in use between two refreshes, and it inverted)."""
         cells = np.nonzero(np.isfinite(self._collapse_reference))[0]
-        falling = False
-        if len(cells):
-            J_now = self.probe.jacobians(cells).min(axis=1)
-            falling = bool(np.any(J_now < self.COLLAPSE_REFRESH * self._collapse_reference[cells]))
-        return bool(self.comm.allreduce(falling, op=MPI.LOR))
+        if not len(cells):
+            return cells, np.zeros(0)
+        J_now = self.probe.jacobians(cells).min(axis=1)
+        falling = J_now < self.COLLAPSE_REFRESH * self._collapse_reference[cells]
+        return cells[falling], J_now[falling]
 
     def reestimate_time_increment(self) -> float:
         """A full estimate on the deformed configuration (the element estimate on the current
@@ -646,8 +667,8 @@ class ExplicitSolver:
                 record = self.advance(record_energy=output, land_on=land_on)
             except _SteppedBack:
                 continue  # a runaway motion sent the stepper back to the last good state
-            if self.settings.reestimate_interval and self.settings.time_increment is None and self._collapse_due():
-                self.increment.next_refresh = self.step
+            if self.settings.reestimate_interval and self.settings.time_increment is None:
+                self._follow_collapses()
             if (self.step % interval == 0 or record is not None) and self.check_health():
                 continue  # back at the last good state: this step's record is void
             if record is not None:
