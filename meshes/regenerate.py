@@ -26,8 +26,12 @@ GROWN = {
     "tw": ("TW", (10, 9), 12, 2.5, 2.3),
     "lw": ("LW", (10, 10), 13, 2.5, 2.2),
 }
+#: a strip across one growth ring, earlywood at the bottom to latewood at the top (``grow --ring``):
+#: name: ((n_tangential, n_radial), seed, size µm, CML size µm) — the ring-size section that 2 cores
+#: crush in hours (a narrow ring of 24 cells; the rings of the data have 20–90)
+RING = {"ring": ((6, 24), 21, 2.5, 2.2)}
 #: pictures of the grown study tissues for the documentation (docs/images/)
-PICTURES = {"ew": "grown_ew.png", "tw": "grown_tw.png", "lw": "grown_lw.png"}
+PICTURES = {"ew": "grown_ew.png", "tw": "grown_tw.png", "lw": "grown_lw.png", "ring": "grown_ring.png"}
 #: the segmented micrograph, meshed at the study's sizes when its geometry is there
 MICROGRAPH = ("conifer_earlywood", 2.0, 1.5)
 
@@ -45,7 +49,7 @@ def main(names: list[str]) -> int:
 
     comm = MPI.COMM_SELF
     rows = []
-    selected = names or [*GROWN, MICROGRAPH[0]]
+    selected = names or [*GROWN, *RING, MICROGRAPH[0]]
     for name in selected:
         stem = HERE / name
         start = time.perf_counter()
@@ -54,6 +58,11 @@ def main(names: list[str]) -> int:
             geometry = grow_tissue(tissue, cells, seed)
             report = mesh_tissue(geometry, size, cml_size, out=stem, comm=comm)
             label, cells_text, seed_text = tissue, f"{cells[0]}x{cells[1]}", str(seed)
+        elif name in RING:
+            cells, seed, size, cml_size = RING[name]
+            geometry = grow_tissue("EW", cells, seed, ring=True)
+            report = mesh_tissue(geometry, size, cml_size, out=stem, comm=comm)
+            label, cells_text, seed_text = "ring (EW → LW)", f"{cells[0]}x{cells[1]}", str(seed)
         elif name == MICROGRAPH[0]:
             source = HERE / f"{name}.geometry.json"
             if not source.is_file():
@@ -65,7 +74,7 @@ def main(names: list[str]) -> int:
             report = mesh_tissue(geometry, size, cml_size, out=stem, comm=comm, write_geometry=False)
             label, cells_text, seed_text = "EW (micrograph)", f"{len(geometry.tracheids)} cells", "–"
         else:
-            print(f"unknown mesh {name!r}; known: {', '.join([*GROWN, MICROGRAPH[0]])}", file=sys.stderr)
+            print(f"unknown mesh {name!r}; known: {', '.join([*GROWN, *RING, MICROGRAPH[0]])}", file=sys.stderr)
             return 2
         elapsed = time.perf_counter() - start
         files = {suffix: _size(stem.parent / (stem.name + suffix)) for suffix in (".msh", ".h5", ".geometry.json")}
@@ -85,9 +94,37 @@ def main(names: list[str]) -> int:
 
             draw_mesh(report.mesh, report.cell_tags, HERE.parent / "docs" / "images" / "mesh_ew_small.png",
                       title=f"meshes/ew_small: {report.elements} six-node triangles")
-    if not names:
+    if names:
+        _update_readme_rows(rows)
+    else:
         _write_readme(rows)
     return 0
+
+
+def _row(name, label, cells, seed, size, report, files, _=None) -> str:
+    return (f"| {name} | {label} | {cells} | {seed} | {size} | {report.elements} | {report.nodes} | "
+            f"{report.porosity:.4f} | {report.min_elements_across:.2f} | {100 * report.area_error:.2f} | "
+            f"{files['.msh']} | {files['.h5']} | {files['.geometry.json']} |")
+
+
+def _update_readme_rows(rows) -> None:
+    """After regenerating some meshes only: their rows of the table in meshes/README.md (replaced,
+    or added before the micrograph's) and the same in docs/tissue.md; the rest is left as it is."""
+    readme = HERE / "README.md"
+    if not readme.is_file():
+        return
+    lines = readme.read_text().split("\n")
+    for row in rows:
+        new, prefix = _row(*row), f"| {row[0]} |"
+        at = [i for i, line in enumerate(lines) if line.startswith(prefix)]
+        if at:
+            lines[at[0]] = new
+        else:
+            table = [i for i, line in enumerate(lines) if line.startswith("|")]
+            micrograph = [i for i in table if lines[i].startswith(f"| {MICROGRAPH[0]} |")]
+            lines.insert(micrograph[0] if micrograph else table[-1] + 1, new)
+    readme.write_text("\n".join(lines))
+    _copy_table_to_docs(lines)
 
 
 def _write_readme(rows) -> None:
@@ -109,14 +146,15 @@ def _write_readme(rows) -> None:
         "| msh MB | h5 MB | json MB |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for name, label, cells, seed, size, report, files, _ in rows:
-        lines.append(f"| {name} | {label} | {cells} | {seed} | {size} | {report.elements} | {report.nodes} | "
-                     f"{report.porosity:.4f} | {report.min_elements_across:.2f} | {100 * report.area_error:.2f} | "
-                     f"{files['.msh']} | {files['.h5']} | {files['.geometry.json']} |")
+    lines += [_row(*row) for row in rows]
     lines += ["", f"Meshing time of all of them on 2 cores: {sum(r[-1] for r in rows):.0f} s (gmsh, conversion, "
               "XDMF, checks).", ""]
     (HERE / "README.md").write_text("\n".join(lines))
-    # the same table in docs/tissue.md, between its markers
+    _copy_table_to_docs(lines)
+
+
+def _copy_table_to_docs(lines: list[str]) -> None:
+    """The mesh table of meshes/README.md in docs/tissue.md, between its markers."""
     docs = HERE.parent / "docs" / "tissue.md"
     if docs.is_file():
         table = "\n".join(line for line in lines if line.startswith("|"))
