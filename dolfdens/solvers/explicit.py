@@ -305,7 +305,10 @@ class ExplicitSolver:
         cells, J_now = self._collapsing_cells()
         if not self.comm.allreduce(bool(len(cells)), op=MPI.LOR):
             return
-        if self.increment.refresh_basis is None:  # resumed from a state saved without it
+        inverted = bool(len(J_now) and J_now.min() <= self.settings.min_jacobian)
+        if self.comm.allreduce(inverted, op=MPI.LOR) or self.increment.refresh_basis is None:
+            # an inverted cell has no tangent (ln J), and a state saved without the basis has none to
+            # compare with: the full refresh at the next step takes over (it names an inverted element)
             self.increment.next_refresh = self.step
             return
         dt = self.increment.tighten(cells)

@@ -453,6 +453,12 @@ def test_a_cell_collapsing_under_the_barrier_lowers_the_increment_at_once():
     element = stable.critical_time_increment(omega2, basis_hooks) * increment.estimate["damping_factor"]
     assert dt_followed == pytest.approx(round_increment(solver.settings.safety * element), rel=2e-3)
     assert solver.refresh_time_increment() >= dt_followed  # a full refresh (global eigen-solve) allows more
+    # pushed through its edge the cell has no tangent: the full refresh comes next, and names it
+    push(0.9)
+    solver._follow_collapses()
+    assert solver.increment.next_refresh == solver.step
+    with pytest.raises(SimulationAborted, match="element inverted"):
+        solver.refresh_time_increment()
 
 
 def _overestimating(solver, factor, steps):
