@@ -95,8 +95,10 @@ def p2_increase_grid(rows: list[dict], baseline_work: float | None, strain: floa
 
     The increase is W_P2(ε)/W_P1(ε) − 1 with W the external work to ``strain``. W_P1 is ``baseline_work``
     if given, else the mean work of the study's points without vibration (amplitude or frequency 0),
-    which are P1. Grid cells without a finished run that reached ``strain`` are filled by
-    :func:`~dolfdens.studies.metrics.interpolate_missing` and flagged.
+    which are P1. A cell without vibration (frequency or amplitude 0) that the study has no run for
+    is P1 by definition: 0, not flagged — so a study needs one P1 run for the whole zero row and
+    column. Any other cell without a finished run that reached ``strain`` (an aborted run, or a
+    point left out) is filled by :func:`~dolfdens.studies.metrics.interpolate_missing` and flagged.
     """
     column = f"work_pJ@{strain:g}"
     freqs = sorted({r[frequency_key] for r in rows if _finite(r.get(frequency_key))})
@@ -111,13 +113,17 @@ def p2_increase_grid(rows: list[dict], baseline_work: float | None, strain: floa
                              f"that reached ε = {strain:g}; add one, or give [study] baseline = a P1 run folder")
         baseline_work = float(np.mean(still))
     values = np.full((len(amps), len(freqs)), np.nan)
+    has_run = np.zeros(values.shape, dtype=bool)
     for r in rows:
         if not (_finite(r.get(frequency_key)) and _finite(r.get(amplitude_key))):
             continue
+        cell = amps.index(r[amplitude_key]), freqs.index(r[frequency_key])
+        has_run[cell] = True
         if r.get("status") == "finished" and _finite(r.get(column)):
-            values[amps.index(r[amplitude_key]), freqs.index(r[frequency_key])] = r[column] / baseline_work - 1.0
-    known = np.isfinite(values)
+            values[cell] = r[column] / baseline_work - 1.0
     F, A = np.meshgrid(freqs, amps)
+    values[~has_run & ((F == 0) | (A == 0))] = 0.0  # no vibration: P1 itself
+    known = np.isfinite(values)
     filled = interpolate_missing(F, A, values, known).reshape(values.shape)
     return np.array(freqs), np.array(amps), filled, ~known, baseline_work
 

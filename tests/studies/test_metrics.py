@@ -148,6 +148,23 @@ def test_p2_increase_grid_fills_aborted_points_and_flags_them():
     assert increase[2, 3] == pytest.approx(0.01 * 9 + 0.02 * 6, abs=1e-12)
 
 
+def test_p2_map_from_one_p1_run_and_the_vibrated_points():
+    """The study of 9 vibrated points and one P1 run (frequency and amplitude 0): the zero row and
+    column are P1 by definition (0, not interpolated); an aborted vibrated point is still flagged."""
+    w1 = 200.0
+    rows = [{"protocol.frequency": 0.0, "protocol.amplitude": 0.0, "status": "finished", "work_pJ@0.3": w1}]
+    for f in (3.0, 6.0, 9.0):
+        for a in (3.0, 6.0, 9.0):
+            aborted = (f, a) == (6.0, 6.0)
+            rows.append({"protocol.frequency": f, "protocol.amplitude": a, "status": "aborted" if aborted else "finished",
+                         "work_pJ@0.3": np.nan if aborted else w1 * (1 + 0.01 * f * a)})
+    freqs, amps, increase, interpolated, baseline = figures.p2_increase_grid(rows, None, 0.3)
+    assert baseline == w1 and list(freqs) == [0, 3, 6, 9] and list(amps) == [0, 3, 6, 9]
+    assert np.all(increase[0, :] == 0) and np.all(increase[:, 0] == 0)
+    assert interpolated.sum() == 1 and interpolated[2, 2]
+    assert increase[3, 1] == pytest.approx(0.01 * 3 * 9, abs=1e-12)
+
+
 def test_p2_reference_is_the_mean_of_the_points_without_vibration():
     rows = [{"protocol.frequency": 0.0, "protocol.amplitude": 3.0, "status": "finished", "work_pJ@0.3": 100.0},
             {"protocol.frequency": 5.0, "protocol.amplitude": 0.0, "status": "finished", "work_pJ@0.3": 102.0},
