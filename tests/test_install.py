@@ -17,7 +17,7 @@ from tests.paths import REPO
 
 SYSTEM_PYTHON = pathlib.Path("/usr/bin/python3")
 #: Every compiled kernel of the explicit step and of contact.
-KERNELS = ("internal_force", "central_difference", "self_contact")
+KERNELS = ("internal_force", "central_difference", "self_contact", "element_tangent")
 
 
 def run(command: list, cwd: pathlib.Path, env: dict, timeout: float = 600) -> subprocess.CompletedProcess:
@@ -66,7 +66,8 @@ def test_the_wheel_runs_from_a_fresh_venv_with_its_data_and_compiled_kernels(ins
     run([dolfdens, "run", work / "run.toml", "--out", work / "result"], work, env)
     summary = json.loads((work / "result" / "summary.json").read_text())
     assert summary["status"] == "finished"
-    assert summary["kernels"] == {"internal_force": "native", "update": "native", "contact": "native"}
+    assert summary["kernels"] == {"internal_force": "native", "update": "native", "contact": "native",
+                                  "element_tangents": "native"}
     # built in the fresh cache from the wheel's sources
     cached = [path.name for path in pathlib.Path(env["DOLFDENS_CACHE_DIR"]).glob("_dolfdens_*")]
     for kernel in KERNELS:

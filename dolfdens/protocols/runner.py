@@ -435,7 +435,9 @@ class Run:
                           **(dens.step_time_choice.to_dict() if dens.step_time_choice else {})},
             "kernels": {"internal_force": solver.force_kernel,
                         "update": "native" if solver.compiled_update is not None else "numpy",
-                        "contact": dens.lumen_contact.kernel},
+                        "contact": dens.lumen_contact.kernel,
+                        "element_tangents": ("none" if solver.increment.tangents is None else
+                                             "native" if solver.increment.tangents.native is not None else "numpy")},
             "steps": solver.step, "time_s": solver.time, "time_increment_s": solver.dt,
             "time_increment_estimate": {k: v for k, v in (solver.estimate or {}).items() if not isinstance(v, dict)},
             "mass": solver.scaled_mass.report(), "mass_scaling_factor": self.config.numerics.mass_scaling,

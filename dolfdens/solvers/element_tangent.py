@@ -28,7 +28,13 @@ import ufl
 import dolfinx
 import dolfinx.fem
 from dolfdens import _compat, p2_element
+from dolfdens.errors import InputError
+from dolfdens.log import get_logger
 from dolfdens.model import materials
+from dolfdens.native.element_tangent import CompiledElementTangent, NativeKernelUnavailable
+from dolfdens.native.loader import on_every_rank
+
+logger = get_logger("explicit")
 
 
 def element_stiffness(gradients: np.ndarray, weights: np.ndarray, elasticity: np.ndarray) -> np.ndarray:
@@ -49,11 +55,31 @@ def element_stiffness(gradients: np.ndarray, weights: np.ndarray, elasticity: np
     return weighted.transpose(0, 2, 1) @ AB.reshape(n, 4 * q, 12)
 
 
+def inverse_sqrt_dof_mass(element_mass: np.ndarray) -> np.ndarray:
+    """1/√m of each of a cell's 12 dofs, (n, 12): its HRZ share of the cell's mass ``element_mass`` (kg)."""
+    return 1.0 / np.sqrt(np.repeat(element_mass[:, None] * p2_element.hrz_weights()[None, :], 2, axis=1))
+
+
 def largest_element_eigenvalue(K: np.ndarray, element_mass: np.ndarray) -> np.ndarray:
     """λ_max(M_e⁻¹ K_e) per cell (1/s²) with M_e the cell's HRZ share of its mass ``element_mass`` (kg)."""
-    scale = 1.0 / np.sqrt(np.repeat(element_mass[:, None] * p2_element.hrz_weights()[None, :], 2, axis=1))
+    scale = inverse_sqrt_dof_mass(element_mass)
     A = 0.5 * (K + K.transpose(0, 2, 1)) * scale[:, :, None] * scale[:, None, :]
     return np.linalg.eigvalsh(A)[:, -1]
+
+
+def choose_kernel(kernel: str, comm) -> CompiledElementTangent | None:
+    """The compiled element-tangent kernel, or None for numpy; the same choice on every rank."""
+    if kernel not in ("auto", "native", "numpy"):
+        raise InputError(f"element tangent kernel {kernel!r}: choose 'auto', 'native' or 'numpy'")
+    if kernel == "numpy":
+        return None
+    compiled, reason = on_every_rank(CompiledElementTangent.load, comm)
+    if compiled is None:
+        if kernel == "native":
+            raise NativeKernelUnavailable(f"the compiled element-tangent kernel is not available on every rank: "
+                                          f"{reason or 'another rank failed to build it'}")
+        logger.warning(f"element tangents of the increment run in numpy: {reason or 'another rank cannot build the kernel'}")
+    return compiled
 
 
 def relative_change(before: np.ndarray, after: np.ndarray) -> np.ndarray:
@@ -91,6 +117,9 @@ class ElementTangents:
         (local nodes, 2) reference positions (µm).
     n_cells
         Number of owned cells.
+    kernel
+        ``"auto"`` (the compiled K_e and λ_max of :mod:`dolfdens.native.element_tangent` where it
+        builds on every rank, else numpy), ``"native"`` or ``"numpy"`` (the reference).
     """
 
     #: Relative change of FᵀF at a point (:func:`relative_change`) since the last evaluation beyond
@@ -102,10 +131,11 @@ class ElementTangents:
     MARGIN_PER_DRIFT = 3.0
 
     def __init__(self, u: dolfinx.fem.Function, stiffness: dolfinx.fem.Function, model: materials.MaterialModel,
-                 cell_nodes: np.ndarray, reference_positions: np.ndarray, n_cells: int):
+                 cell_nodes: np.ndarray, reference_positions: np.ndarray, n_cells: int, kernel: str = "auto"):
         if model.linear:
             raise ValueError("the linear law has a constant tangent: its element estimate never changes")
         self.u, self.model, self.mesh = u, model, u.function_space.mesh
+        self.native = choose_kernel(kernel, self.mesh.comm)
         self.n_cells = n_cells
         positions = reference_positions[cell_nodes[:n_cells]]
         self._rules = []  # (gradients, |weights|, A expression) of the law and, if any, the barrier
@@ -137,13 +167,20 @@ class ElementTangents:
     def evaluate(self, cells: np.ndarray, element_mass: np.ndarray) -> np.ndarray:
         """λ_max(M_e⁻¹ K_e) of ``cells`` at the current state (1/s²); ``element_mass`` of all owned cells (kg)."""
         cells = np.asarray(cells, dtype=np.int32)
+        if not len(cells):
+            return np.zeros(0)
         K = np.zeros((len(cells), 12, 12))
         for gradients, weights, expression in self._rules:
-            if len(cells):
-                A = _compat.eval_expression(expression, self.mesh, cells).reshape(len(cells), -1, 16)
+            A = _compat.eval_expression(expression, self.mesh, cells).reshape(len(cells), -1, 16)
+            if self.native is not None:
+                self.native.stiffness_add(np.ascontiguousarray(gradients[cells]), np.ascontiguousarray(weights[cells]),
+                                          np.ascontiguousarray(A), K)
+            else:
                 K += element_stiffness(gradients[cells], weights[cells], A)
         self.evaluations += len(cells)
-        return largest_element_eigenvalue(K, element_mass[cells]) if len(cells) else np.zeros(0)
+        if self.native is not None:
+            return self.native.largest(K, np.ascontiguousarray(inverse_sqrt_dof_mass(element_mass[cells])))
+        return largest_element_eigenvalue(K, element_mass[cells])
 
     def initialise(self, omega2: np.ndarray, element_mass: np.ndarray) -> None:
         """Start from the undeformed state's element estimates ``omega2`` (1/s²; exact there)."""
