@@ -205,18 +205,6 @@ class ElementTangents:
             drift[stale] = 0.0
         return self.stiffness_eigenvalue / mass * (1.0 + self.MARGIN_PER_DRIFT * drift)
 
-    def omega2_of(self, cells: np.ndarray, element_mass: np.ndarray) -> np.ndarray:
-        """λ_max(M_e⁻¹ K_e) of ``cells`` (owned cell indices) evaluated now, without a margin, and
-        kept as their last evaluation (1/s²); ``element_mass`` of all owned cells (kg)."""
-        cells = np.asarray(cells, dtype=np.int32)
-        if not len(cells):
-            return np.zeros(0)
-        C = _compat.eval_expression(self._stretch, self.mesh, cells).reshape(len(cells), self.n_points, 3)
-        omega2 = self.evaluate(cells, element_mass)
-        self.stiffness_eigenvalue[cells] = omega2 * element_mass[cells]
-        self.evaluated_at[cells] = C
-        return omega2
-
     def state(self) -> dict:
         """What a checkpoint keeps, so that a resumed run evaluates the same cells at the same steps."""
         return {"tangent_eigenvalue": self.stiffness_eigenvalue.copy(),

@@ -293,35 +293,26 @@ class ExplicitSolver:
             self._collapse_reference = np.where(J_min < self.body.model.barrier_j0, J_min, np.inf)
         return self.dt
 
-    #: A cell under the barrier whose smallest det F has fallen below this fraction of its value
-    #: when last looked at has its increment evaluated again at once (:meth:`_follow_collapses`).
+    #: A cell under the barrier whose smallest det F has fallen below this fraction of its value at
+    #: the last refresh brings the next refresh forward to the next step (:meth:`_follow_collapses`).
     COLLAPSE_REFRESH = 0.95
 
     def _follow_collapses(self) -> None:
-        """Lower the increment at once for the cells the barrier holds whose det F has fallen by
-        more than 5 % since they were last looked at (:meth:`_collapsing_cells`): only they are
-        evaluated again (:meth:`IncrementControl.tighten`), and the schedule of full refreshes
-        stays. Collective."""
-        cells, J_now = self._collapsing_cells()
-        if not self.comm.allreduce(bool(len(cells)), op=MPI.LOR):
-            return
-        inverted = bool(len(J_now) and J_now.min() <= self.settings.min_jacobian)
-        if self.comm.allreduce(inverted, op=MPI.LOR) or self.increment.refresh_basis is None:
-            # an inverted cell has no tangent (ln J), and a state saved without the basis has none to
-            # compare with: the full refresh at the next step takes over (it names an inverted element)
+        """Bring the next refresh forward to the next step when a cell the barrier holds collapses
+        (:meth:`_collapsing_cells`). Collective.
+
+        Evaluating only the collapsing cells' tangents and lowering the increment from them, without
+        the full refresh, was tried (docs/mechanics.md, "Stable increment"): it is several times
+        cheaper in a densified section, but on the small LW section crushed dry and delignified it
+        needed five times the retries, the full refresh also catching the cells that stiffen around a
+        collapsing one."""
+        cells, _ = self._collapsing_cells()
+        if self.comm.allreduce(bool(len(cells)), op=MPI.LOR):
             self.increment.next_refresh = self.step
-            return
-        dt = self.increment.tighten(cells)
-        self._collapse_reference[cells] = J_now
-        if dt is not None:
-            if self._cutback < 1.0:
-                dt = round_increment(self._cutback * dt)
-            self.dt = min(self.dt, dt)
 
     def _collapsing_cells(self) -> tuple[np.ndarray, np.ndarray]:
         """This rank's cells under the barrier whose smallest det F has fallen below
-        :attr:`COLLAPSE_REFRESH` × its value when they were last looked at (the last refresh, or
-        the last time they fell), and that det F now.
+        :attr:`COLLAPSE_REFRESH` × its value at the last refresh, and that det F now.
 
         The barrier's stiffness grows like 1/J²: a fall of J by 5 % raises the cell's λ_max by about
         11 %, half the room between the increment in use and the stable one, which is what the

@@ -183,8 +183,6 @@ class IncrementControl:
         #: every owned cell's λ_max at the last refresh and that refresh's step (the stiffening rate)
         self.omega2_previous: np.ndarray | None = None
         self.previous_refresh_step = 0
-        #: (ω²_max of the cells, ω² of the hooks) at the last refresh — what its increment was made for
-        self.refresh_basis: tuple[float, float] | None = None
 
     # ---------------------------------------------------------------- element estimates
     def reference_omega2(self, element_mass: np.ndarray) -> np.ndarray:
@@ -318,35 +316,7 @@ class IncrementControl:
         elif self.settings.estimate != "global":
             self.ratio = 1.0
         self.estimate = dict(self.estimate, critical=element * self.ratio, element=element)
-        self.refresh_basis = (omega2_max, hooks)
         return round_increment(self.settings.safety * self.estimate["critical"])
-
-    def tighten(self, cells: np.ndarray) -> float | None:
-        """Between refreshes: the increment ``cells`` (owned cell indices — cells the barrier holds
-        whose det F is falling fast) allow now, if it is below the one of the last refresh (s), else
-        None. Collective; it never raises the increment (the next refresh may).
-
-        Only these cells are evaluated again (:meth:`ElementTangents.omega2_of`), so a cell that
-        collapses within a few increments is followed at every step for the cost of its own
-        tangent, not of a whole refresh (in the densified LW demo some cell of the 600 under the
-        barrier lost 5 % of its det F at 295 of 300 steps, and a refresh at each cost 8 × the step).
-        The global-to-element ratio of the last eigen-solve is kept while the element estimate
-        stays within :attr:`GLOBAL_DRIFT` of the one it was found at; beyond, the element estimate
-        alone is taken — Irons' bound, never above the critical increment — until the next
-        refresh solves again.
-        """
-        local = -np.inf
-        if self.tangents is not None and len(cells):
-            local = float(self.tangents.omega2_of(cells, self.mass.element_mass).max())
-        omega2 = self.comm.allreduce(local, op=MPI.MAX)
-        basis = self.refresh_basis
-        if basis is None:
-            raise RuntimeError("tighten needs a refresh first (refresh_basis)")
-        if not omega2 > basis[0]:
-            return None
-        element = stable.critical_time_increment(omega2, basis[1]) * self.estimate.get("damping_factor", 1.0)
-        drifted = self.element_at_global is None or abs(element / self.element_at_global - 1.0) > self.GLOBAL_DRIFT
-        return round_increment(self.settings.safety * element * (1.0 if drifted else self.ratio))
 
     def _steps_until_due(self, step: int, omega2: np.ndarray, interval: int) -> int:
         """Steps to the next refresh: ``interval``, or fewer while cells stiffen fast.
@@ -382,8 +352,7 @@ class IncrementControl:
                  "omega2_reference": np.zeros(0) if self.omega2_reference is None else self.omega2_reference.copy(),
                  "increment": np.array([self.ratio, np.nan if self.element_at_global is None else self.element_at_global,
                                         self.refreshes_since_global, self.previous_refresh_step], dtype=float),
-                 "omega2_previous": np.zeros(0) if self.omega2_previous is None else self.omega2_previous.copy(),
-                 "refresh_basis": np.zeros(0) if self.refresh_basis is None else np.array(self.refresh_basis)}
+                 "omega2_previous": np.zeros(0) if self.omega2_previous is None else self.omega2_previous.copy()}
         if self.tangents is not None:
             state.update(self.tangents.state())
         return state
@@ -400,9 +369,6 @@ class IncrementControl:
             self.previous_refresh_step = int(previous_step)
         if "omega2_previous" in state and len(state["omega2_previous"]):
             self.omega2_previous = np.asarray(state["omega2_previous"], dtype=float).copy()
-        # a state saved before the basis was kept has none: collapses then refresh in full
-        basis = np.asarray(state.get("refresh_basis", np.zeros(0)), dtype=float)
-        self.refresh_basis = (float(basis[0]), float(basis[1])) if len(basis) == 2 else None
         if self.tangents is not None:
             self.tangents.load_state(state)
 

@@ -14,7 +14,7 @@ from dolfdens.errors import InputError, SimulationAborted
 from dolfdens.meshing import tags
 from dolfdens.micromechanics import rotate_plane_strain
 from dolfdens.model import materials
-from dolfdens.solvers import amplitudes, stable
+from dolfdens.solvers import amplitudes
 from dolfdens.solvers.explicit import ExplicitSettings, ExplicitSolver
 from dolfdens.solvers.increment import round_increment
 from dolfdens.solvers.problem import Body, PrescribedMotion
@@ -413,14 +413,12 @@ def test_a_refresh_of_the_increment_on_an_inverted_element_aborts_naming_it():
         solver.refresh_time_increment()
 
 
-def test_a_cell_collapsing_under_the_barrier_lowers_the_increment_at_once():
+def test_a_cell_collapsing_under_the_barrier_brings_the_refresh_forward():
     """Two triangles, the mid-side node of their diagonal pushed in until the cell next to it is
     under the barrier (det F < J₀ = 0.5 at a node). After a refresh, the same push 2 % further
-    changes nothing; pushed so that the cell's smallest det F falls by more than 5 % (the barrier's
-    stiffness grows like 1/J², and a fall of 5 % uses half of the room the schedule plans for), the
-    increment falls at once to what that cell's own tangent allows — the element bound, below what
-    a full refresh then finds — while the schedule of full refreshes stays; the cell is then
-    looked at from its new det F."""
+    leaves the schedule as it is; pushed so that the cell's smallest det F falls by more than 5 %,
+    the next step refreshes (the barrier's stiffness grows like 1/J², and a fall of 5 % uses half
+    of the room the schedule plans for); pushed through its edge, that refresh names it."""
     solver, inside = _two_free_triangles()
 
     def push(depth):
@@ -429,34 +427,22 @@ def test_a_cell_collapsing_under_the_barrier_lowers_the_increment_at_once():
 
     J_start = push(0.15)
     assert 0.0 < J_start < 0.5
-    dt_before = solver.refresh_time_increment()
+    solver.refresh_time_increment()
     due = solver.increment.next_refresh
+    assert due > solver.step
     depth = 0.15
     while push(depth) > 0.98 * J_start:  # 2 % less det F
         depth += 0.0005
-    assert len(solver._collapsing_cells()[0]) == 0
     solver._follow_collapses()
-    assert solver.dt == dt_before
+    assert solver.increment.next_refresh == due
     while push(depth) > 0.94 * J_start:  # 6 % less
         depth += 0.0005
-    cells, _ = solver._collapsing_cells()
-    assert len(cells) == 1
-    solver._follow_collapses()
-    dt_followed = solver.dt
-    assert dt_followed < dt_before
-    assert solver.increment.next_refresh == due
-    assert len(solver._collapsing_cells()[0]) == 0  # its new det F is the reference now
-    # the element bound of the cell now, from an evaluation of every cell's tangent
-    increment = solver.increment
-    omega2 = increment.current_omega2(every_cell=True).max()
-    basis_hooks = increment.refresh_basis[1]
-    element = stable.critical_time_increment(omega2, basis_hooks) * increment.estimate["damping_factor"]
-    assert dt_followed == pytest.approx(round_increment(solver.settings.safety * element), rel=2e-3)
-    assert solver.refresh_time_increment() >= dt_followed  # a full refresh (global eigen-solve) allows more
-    # pushed through its edge the cell has no tangent: the full refresh comes next, and names it
-    push(0.9)
+    assert len(solver._collapsing_cells()[0]) == 1
     solver._follow_collapses()
     assert solver.increment.next_refresh == solver.step
+    solver.refresh_time_increment()  # the new reference
+    assert len(solver._collapsing_cells()[0]) == 0
+    push(0.9)
     with pytest.raises(SimulationAborted, match="element inverted"):
         solver.refresh_time_increment()
 
