@@ -101,11 +101,17 @@ class Progress:
         Minimum wall time between two lines, seconds.
     comm
         Communicator whose rank 0 prints (default ``MPI.COMM_WORLD``).
+    done_before
+        Units already complete when this segment of work starts (a resumed run): they count
+        towards the percentage but not towards the rate the time left is estimated from.
     """
 
     def __init__(self, total: int, label: str = "progress", interval_s: float = 10.0,
-                 comm: MPI.Comm | None = None, stream=None):
+                 comm: MPI.Comm | None = None, stream=None, done_before: int = 0):
         self.total = max(int(total), 1)
+        if not 0 <= int(done_before) <= self.total:
+            raise ValueError(f"done_before = {done_before} must lie in [0, total = {self.total}]")
+        self.done_before = int(done_before)
         self.label = label
         self.interval_s = float(interval_s)
         self.rank = (comm or MPI.COMM_WORLD).rank
@@ -115,11 +121,12 @@ class Progress:
         self.lines_printed = 0
 
     def eta(self, done: int) -> float:
-        """Estimated seconds left, from the average rate so far."""
+        """Estimated seconds left, from the average rate of this segment (units past ``done_before``)."""
         elapsed = time.perf_counter() - self.start
-        if done <= 0:
+        done_here = done - self.done_before
+        if done_here <= 0:
             return float("nan")
-        return elapsed * (self.total - done) / done
+        return elapsed * (self.total - done) / done_here
 
     def update(self, done: int, extra: str = "", force: bool = False) -> bool:
         """Report that ``done`` units are complete; prints when the interval has passed.

@@ -341,7 +341,8 @@ class Run:
         n_outputs = numerics.outputs
         interval = numerics.step_time_s / n_outputs
         field_every = max(1, n_outputs // max(self.config.output.field_frames, 1)) if self.config.output.field_frames else None
-        progress = Progress(n_outputs, label=f"{self.config.protocol.name}", interval_s=10.0, comm=self.comm)
+        progress = Progress(n_outputs, label=f"{self.config.protocol.name}", interval_s=10.0, comm=self.comm,
+                            done_before=self.output_index)
         status, reason = run_folder.FINISHED, None
         interrupted = InterruptFlag()
         stop = lambda: interrupted.raised  # noqa: E731 — the solver asks at every health check

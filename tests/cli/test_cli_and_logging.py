@@ -76,6 +76,19 @@ def test_progress_prints_first_last_and_rate_limited():
     assert lines[0].startswith("steps   0.1 %") and lines[-1].startswith("steps 100.0 %")
 
 
+def test_progress_of_a_resumed_run_estimates_from_its_own_rate(monkeypatch):
+    """A run resumed at 140 of 200 outputs: the time left is the 60 outputs still to do at the
+    rate of this segment, not at the rate of 140 outputs done in a few seconds."""
+    now = [0.0]
+    monkeypatch.setattr(log.time, "perf_counter", lambda: now[0])
+    progress = log.Progress(200, done_before=140, stream=io.StringIO())
+    now[0] = 100.0
+    assert progress.eta(150) == pytest.approx(100.0 * 50 / 10)  # 10 outputs in 100 s, 50 left
+    assert progress.eta(140) != progress.eta(140)  # nothing done yet in this segment: unknown
+    with pytest.raises(ValueError, match="done_before = 201"):
+        log.Progress(200, done_before=201)
+
+
 @pytest.mark.parametrize("seconds, text", [(5, "5s"), (65, "1m05s"), (3725, "1h02m05s"), (float("nan"), "?")])
 def test_format_seconds(seconds, text):
     assert log.format_seconds(seconds) == text
