@@ -18,16 +18,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from dolfdens.native.loader import NativeKernelUnavailable, load
+from dolfdens.native.loader import NativeKernelUnavailable, checked_pointer, load
 
 #: The kernel's name: ``self_contact.c`` with its declarations in ``self_contact.h``.
 KERNEL = "self_contact"
-
-
-def _check(array: np.ndarray, dtype, shape: tuple, name: str) -> None:
-    if array.dtype != dtype or not array.flags.c_contiguous or array.shape != shape:
-        raise TypeError(f"{name}: expected a contiguous {np.dtype(dtype).name} array of shape {shape}, "
-                        f"got {array.dtype} {array.shape}")
 
 
 #: A search grid has at most this many cells per segment (its cells grow beyond the search radius
@@ -84,29 +78,29 @@ class CompiledSelfContact:
         each slave's segments ascending.
         """
         n_nodes, n_segments = len(positions), len(segments)
-        _check(slaves, np.int64, (len(slaves),), "slaves")
-        _check(positions, np.float64, (n_nodes, 2), "positions")
-        _check(reference, np.float64, (n_nodes, 2), "reference")
-        _check(segments, np.int64, (n_segments, 3), "segments")
-        _check(loop, np.int64, (n_nodes,), "loop")
-        _check(loop_position, np.int64, (n_nodes,), "loop_position")
-        _check(loop_length, np.int64, (len(loop_length),), "loop_length")
-        _check(thickness, np.float64, (n_segments,), "thickness")
-        _check(centres, np.float64, (n_segments, 2), "centres")
+        ffi, i64, f64 = self._ffi, np.int64, np.float64
+        slaves_p = checked_pointer(ffi, slaves, i64, (len(slaves),), "slaves")
+        positions_p = checked_pointer(ffi, positions, f64, (n_nodes, 2), "positions")
+        reference_p = checked_pointer(ffi, reference, f64, (n_nodes, 2), "reference")
+        segments_p = checked_pointer(ffi, segments, i64, (n_segments, 3), "segments")
+        loop_p = checked_pointer(ffi, loop, i64, (n_nodes,), "loop")
+        loop_position_p = checked_pointer(ffi, loop_position, i64, (n_nodes,), "loop_position")
+        loop_length_p = checked_pointer(ffi, loop_length, i64, (len(loop_length),), "loop_length")
+        thickness_p = checked_pointer(ffi, thickness, f64, (n_segments,), "thickness")
+        centres_p = checked_pointer(ffi, centres, f64, (n_segments, 2), "centres")
         x0, y0, cell, nx, ny, cell_start, cell_segments = centre_grid(centres, radius)
-        ffi = self._ffi
-        cast = lambda kind, a: ffi.cast(kind, a.ctypes.data)  # noqa: E731
+        cell_start_p = checked_pointer(ffi, cell_start, i64, cell_start.shape, "cell_start")
+        cell_segments_p = checked_pointer(ffi, cell_segments, i64, cell_segments.shape, "cell_segments")
         capacity = self._pair_capacity
         while True:
             pair_nodes = np.empty(capacity, dtype=np.int64)
             pair_segments = np.empty(capacity, dtype=np.int64)
             count = self._lib.self_contact_pairs(
-                len(slaves), cast("int64_t *", slaves), cast("double *", positions), cast("double *", reference),
-                cast("int64_t *", segments), cast("double *", centres), float(radius), x0, y0, cell, nx, ny,
-                cast("int64_t *", cell_start), cast("int64_t *", cell_segments), cast("int64_t *", loop),
-                cast("int64_t *", loop_position), cast("int64_t *", loop_length), float(exclusion),
-                cast("double *", thickness), int(iterations), float(end_tolerance), capacity,
-                cast("int64_t *", pair_nodes), cast("int64_t *", pair_segments))
+                len(slaves), slaves_p, positions_p, reference_p, segments_p, centres_p, float(radius),
+                x0, y0, cell, nx, ny, cell_start_p, cell_segments_p, loop_p, loop_position_p, loop_length_p,
+                float(exclusion), thickness_p, int(iterations), float(end_tolerance), capacity,
+                checked_pointer(ffi, pair_nodes, i64, (capacity,), "pair_nodes"),
+                checked_pointer(ffi, pair_segments, i64, (capacity,), "pair_segments"))
             if count <= capacity:
                 break
             capacity = int(1.5 * count) + 1024
@@ -129,35 +123,32 @@ class CompiledSelfContact:
         Returns the active slaves, their gaps (µm, negative), the penalty energy ½ Σ k d² (pJ) and
         how many slaves' depths were held back.
         """
-        n_nodes, n_pairs = len(positions), len(pair_nodes)
-        _check(pair_nodes, np.int64, (n_pairs,), "pair_nodes")
-        _check(pair_segments, np.int64, (n_pairs,), "pair_segments")
-        _check(segments, np.int64, (len(segments), 3), "segments")
-        _check(positions, np.float64, (n_nodes, 2), "positions")
-        _check(penalty, np.float64, (n_nodes,), "penalty")
-        _check(depth, np.float64, (len(segments),), "depth")
-        _check(node_faces, np.int64, (n_nodes, 2), "node_faces")
-        _check(node_face_xi, np.float64, (n_nodes, 2), "node_face_xi")
-        _check(engaged, np.float64, (n_nodes,), "engaged")
-        _check(engagement_step, np.float64, (n_nodes,), "engagement_step")
-        _check(displacement, np.float64, (n_nodes, 2), "displacement")
-        _check(damping, np.float64, (n_nodes,), "damping")
-        _check(forces, np.float64, (n_nodes, 2), "forces")
-        _check(engaged_out, np.float64, (n_nodes,), "engaged_out")
+        n_nodes, n_pairs, n_segments = len(positions), len(pair_nodes), len(segments)
+        ffi, i64, f64 = self._ffi, np.int64, np.float64
         active_nodes = np.empty(n_pairs, dtype=np.int64)
         active_gaps = np.empty(n_pairs)
         energy = np.zeros(1)
         engaging = np.zeros(1, dtype=np.int64)
-        ffi = self._ffi
-        cast = lambda kind, a: ffi.cast(kind, a.ctypes.data)  # noqa: E731
         n_active = self._lib.self_contact_forces(
-            n_pairs, cast("int64_t *", pair_nodes), cast("int64_t *", pair_segments), cast("int64_t *", segments),
-            cast("double *", positions), cast("double *", penalty), cast("double *", depth),
-            cast("int64_t *", node_faces), cast("double *", node_face_xi), float(facing_cosine), float(end_tolerance),
-            int(iterations), cast("double *", engaged), cast("double *", engagement_step),
-            cast("double *", displacement), cast("double *", damping), float(inverse_dt), cast("double *", forces),
-            cast("double *", engaged_out), cast("int64_t *", active_nodes), cast("double *", active_gaps),
-            cast("double *", energy), cast("int64_t *", engaging))
+            n_pairs, checked_pointer(ffi, pair_nodes, i64, (n_pairs,), "pair_nodes"),
+            checked_pointer(ffi, pair_segments, i64, (n_pairs,), "pair_segments"),
+            checked_pointer(ffi, segments, i64, (n_segments, 3), "segments"),
+            checked_pointer(ffi, positions, f64, (n_nodes, 2), "positions"),
+            checked_pointer(ffi, penalty, f64, (n_nodes,), "penalty"),
+            checked_pointer(ffi, depth, f64, (n_segments,), "depth"),
+            checked_pointer(ffi, node_faces, i64, (n_nodes, 2), "node_faces"),
+            checked_pointer(ffi, node_face_xi, f64, (n_nodes, 2), "node_face_xi"),
+            float(facing_cosine), float(end_tolerance), int(iterations),
+            checked_pointer(ffi, engaged, f64, (n_nodes,), "engaged"),
+            checked_pointer(ffi, engagement_step, f64, (n_nodes,), "engagement_step"),
+            checked_pointer(ffi, displacement, f64, (n_nodes, 2), "displacement"),
+            checked_pointer(ffi, damping, f64, (n_nodes,), "damping"), float(inverse_dt),
+            checked_pointer(ffi, forces, f64, (n_nodes, 2), "forces"),
+            checked_pointer(ffi, engaged_out, f64, (n_nodes,), "engaged_out"),
+            checked_pointer(ffi, active_nodes, i64, (n_pairs,), "active_nodes"),
+            checked_pointer(ffi, active_gaps, f64, (n_pairs,), "active_gaps"),
+            checked_pointer(ffi, energy, f64, (1,), "energy"),
+            checked_pointer(ffi, engaging, i64, (1,), "engaging"))
         return active_nodes[:n_active].copy(), active_gaps[:n_active].copy(), float(energy[0]), int(engaging[0])
 
 

@@ -15,16 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from dolfdens.native.loader import NativeKernelUnavailable, load
+from dolfdens.native.loader import NativeKernelUnavailable, checked_pointer, load
 
 #: The kernel's name: ``element_tangent.c`` with its declarations in ``element_tangent.h``.
 KERNEL = "element_tangent"
-
-
-def _pointer(ffi, array: np.ndarray, shape: tuple, name: str):
-    if array.dtype != np.float64 or not array.flags.c_contiguous or array.shape != shape:
-        raise TypeError(f"{name}: expected a contiguous float64 array of shape {shape}, got {array.dtype} {array.shape}")
-    return ffi.cast("double *", array.ctypes.data)
 
 
 class CompiledElementTangent:
@@ -45,10 +39,11 @@ class CompiledElementTangent:
         :func:`dolfdens.solvers.element_tangent.element_stiffness` returns."""
         n, q = weights.shape
         ffi = self._ffi
-        self._lib.element_stiffness_add(n, q, _pointer(ffi, gradients, (n, q, 6, 2), "gradients"),
-                                        _pointer(ffi, weights, (n, q), "weights"),
-                                        _pointer(ffi, elasticity, (n, q, 16), "elasticity"),
-                                        _pointer(ffi, stiffness, (n, 12, 12), "stiffness"))
+        self._lib.element_stiffness_add(
+            n, q, checked_pointer(ffi, gradients, np.float64, (n, q, 6, 2), "gradients"),
+            checked_pointer(ffi, weights, np.float64, (n, q), "weights"),
+            checked_pointer(ffi, elasticity, np.float64, (n, q, 16), "elasticity"),
+            checked_pointer(ffi, stiffness, np.float64, (n, 12, 12), "stiffness"))
 
     def largest(self, stiffness: np.ndarray, inverse_sqrt_mass: np.ndarray) -> np.ndarray:
         """λ_max of D (K + Kᵀ)/2 D per cell, D = diag(``inverse_sqrt_mass``) (n, 12), never below it
@@ -56,9 +51,10 @@ class CompiledElementTangent:
         n = len(stiffness)
         out = np.empty(n)
         ffi = self._ffi
-        self._lib.largest_scaled_eigenvalue(n, _pointer(ffi, stiffness, (n, 12, 12), "stiffness"),
-                                            _pointer(ffi, inverse_sqrt_mass, (n, 12), "inverse_sqrt_mass"),
-                                            _pointer(ffi, out, (n,), "largest"))
+        self._lib.largest_scaled_eigenvalue(
+            n, checked_pointer(ffi, stiffness, np.float64, (n, 12, 12), "stiffness"),
+            checked_pointer(ffi, inverse_sqrt_mass, np.float64, (n, 12), "inverse_sqrt_mass"),
+            checked_pointer(ffi, out, np.float64, (n,), "largest"))
         return out
 
 

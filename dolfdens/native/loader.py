@@ -75,6 +75,25 @@ def double_pointers(ffi, *arrays):
     return [ffi.NULL if a is None else ffi.cast("double *", a.ctypes.data) for a in arrays]
 
 
+_C_TYPES = {np.dtype(np.float64): "double *", np.dtype(np.int64): "int64_t *"}
+
+
+def checked_pointer(ffi, array: np.ndarray, dtype, shape: tuple, name: str):
+    """A ``double *`` or ``int64_t *`` to ``array`` after checking it is C-contiguous, of ``dtype``
+    and of exactly ``shape``; a kernel would read a wrong array's memory as silent garbage.
+
+    Raises
+    ------
+    TypeError
+        Naming the argument, the array expected and the array given.
+    """
+    dtype = np.dtype(dtype)
+    if array.dtype != dtype or not array.flags.c_contiguous or array.shape != tuple(shape):
+        raise TypeError(f"{name}: expected a contiguous {dtype.name} array of shape {tuple(shape)}, "
+                        f"got {'a non-contiguous ' if not array.flags.c_contiguous else ''}{array.dtype} {array.shape}")
+    return ffi.cast(_C_TYPES[dtype], array.ctypes.data)
+
+
 def kernel_sources(name: str) -> tuple[str, str]:
     """The C source and the header of kernel ``name`` (package data of :mod:`dolfdens.native`)."""
     package = importlib.resources.files("dolfdens.native")

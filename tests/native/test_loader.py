@@ -7,6 +7,7 @@ import sysconfig
 import threading
 import time
 
+import numpy as np
 import pytest
 
 from dolfdens.native import loader
@@ -109,3 +110,23 @@ def test_the_first_rank_of_a_node_compiles_and_the_others_load(tmp_path_factory,
     node.Free()
     assert sum(compiles) == 1 and compiles[0] == 1
     assert all(start >= spans[0][1] for start, _ in spans[1:])
+
+
+def test_checked_pointer_refuses_what_a_kernel_would_misread():
+    """A kernel reads an argument's memory as a C array of one type and shape: a wrong dtype, a
+    strided view or a wrong shape must be refused by name before the call, not read as garbage."""
+    import cffi
+
+    from dolfdens.native.loader import checked_pointer
+
+    ffi = cffi.FFI()
+    good = np.zeros((4, 2))
+    pointer = checked_pointer(ffi, good, np.float64, (4, 2), "positions")
+    assert int(ffi.cast("uintptr_t", pointer)) == good.ctypes.data
+    assert ffi.typeof(checked_pointer(ffi, np.zeros(3, dtype=np.int64), np.int64, (3,), "loop")) == ffi.typeof("int64_t *")
+    for bad, match in [(good.astype(np.float32), "positions: expected a contiguous float64 array of shape \\(4, 2\\), got float32"),
+                       (np.zeros((4, 4))[:, ::2], "got a non-contiguous float64"),
+                       (np.zeros((2, 4)), "got float64 \\(2, 4\\)"),
+                       (np.zeros((4, 2), dtype=np.int64), "got int64")]:
+        with pytest.raises(TypeError, match=match):
+            checked_pointer(ffi, bad, np.float64, (4, 2), "positions")
