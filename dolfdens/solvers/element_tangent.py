@@ -23,7 +23,6 @@ Units: µm, MPa, kg, 1/s².
 from __future__ import annotations
 
 import numpy as np
-import ufl
 
 import dolfinx
 import dolfinx.fem
@@ -31,6 +30,7 @@ from dolfdens import _compat, p2_element
 from dolfdens.errors import InputError
 from dolfdens.log import get_logger
 from dolfdens.model import materials
+from dolfdens.model.dofs import node_dofs
 from dolfdens.native.element_tangent import CompiledElementTangent, NativeKernelUnavailable
 from dolfdens.native.loader import on_every_rank
 
@@ -147,22 +147,46 @@ class ElementTangents:
             points, _ = p2_element.quadrature(degree)
             expression = dolfinx.fem.Expression(materials.elasticity_tensor(u, stiffness, model, barrier), points)
             self._rules.append((gradients, np.abs(weights), expression))
-        # FᵀF at the points of every rule: what a cell's λ_max depends on
-        points = np.vstack([p2_element.quadrature(degree)[0] for degree, _ in rules])
-        F = materials.deformation_gradient(u)
-        C = F.T * F
-        self._stretch = dolfinx.fem.Expression(ufl.as_vector([C[0, 0], C[1, 1], C[0, 1]]), points)
-        self.n_points = len(points)
+        # FᵀF at the points of every rule (what a cell's λ_max depends on), from the nodal displacements
+        self._point_gradients = np.ascontiguousarray(np.concatenate([g for g, _, _ in self._rules], axis=1))
+        self._cell_dofs = node_dofs(cell_nodes[:n_cells])
+        self.n_points = self._point_gradients.shape[1]
+        self._gradients_by_direction = None  # the numpy path's split of _point_gradients, made on first use
         #: λ_max × element mass (mass-independent: scaling a cell's density divides its λ_max) and FᵀF
         #: at the last evaluation of each cell
         self.stiffness_eigenvalue = np.full(n_cells, np.nan)
         self.evaluated_at = np.zeros((n_cells, self.n_points, 3))
         self.evaluations = 0  # cell evaluations so far (a cost figure)
 
+    def cell_displacements(self) -> np.ndarray:
+        """(n, 6, 2) nodal displacements of every owned cell (µm), ghosts as last scattered."""
+        return self.u.x.array[self._cell_dofs].reshape(self.n_cells, 6, 2)
+
     def cauchy_green(self) -> np.ndarray:
-        """FᵀF at the rules' points of every owned cell, (n, points, 3) as [C11, C22, C12]."""
-        cells = np.arange(self.n_cells, dtype=np.int32)
-        return _compat.eval_expression(self._stretch, self.mesh, cells).reshape(self.n_cells, self.n_points, 3)
+        """FᵀF at the rules' points of every owned cell, (n, points, 3) as [C11, C22, C12].
+
+        F = I + Σ_a u_a ⊗ ∂N_a/∂X at each point (the P2 field's gradient, what
+        :func:`dolfdens.model.materials.deformation_gradient` is in UFL; the tests compare them).
+        """
+        if self._gradients_by_direction is None:  # ∂N/∂X and ∂N/∂Y apart: contiguous contractions
+            self._gradients_by_direction = [np.ascontiguousarray(self._point_gradients[..., J]) for J in range(2)]
+        u = self.cell_displacements()
+        # F_iJ = δ_iJ + Σ_a u_ai ∂N_a/∂X_J at every point
+        F = [[np.einsum("ca,cqa->cq", u[..., i], self._gradients_by_direction[J]) + (i == J) for J in range(2)]
+             for i in range(2)]
+        return np.stack([F[0][0] ** 2 + F[1][0] ** 2, F[0][1] ** 2 + F[1][1] ** 2,
+                         F[0][0] * F[0][1] + F[1][0] * F[1][1]], axis=-1)
+
+    def drift(self) -> tuple[np.ndarray, np.ndarray]:
+        """FᵀF of every owned cell (:meth:`cauchy_green`) and each cell's largest relative change of
+        it since its last evaluation (:func:`relative_change`, max over the cell's points)."""
+        if self.native is not None:
+            C = np.empty((self.n_cells, self.n_points, 3))
+            drift = self.native.cauchy_green_drift(self._point_gradients, np.ascontiguousarray(self.cell_displacements()),
+                                                   self.evaluated_at, C)
+            return C, drift
+        C = self.cauchy_green()
+        return C, relative_change(self.evaluated_at, C).max(axis=1)
 
     def evaluate(self, cells: np.ndarray, element_mass: np.ndarray) -> np.ndarray:
         """λ_max(M_e⁻¹ K_e) of ``cells`` at the current state (1/s²); ``element_mass`` of all owned cells (kg)."""
@@ -196,8 +220,7 @@ class ElementTangents:
         1 + :attr:`MARGIN_PER_DRIFT` · drift.
         """
         mass = element_mass[: self.n_cells]
-        C = self.cauchy_green()
-        drift = relative_change(self.evaluated_at, C).max(axis=1)
+        C, drift = self.drift()
         stale = np.nonzero((drift > self.DRIFT) | every_cell)[0]
         if len(stale):
             self.stiffness_eigenvalue[stale] = self.evaluate(stale, element_mass) * mass[stale]

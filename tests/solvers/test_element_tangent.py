@@ -11,7 +11,7 @@ from mpi4py import MPI
 import dolfinx
 import dolfinx.fem
 import dolfinx.fem.petsc
-from dolfdens import _compat
+from dolfdens import _compat, p2_element
 from dolfdens.micromechanics import plane_strain_stiffness_table, rotate_plane_strain
 from dolfdens.model import materials
 from dolfdens.model.mass import cell_areas
@@ -76,6 +76,42 @@ def test_relative_change_is_the_change_of_the_squared_stretches():
     sheared = np.array([[1.0, 2.0, 1.0]])  # FᵀF of a simple shear by 1
     assert relative_change(sheared, sheared) == pytest.approx(0.0, abs=1e-14)
     assert relative_change(sheared, 1.05 * sheared) == pytest.approx(0.05, rel=1e-12)
+
+
+@pytest.mark.parametrize("kernel", ["numpy", "native"])
+def test_cauchy_green_and_drift_equal_the_ufl_deformation_gradient(kernel):
+    """FᵀF at the rules' points from the nodal displacements equals UFL's F = I + ∇u evaluated by
+    dolfinx (round-off) on a crushed, sheared, wiggled curved square; the drift from an earlier
+    state equals relative_change of the two, and a NaN displacement gives that cell a NaN drift."""
+    if kernel == "native":
+        pytest.importorskip("cffi")
+    mesh = curved_square(MPI.COMM_SELF)
+    V = _compat.vector_function_space(mesh)
+    n = mesh.topology.index_map(2).size_local
+    stiffness = materials.stiffness_function(mesh, rotate_plane_strain(orthotropic_wall_stiffness(), np.zeros(n)))
+    u = dolfinx.fem.Function(V)
+    nodes = _compat.dofmap_array(V)
+    tangents = ElementTangents(u, stiffness, materials.MaterialModel("hencky"), nodes,
+                               V.tabulate_dof_coordinates()[:, :2], n, kernel=kernel)
+    model = tangents.model
+    assert materials.has_barrier(model)  # both rules' points: the law's and the barrier's
+    points = np.vstack([p2_element.quadrature(degree)[0] for degree in (model.quadrature_degree, model.barrier_rule)])
+    F = materials.deformation_gradient(u)
+    C_ufl = F.T * F
+    expression = dolfinx.fem.Expression(ufl.as_vector([C_ufl[0, 0], C_ufl[1, 1], C_ufl[0, 1]]), points)
+    cells = np.arange(n, dtype=np.int32)
+    u.x.array[:] = deformed(V, 0.3, seed=1)
+    C_before = tangents.cauchy_green()
+    tangents.evaluated_at = C_before
+    u.x.array[:] = deformed(V, 0.45, seed=2)
+    C, drift = tangents.drift()
+    reference = _compat.eval_expression(expression, mesh, cells).reshape(n, -1, 3)
+    np.testing.assert_allclose(C, reference, rtol=0, atol=1e-13 * np.abs(reference).max())
+    np.testing.assert_allclose(drift, relative_change(C_before, reference).max(axis=1), rtol=1e-11, atol=1e-14)
+    assert drift.min() > 0.05  # the two states differ everywhere: the comparison is not of zeros
+    u.x.array[2 * nodes[3, 0]] = np.nan
+    _, drift = tangents.drift()
+    assert np.isnan(drift[np.any(nodes == nodes[3, 0], axis=1)]).all() and np.isfinite(drift[~np.any(nodes == nodes[3, 0], axis=1)]).all()
 
 
 @pytest.mark.parametrize("law", ["hencky", "svk"])
