@@ -92,11 +92,30 @@ def physical_gradients(node_positions: np.ndarray, quadrature_degree: int | str)
     sign of the Jacobian (callers take |w| for integrals over a possibly inverted cell).
     """
     points, weights = quadrature(quadrature_degree)
-    dN = reference_gradients(points)  # (q, 6, 2) ∂N/∂ξ
+    grads, detJ = gradients_at(node_positions, points)
+    return grads, weights[None, :] * detJ
+
+
+def gradients_at(node_positions: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """∂N/∂X at reference ``points`` (q, 2) of each cell, (n, q, 6, 2), and det ∂X/∂ξ there, (n, q).
+
+    ``node_positions`` (n, 6, 2) are the cells' node positions (µm), DOLFINx order.
+    """
+    dN = reference_gradients(np.asarray(points, dtype=float))  # (q, 6, 2) ∂N/∂ξ
     J = np.einsum("eak,qal->eqkl", np.asarray(node_positions, dtype=float), dN)  # ∂X_k/∂ξ_l
     detJ = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
     n, q = detJ.shape
     grads = np.empty((n, q, 6, 2))
     if n:
         grads[:] = np.einsum("qal,eqlk->eqak", dN, np.linalg.inv(J))  # ∂N_a/∂X_k
-    return grads, weights[None, :] * detJ
+    return grads, detJ
+
+
+def deformation_gradients(gradients: np.ndarray, displacement: np.ndarray) -> np.ndarray:
+    """F = I + Σ_a u_a ⊗ ∂N_a/∂X at each point, (n, q, 2, 2), from the reference gradients
+    ``gradients`` (n, q, 6, 2) (:func:`gradients_at`) and the cells' nodal ``displacement``
+    (n, 6, 2) (µm): the P2 field's deformation gradient, UFL's ``I + grad(u)``."""
+    F = np.matmul(np.asarray(displacement).transpose(0, 2, 1)[:, None], gradients)  # Σ_a u_ai ∂N_a/∂X_J
+    F[..., 0, 0] += 1.0
+    F[..., 1, 1] += 1.0
+    return F

@@ -17,7 +17,7 @@ from tests.paths import REPO
 
 SYSTEM_PYTHON = pathlib.Path("/usr/bin/python3")
 #: Every compiled kernel of the explicit step and of contact.
-KERNELS = ("internal_force", "central_difference", "self_contact", "element_tangent")
+KERNELS = ("internal_force", "central_difference", "self_contact", "element_tangent", "kinematics")
 
 
 def run(command: list, cwd: pathlib.Path, env: dict, timeout: float = 600) -> subprocess.CompletedProcess:

@@ -63,6 +63,8 @@ Units: µm, µN, pJ.
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from mpi4py import MPI
 from scipy.spatial import cKDTree
@@ -74,7 +76,7 @@ from dolfdens.errors import InputError, RunawayMotion
 from dolfdens.log import get_logger
 from dolfdens.model.dofs import node_dofs
 from dolfdens.native.contact import CompiledSelfContact, NativeKernelUnavailable
-from dolfdens.native.loader import on_every_rank
+from dolfdens.native.loader import choose_compiled
 
 logger = get_logger("contact")
 
@@ -132,19 +134,7 @@ EXCHANGES = ("auto", "halo", "replicated")
 
 def choose_kernel(kernel: str, comm: MPI.Comm):
     """The compiled self-contact kernel, or None for the numpy path; the same choice on every rank."""
-    if kernel not in ("auto", "native", "numpy"):
-        raise InputError(f"contact kernel {kernel!r}: choose 'auto', 'native' or 'numpy'")
-    if kernel == "numpy":
-        return None
-    compiled, reason = on_every_rank(CompiledSelfContact.load, comm)
-    everywhere = compiled is not None
-    if kernel == "native" and not everywhere:
-        raise NativeKernelUnavailable(f"the compiled self-contact kernel is not available on every rank: "
-                                      f"{reason or 'another rank failed to build it'}")
-    if not everywhere:
-        logger.warning(f"self-contact runs in numpy: {reason or 'another rank cannot build the kernel'}")
-        return None
-    return compiled
+    return choose_compiled(CompiledSelfContact.load, kernel, comm, "self-contact")
 
 
 class SelfContact:
@@ -222,6 +212,10 @@ class SelfContact:
         self._candidate_nodes = np.zeros(0, dtype=np.int64)
         self._candidate_segments = np.zeros(0, dtype=np.int64)
         self.searches = 0
+        #: wall time in the pair search and in the per-step force pass (s), and the surface nodes
+        #: another rank sent this one over the searches (its halo; the rest of the surface under
+        #: the replicated exchange): cost figures for the contact benchmark
+        self.timing = {"search_s": 0.0, "forces_s": 0.0, "exchanged_nodes": 0}
         self._energy = 0.0
         self._active = np.zeros(0, dtype=np.int64)
         self._gaps = np.zeros(0)
@@ -403,7 +397,10 @@ class SelfContact:
         if surface.comm.size > 1:
             moved = surface.comm.allreduce(moved, op=MPI.MAX)
         if moved * 2.0 > self.margin:
+            started = time.perf_counter()
             self.search(state.positions if self.exchange == "halo" else positions)
+            self.timing["search_s"] += time.perf_counter() - started
+            self.timing["exchanged_nodes"] += self._frame.n_nodes - len(surface.owned_surface_nodes)
         # the displacement of every frame node since the last step (its owner's difference)
         if self._previous is None:
             self._previous = slave_positions.copy()
@@ -421,7 +418,9 @@ class SelfContact:
         elapsed = None if self._previous_time is None else state.time - self._previous_time
         inverse_dt = 1.0 / elapsed if elapsed is not None and elapsed > 0.0 else 0.0
         self._previous_time = state.time
+        started = time.perf_counter()
         forces = self.pair_forces(positions, inverse_dt)
+        self.timing["forces_s"] += time.perf_counter() - started
         if self.exchange == "halo":
             return self._owned_dofs, self._frame.reverse(forces).ravel()
         if surface.comm.size > 1:

@@ -3,10 +3,7 @@
  *   element_stiffness_add      K_e += sum_q w_q B_q^T A_q B_q for n cells of the P2 triangle,
  *                              B[(i, J), (a, k)] = delta_ik dN_a/dX_J, dofs [u0x, u0y, u1x, ...];
  *   largest_scaled_eigenvalue  lambda_max of D (K + K^T)/2 D, D = diag(1/sqrt(m_dof)), by Householder
- *                              reduction to tridiagonal form and bisection on its Sturm sequence;
- *   cauchy_green_drift         C = F^T F at q points of n cells, F = I + sum_a u_a (x) dN_a/dX, and
- *                              each cell's largest relative change max |mu - 1| over the eigenvalues
- *                              mu of C_before^-1 C (NaN if any point's C or C_before has a NaN).
+ *                              reduction to tridiagonal form and bisection on its Sturm sequence.
  *
  * The bisection starts from [max_i M_ii, Gershgorin's bound] (lambda_max is at least every diagonal
  * entry) and returns the upper end of a bracket narrower than RELATIVE_WIDTH x lambda_max, so the
@@ -15,8 +12,7 @@
  *
  * Arrays (row-major, contiguous): gradients (n, q, 6, 2) dN_a/dX_J; weights (n, q); elasticity
  * (n, q, 16) A_iJkL with index ((i*2 + J)*2 + k)*2 + L; stiffness (n, 12, 12); inverse_sqrt_mass
- * (n, 12); largest (n); displacement (n, 6, 2) the cells' nodal displacements; before and after
- * (n, q, 3) as [C11, C22, C12]; drift (n). */
+ * (n, 12); largest (n). */
 #include <math.h>
 #include <stdint.h>
 #include <float.h>
@@ -147,42 +143,5 @@ void largest_scaled_eigenvalue(int64_t n, const double *stiffness, const double 
                 finite &= isfinite(M[i][j]) != 0;
             }
         largest[c] = finite ? largest_of_symmetric(M) : NAN;
-    }
-}
-
-void cauchy_green_drift(int64_t n, int64_t q, const double *gradients, const double *displacement,
-                        const double *before, double *after, double *drift)
-{
-    for (int64_t c = 0; c < n; ++c) {
-        const double *u = displacement + c * 12;
-        double largest = 0.0;
-        int has_nan = 0;
-        for (int64_t p = 0; p < q; ++p) {
-            const double *G = gradients + (c * q + p) * 12;
-            double F00 = 1.0, F01 = 0.0, F10 = 0.0, F11 = 1.0;
-            for (int a = 0; a < 6; ++a) {
-                F00 += u[a * 2 + 0] * G[a * 2 + 0];
-                F01 += u[a * 2 + 0] * G[a * 2 + 1];
-                F10 += u[a * 2 + 1] * G[a * 2 + 0];
-                F11 += u[a * 2 + 1] * G[a * 2 + 1];
-            }
-            double *C = after + (c * q + p) * 3;
-            C[0] = F00 * F00 + F10 * F10;
-            C[1] = F01 * F01 + F11 * F11;
-            C[2] = F00 * F01 + F10 * F11;
-            /* eigenvalues of C_before^-1 C: M = [[b, -c], [-c, a]] [[C0, C2], [C2, C1]] / det C_before */
-            const double *B = before + (c * q + p) * 3;
-            const double det_before = B[0] * B[1] - B[2] * B[2];
-            const double half = 0.5 * (B[1] * C[0] - 2.0 * B[2] * C[2] + B[0] * C[1]) / det_before;
-            const double det = (C[0] * C[1] - C[2] * C[2]) / det_before;
-            const double discriminant = half * half - det;
-            const double root = discriminant > 0.0 ? sqrt(discriminant) : 0.0;
-            const double change = fmax(fabs(half + root - 1.0), fabs(half - root - 1.0));
-            if (isnan(change) || isnan(discriminant))
-                has_nan = 1;
-            else if (change > largest)
-                largest = change;
-        }
-        drift[c] = has_nan ? NAN : largest;
     }
 }

@@ -6,6 +6,3 @@ void element_stiffness_add(int64_t n, int64_t q, const double *gradients, const 
 
 void largest_scaled_eigenvalue(int64_t n, const double *stiffness, const double *inverse_sqrt_mass,
                                double *largest);
-
-void cauchy_green_drift(int64_t n, int64_t q, const double *gradients, const double *displacement,
-                        const double *before, double *after, double *drift);

@@ -9,9 +9,7 @@ largest eigenvalue: a Householder reduction to tridiagonal form and bisection on
 which returns the upper end of a bracket 10⁻¹² of λ_max wide, so the value is never below the
 largest eigenvalue, to the round-off of the reduction (a few ulps of the matrix's norm): the
 increment errs on the safe side. The numpy code stays the reference and the
-fallback; the tests compare the two. At every refresh FᵀF of every cell and its change since the
-cell's last evaluation decide which cells are evaluated again: that is computed here too, from the
-nodal displacements, without the temporaries of numpy's (n, points) arrays. Units: µm, MPa, kg, 1/s².
+fallback; the tests compare the two. Units: µm, MPa, kg, 1/s².
 """
 from __future__ import annotations
 
@@ -58,23 +56,6 @@ class CompiledElementTangent:
             checked_pointer(ffi, inverse_sqrt_mass, np.float64, (n, 12), "inverse_sqrt_mass"),
             checked_pointer(ffi, out, np.float64, (n,), "largest"))
         return out
-
-    def cauchy_green_drift(self, gradients: np.ndarray, displacement: np.ndarray, before: np.ndarray,
-                           after: np.ndarray) -> np.ndarray:
-        """FᵀF into ``after`` (n, q, 3) as [C11, C22, C12], F = I + Σ_a u_a ⊗ ∂N_a/∂X from ∂N/∂X
-        ``gradients`` (n, q, 6, 2) and the cells' nodal ``displacement`` (n, 6, 2) (µm); returns
-        each cell's largest :func:`~dolfdens.solvers.element_tangent.relative_change` from
-        ``before`` (n, q, 3) over its points — NaN if a point has one."""
-        n, q = gradients.shape[:2]
-        drift = np.empty(n)
-        ffi = self._ffi
-        self._lib.cauchy_green_drift(
-            n, q, checked_pointer(ffi, gradients, np.float64, (n, q, 6, 2), "gradients"),
-            checked_pointer(ffi, displacement, np.float64, (n, 6, 2), "displacement"),
-            checked_pointer(ffi, before, np.float64, (n, q, 3), "before"),
-            checked_pointer(ffi, after, np.float64, (n, q, 3), "after"),
-            checked_pointer(ffi, drift, np.float64, (n,), "drift"))
-        return drift
 
 
 __all__ = ["CompiledElementTangent", "NativeKernelUnavailable"]

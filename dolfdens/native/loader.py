@@ -43,6 +43,9 @@ from typing import Callable, TypeVar
 
 import numpy as np
 
+from dolfdens.errors import InputError
+from dolfdens.log import get_logger
+
 T = TypeVar("T")
 
 COMPILE_ARGS = ("-O3", "-std=c99")
@@ -223,3 +226,30 @@ def _wait_while_locked(lock: pathlib.Path, target: pathlib.Path) -> None:
 
 def _release_lock(lock: pathlib.Path) -> None:
     lock.unlink(missing_ok=True)
+
+
+def choose_compiled(load_kernel: Callable[[], T], kernel: str, comm, what: str) -> T | None:
+    """The compiled kernel ``load_kernel()`` for ``kernel`` = ``"auto"`` or ``"native"``, None for
+    ``"numpy"`` (the reference path) — the same choice on every rank of ``comm`` (collective), so
+    that a rank without a compiler cannot leave the others on another path.
+
+    ``"auto"`` falls back to numpy with a warning when a rank cannot build the kernel; ``"native"``
+    raises :class:`NativeKernelUnavailable`. ``what`` names the kernel in both messages (e.g.
+    ``"self-contact"``).
+
+    Raises
+    ------
+    dolfdens.errors.InputError
+        For a ``kernel`` other than the three.
+    """
+    if kernel not in ("auto", "native", "numpy"):
+        raise InputError(f"{what} kernel {kernel!r}: choose 'auto', 'native' or 'numpy'")
+    if kernel == "numpy":
+        return None
+    compiled, reason = on_every_rank(load_kernel, comm)
+    if compiled is None:
+        reason = reason or "another rank failed to build it"
+        if kernel == "native":
+            raise NativeKernelUnavailable(f"the compiled {what} kernel is not available on every rank: {reason}")
+        get_logger("native").warning(f"the {what} kernel runs in numpy: {reason}")
+    return compiled

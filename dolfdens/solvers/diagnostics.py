@@ -8,19 +8,25 @@ Units: µm, pJ.
 from __future__ import annotations
 
 import numpy as np
-import ufl
 from mpi4py import MPI
 
 import dolfinx
 import dolfinx.fem
-from dolfdens import _compat, p2_element
+from dolfdens import p2_element
 from dolfdens.meshing import tags
-from dolfdens.model import materials
+from dolfdens.model.dofs import node_dofs
+from dolfdens.native.kinematics import CompiledKinematics
+from dolfdens.native.loader import choose_compiled
 from dolfdens.solvers.energies import EnergyRecord
 
 class DeformationProbe:
     """det F of every owned cell at the quadrature points of the internal force, at those of the
     inversion barrier's rule, and at the six nodes (:func:`dolfdens.p2_element.evaluation_points`).
+
+    det F comes from the nodal displacements and the reference gradients of the shape functions
+    at those points (F = I + Σ_a u_a ⊗ ∂N_a/∂X, :func:`dolfdens.p2_element.deformation_gradients`):
+    UFL's ``det(I + grad u)``, which the tests compare it with, without tabulating the element at
+    every check.
 
     Parameters
     ----------
@@ -30,30 +36,40 @@ class DeformationProbe:
         Degree of the internal force's rule.
     n_cells
         Number of owned cells.
+    cell_nodes
+        (local cells, 6) node indices.
+    reference_positions
+        (local nodes, 2) reference positions (µm).
     barrier_degree
         Degree of the barrier's rule (None: no barrier). Its ln J must see J > 0: an element can
         invert between the internal force's points and its nodes, where only these points lie.
+    kernel
+        ``"auto"`` (the compiled :mod:`dolfdens.native.kinematics` where it builds on every rank,
+        else numpy), ``"native"`` or ``"numpy"`` (the reference).
     """
 
-    def __init__(self, u: dolfinx.fem.Function, quadrature_degree: int, n_cells: int,
-                 barrier_degree: int | None = None):
+    def __init__(self, u: dolfinx.fem.Function, quadrature_degree: int, n_cells: int, cell_nodes: np.ndarray,
+                 reference_positions: np.ndarray, barrier_degree: int | None = None, kernel: str = "auto"):
         self.u = u
-        self.mesh = u.function_space.mesh
         more = () if barrier_degree is None else (barrier_degree,)
         self.points = p2_element.evaluation_points(quadrature_degree, *more)
-        self.cells = np.arange(n_cells, dtype=np.int32)
-        self._jacobian = None
+        nodes = np.asarray(cell_nodes[:n_cells])
+        self.gradients, _ = p2_element.gradients_at(reference_positions[nodes], self.points)
+        self._cell_dofs = node_dofs(nodes)
+        self.compiled = choose_compiled(CompiledKinematics.load, kernel, u.function_space.mesh.comm, "kinematics")
 
     def jacobians(self, cells: np.ndarray | None = None) -> np.ndarray:
         """det F at the quadrature points and the six nodes of every owned cell (or of ``cells``),
         (cells, points)."""
-        if self._jacobian is None:
-            J = ufl.det(materials.deformation_gradient(self.u))
-            self._jacobian = dolfinx.fem.Expression(J, self.points)
-        cells = self.cells if cells is None else np.asarray(cells, dtype=np.int32)
-        if not len(cells):
-            return np.zeros((0, len(self.points)))
-        return _compat.eval_expression(self._jacobian, self.mesh, cells).reshape(len(cells), -1)
+        gradients, dofs = self.gradients, self._cell_dofs
+        if cells is not None:
+            cells = np.asarray(cells, dtype=np.int64)
+            gradients, dofs = np.ascontiguousarray(gradients[cells]), dofs[cells]
+        displacement = self.u.x.array[dofs].reshape(len(dofs), 6, 2)
+        if self.compiled is not None:
+            return self.compiled.jacobians(gradients, displacement)
+        F = p2_element.deformation_gradients(gradients, displacement)
+        return F[..., 0, 0] * F[..., 1, 1] - F[..., 0, 1] * F[..., 1, 0]
 
 
 class CellLocator:

@@ -31,8 +31,9 @@ from dolfdens.errors import InputError
 from dolfdens.log import get_logger
 from dolfdens.model import materials
 from dolfdens.model.dofs import node_dofs
-from dolfdens.native.element_tangent import CompiledElementTangent, NativeKernelUnavailable
-from dolfdens.native.loader import on_every_rank
+from dolfdens.native.element_tangent import CompiledElementTangent
+from dolfdens.native.kinematics import CompiledKinematics
+from dolfdens.native.loader import choose_compiled
 
 logger = get_logger("explicit")
 
@@ -69,17 +70,7 @@ def largest_element_eigenvalue(K: np.ndarray, element_mass: np.ndarray) -> np.nd
 
 def choose_kernel(kernel: str, comm) -> CompiledElementTangent | None:
     """The compiled element-tangent kernel, or None for numpy; the same choice on every rank."""
-    if kernel not in ("auto", "native", "numpy"):
-        raise InputError(f"element tangent kernel {kernel!r}: choose 'auto', 'native' or 'numpy'")
-    if kernel == "numpy":
-        return None
-    compiled, reason = on_every_rank(CompiledElementTangent.load, comm)
-    if compiled is None:
-        if kernel == "native":
-            raise NativeKernelUnavailable(f"the compiled element-tangent kernel is not available on every rank: "
-                                          f"{reason or 'another rank failed to build it'}")
-        logger.warning(f"element tangents of the increment run in numpy: {reason or 'another rank cannot build the kernel'}")
-    return compiled
+    return choose_compiled(CompiledElementTangent.load, kernel, comm, "element-tangent")
 
 
 def relative_change(before: np.ndarray, after: np.ndarray) -> np.ndarray:
@@ -118,8 +109,9 @@ class ElementTangents:
     n_cells
         Number of owned cells.
     kernel
-        ``"auto"`` (the compiled K_e and λ_max of :mod:`dolfdens.native.element_tangent` where it
-        builds on every rank, else numpy), ``"native"`` or ``"numpy"`` (the reference).
+        ``"auto"`` (the compiled K_e and λ_max of :mod:`dolfdens.native.element_tangent` and FᵀF
+        of :mod:`dolfdens.native.kinematics` where they build on every rank, else numpy),
+        ``"native"`` or ``"numpy"`` (the reference).
     """
 
     #: Relative change of FᵀF at a point (:func:`relative_change`) since the last evaluation beyond
@@ -136,22 +128,26 @@ class ElementTangents:
             raise ValueError("the linear law has a constant tangent: its element estimate never changes")
         self.u, self.model, self.mesh = u, model, u.function_space.mesh
         self.native = choose_kernel(kernel, self.mesh.comm)
+        self.kinematics = choose_compiled(CompiledKinematics.load, kernel, self.mesh.comm, "kinematics")
         self.n_cells = n_cells
         positions = reference_positions[cell_nodes[:n_cells]]
         self._rules = []  # (gradients, |weights|, A expression) of the law and, if any, the barrier
         rules = [(model.quadrature_degree, False)]
         if materials.has_barrier(model):
             rules.append((model.barrier_rule, True))
-        for degree, barrier in rules:
-            gradients, weights = p2_element.physical_gradients(positions, degree)
+        made = [p2_element.physical_gradients(positions, degree) for degree, _ in rules]
+        # ∂N/∂X at the points of every rule in one array (FᵀF there is what a cell's λ_max depends
+        # on); each rule's K_e reads its slice of it
+        self._point_gradients = np.concatenate([gradients for gradients, _ in made], axis=1)
+        start = 0
+        for (degree, barrier), (gradients, weights) in zip(rules, made):
             points, _ = p2_element.quadrature(degree)
             expression = dolfinx.fem.Expression(materials.elasticity_tensor(u, stiffness, model, barrier), points)
-            self._rules.append((gradients, np.abs(weights), expression))
-        # FᵀF at the points of every rule (what a cell's λ_max depends on), from the nodal displacements
-        self._point_gradients = np.ascontiguousarray(np.concatenate([g for g, _, _ in self._rules], axis=1))
+            stop = start + gradients.shape[1]
+            self._rules.append((self._point_gradients[:, start:stop], np.abs(weights), expression))
+            start = stop
         self._cell_dofs = node_dofs(cell_nodes[:n_cells])
         self.n_points = self._point_gradients.shape[1]
-        self._gradients_by_direction = None  # the numpy path's split of _point_gradients, made on first use
         #: λ_max × element mass (mass-independent: scaling a cell's density divides its λ_max) and FᵀF
         #: at the last evaluation of each cell
         self.stiffness_eigenvalue = np.full(n_cells, np.nan)
@@ -165,24 +161,19 @@ class ElementTangents:
     def cauchy_green(self) -> np.ndarray:
         """FᵀF at the rules' points of every owned cell, (n, points, 3) as [C11, C22, C12].
 
-        F = I + Σ_a u_a ⊗ ∂N_a/∂X at each point (the P2 field's gradient, what
+        F from the nodal displacements (:func:`dolfdens.p2_element.deformation_gradients`, what
         :func:`dolfdens.model.materials.deformation_gradient` is in UFL; the tests compare them).
         """
-        if self._gradients_by_direction is None:  # ∂N/∂X and ∂N/∂Y apart: contiguous contractions
-            self._gradients_by_direction = [np.ascontiguousarray(self._point_gradients[..., J]) for J in range(2)]
-        u = self.cell_displacements()
-        # F_iJ = δ_iJ + Σ_a u_ai ∂N_a/∂X_J at every point
-        F = [[np.einsum("ca,cqa->cq", u[..., i], self._gradients_by_direction[J]) + (i == J) for J in range(2)]
-             for i in range(2)]
-        return np.stack([F[0][0] ** 2 + F[1][0] ** 2, F[0][1] ** 2 + F[1][1] ** 2,
-                         F[0][0] * F[0][1] + F[1][0] * F[1][1]], axis=-1)
+        F = p2_element.deformation_gradients(self._point_gradients, self.cell_displacements())
+        return np.stack([F[..., 0, 0] ** 2 + F[..., 1, 0] ** 2, F[..., 0, 1] ** 2 + F[..., 1, 1] ** 2,
+                         F[..., 0, 0] * F[..., 0, 1] + F[..., 1, 0] * F[..., 1, 1]], axis=-1)
 
     def drift(self) -> tuple[np.ndarray, np.ndarray]:
         """FᵀF of every owned cell (:meth:`cauchy_green`) and each cell's largest relative change of
         it since its last evaluation (:func:`relative_change`, max over the cell's points)."""
-        if self.native is not None:
+        if self.kinematics is not None:
             C = np.empty((self.n_cells, self.n_points, 3))
-            drift = self.native.cauchy_green_drift(self._point_gradients, np.ascontiguousarray(self.cell_displacements()),
+            drift = self.kinematics.cauchy_green_drift(self._point_gradients, np.ascontiguousarray(self.cell_displacements()),
                                                    self.evaluated_at, C)
             return C, drift
         C = self.cauchy_green()

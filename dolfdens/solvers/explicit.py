@@ -197,7 +197,7 @@ class ExplicitSolver:
         #: smallest det F of each cell under the barrier at the last refresh (inf: not under it)
         self._collapse_reference = np.full(self.n_cells, np.inf)
         self.probe = diagnostics.DeformationProbe(
-            self.u, body.model.quadrature_degree, self.n_cells,
+            self.u, body.model.quadrature_degree, self.n_cells, self.cell_nodes, self.reference_positions,
             body.model.barrier_rule if materials.has_barrier(body.model) else None)
         self.locator = diagnostics.CellLocator(self.cell_nodes, self.reference_positions, body.cell_tags)
         self.increment = IncrementControl(settings, self.forces, self.scaled_mass, self.damping, self.hooks,

@@ -147,6 +147,8 @@ def test_a_rank_without_the_kernels_takes_every_rank_off_them(monkeypatch):
     path the others do not take, which would hang the collectives of a step."""
     from dolfdens.contact import penalty
     from dolfdens.native import forces as native_forces
+    from dolfdens.native.element_tangent import CompiledElementTangent
+    from dolfdens.native.kinematics import CompiledKinematics
     from dolfdens.native.loader import NativeKernelUnavailable
     from dolfdens.solvers import explicit
     from dolfdens.solvers.explicit import ExplicitSettings, ExplicitSolver
@@ -163,12 +165,17 @@ def test_a_rank_without_the_kernels_takes_every_rank_off_them(monkeypatch):
         monkeypatch.setattr(native_forces, "library", unavailable)
         monkeypatch.setattr(explicit.CompiledUpdate, "load", classmethod(lambda cls: unavailable()))
         monkeypatch.setattr(penalty.CompiledSelfContact, "load", classmethod(lambda cls: unavailable()))
+        monkeypatch.setattr(CompiledKinematics, "load", classmethod(lambda cls: unavailable()))
+        monkeypatch.setattr(CompiledElementTangent, "load", classmethod(lambda cls: unavailable()))
     mesh = rectangle(comm, 4.0, 2.0, 4, 2)
     body = Body(_compat.vector_function_space(mesh), materials.stiffness_function(mesh, isotropic_stiffness()),
                 RHO_TEST * 1e12, materials.MaterialModel("hencky"))
     solver = ExplicitSolver(body, settings=ExplicitSettings(time_increment=1e-6))
     assert comm.allgather(solver.force_kernel) == ["ufl"] * comm.size
     assert comm.allgather(solver.compiled_update is None) == [True] * comm.size
+    assert comm.allgather(solver.probe.compiled is None) == [True] * comm.size
+    tangents = solver.increment.tangents
+    assert comm.allgather((tangents.native, tangents.kinematics)) == [(None, None)] * comm.size
     assert comm.allgather(choose_kernel("auto", comm) is None) == [True] * comm.size
     with pytest.raises(Exception, match="not available on every rank"):
         choose_kernel("native", comm)
