@@ -29,8 +29,12 @@ def contact_benchmark(mesh: str | pathlib.Path = "meshes/ew", run: str | pathlib
     ``mesh`` is squashed radially by the strain ``squash``. The set-up writes to ``out``. Returns
     the mesh, the state, ranks, steps, elements, the step time without and with contact (s), the
     overhead (a fraction) — with the compiled contact kernel and, timed on the same state before it,
-    with its numpy reference —, candidate pairs, active lumen contacts, lumen surface nodes, the largest frame of a rank and
-    searches.
+    with its numpy reference —, candidate pairs, active lumen contacts, lumen surface nodes, the largest frame of a rank,
+    searches, the surface nodes of both surfaces (``surface_nodes_total``), the surface nodes a
+    rank receives from the others per search (``surface_nodes_exchanged_per_rank``, mean over the
+    ranks; the whole rest of the surface under the replicated exchange), and the wall time per
+    step of the pair search and of the force pass (``search_s``, ``kernel_s``, s; the slowest
+    rank's, both surfaces).
     """
     from dolfdens.protocols import setup
     from dolfdens.protocols.config import config_from_dict
@@ -73,10 +77,20 @@ def contact_benchmark(mesh: str | pathlib.Path = "meshes/ew", run: str | pathlib
         solver.load_state(state)
         for contact in contacts:
             contact.use_kernel("native")
+    searches_before = [contact.searches for contact in contacts]
+    for contact in contacts:
+        contact.timing = dict.fromkeys(contact.timing, 0)
     with_contact = timed(contacts)
     report = dens.lumen_contact.report()
     outer = dens.outer_contact.report()
     searches = dens.lumen_contact.searches
+    # per step, summed over both surfaces; the slowest rank's, which the step waits for
+    search_s = comm.allreduce(sum(c.timing["search_s"] for c in contacts), op=MPI.MAX) / steps
+    kernel_s = comm.allreduce(sum(c.timing["forces_s"] for c in contacts), op=MPI.MAX) / steps
+    searched = [c.searches - before for c, before in zip(contacts, searches_before)]
+    # surface nodes another rank sent this one, per search of each surface, mean over the ranks
+    exchanged = sum(c.timing["exchanged_nodes"] / max(n, 1) for c, n in zip(contacts, searched))
+    exchanged = comm.allreduce(exchanged, op=MPI.SUM) / comm.size
     hooks = list(solver.hooks)
     solver.replace_hooks([])
     without = timed([])
@@ -91,4 +105,6 @@ def contact_benchmark(mesh: str | pathlib.Path = "meshes/ew", run: str | pathlib
             "active_lumen_contacts": report["active"], "lumen_surface_nodes": dens.lumens.n_nodes,
             # the most lumen-surface nodes one rank works on (its frame: owned nodes and their halo)
             "lumen_frame_nodes_max": comm.allreduce(dens.lumen_contact.frame_nodes, op=MPI.MAX),
-            "searches": searches}
+            "searches": searches,
+            "surface_nodes_total": dens.lumens.n_nodes + dens.outer_contact.surface.n_nodes,
+            "surface_nodes_exchanged_per_rank": exchanged, "search_s": search_s, "kernel_s": kernel_s}
