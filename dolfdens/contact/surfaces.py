@@ -21,10 +21,12 @@ import dataclasses
 
 import numpy as np
 from mpi4py import MPI
+from scipy.spatial import cKDTree
 
 import dolfinx
 from dolfdens import _compat
 from dolfdens.errors import InputError
+from dolfdens.meshing import tags
 from dolfdens.model import materials
 
 #: Local nodes of facet i of a 6-node triangle (DOLFINx order): the two vertices, then the mid-side node.
@@ -398,4 +400,46 @@ def contact_surface(V: dolfinx.fem.FunctionSpace, facet_tags, tag_values, stiffn
                              np.zeros((len(node_global), 2)), all_penalty, all_thickness, V,
                              (own_start, own_start + len(nodes_local)), nodes_local.astype(np.int64))
     surface.reference_positions = surface.gather_positions(x)
+    check_surface(surface)
     return surface
+
+
+def boundary_name(tag: int) -> str:
+    """'the lumen of tracheid 12' or 'the outer boundary' for a facet tag."""
+    if tags.is_tracheid_tag(tag):
+        return f"the lumen of tracheid {tags.tracheid_id(tag)}"
+    return "the outer boundary" if tag == tags.OUTER_BOUNDARY_TAG else f"the boundary tagged {tag}"
+
+
+def check_surface(surface: ContactSurface, relative_tolerance: float = 1e-9) -> None:
+    """Refuse a surface contact cannot work on, naming the boundary: a segment of zero length
+    (its ends coincide: a degenerate facet) or two surface nodes at one position (a duplicate node
+    the mesher did not merge: each would be a slave behind the other's segments). Distances below
+    ``relative_tolerance`` × the surface's extent count as zero (µm).
+
+    Raises
+    ------
+    dolfdens.errors.InputError
+        Naming the tracheid (or the outer boundary) and the position, µm.
+    """
+    X = surface.reference_positions
+    if not len(X):
+        return
+    tolerance = relative_tolerance * max(float(np.ptp(X, axis=0).max()), 1e-300)
+    chord = np.linalg.norm(X[surface.segments[:, 1]] - X[surface.segments[:, 0]], axis=1)
+    short = np.nonzero(chord <= tolerance)[0]
+    if len(short):
+        k = short[0]
+        at = X[surface.segments[k, 0]]
+        raise InputError(f"{boundary_name(int(surface.segment_tags[k]))} has a segment of zero length at "
+                         f"({at[0]:.3f}, {at[1]:.3f}) µm ({len(short)} such segment(s) on the contact surfaces): "
+                         "a degenerate facet in the mesh; mesh the section again")
+    pairs = cKDTree(X).query_pairs(tolerance, output_type="ndarray")
+    if len(pairs):
+        a, b = pairs[0]
+        node_tag = np.empty(len(X), dtype=np.int64)
+        node_tag[surface.segments.ravel()] = np.repeat(surface.segment_tags, 3)
+        names = sorted({boundary_name(int(node_tag[a])), boundary_name(int(node_tag[b]))})
+        raise InputError(f"{' and '.join(names)}: two surface nodes at one position ({X[a, 0]:.3f}, "
+                         f"{X[a, 1]:.3f}) µm ({len(pairs)} such pair(s)): a duplicate node the mesh did "
+                         "not merge; mesh the section again (gmsh: Coherence) or merge its nodes")

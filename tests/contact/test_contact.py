@@ -488,3 +488,39 @@ def test_plate_crush_gives_the_same_reactions_on_two_ranks():
     assert 0.5 * travel < d.max() < 0.56 * travel
     assert np.abs(f_serial - f_parallel).max() <= 1e-8 * np.abs(f_serial).max()
 
+
+
+def test_a_surface_with_a_zero_length_segment_or_a_duplicate_node_is_refused_by_name(monkeypatch):
+    """A degenerate facet (its ends at one point) and two unmerged nodes at one position are
+    refused naming the tracheid whose lumen has them, and where; the real ring's surfaces pass."""
+    import dataclasses
+
+    from dolfdens.contact.surfaces import check_surface
+
+    mesh, _, facet_tags = gmsh_mesh(MPI.COMM_SELF, ring_geometry(4.0, 3.2), 0.4)
+    V = _compat.vector_function_space(mesh)
+    stiffness = materials.stiffness_function(mesh, isotropic_stiffness())
+    lumen = contact_surface(V, facet_tags, [1001], stiffness)  # checked as it is made: no error
+    X = lumen.reference_positions
+    a, b, _ = lumen.segments[3]
+    degenerate = X.copy()
+    degenerate[b] = X[a]
+    with pytest.raises(InputError, match=r"the lumen of tracheid 1 has a segment of zero length at \("):
+        check_surface(dataclasses.replace(lumen, reference_positions=degenerate))
+    far = lumen.segments[len(lumen.segments) // 2, 0]  # across the lumen: no segment joins them
+    duplicate = X.copy()
+    duplicate[far] = X[a]
+    with pytest.raises(InputError, match=r"the lumen of tracheid 1: two surface nodes at one position"):
+        check_surface(dataclasses.replace(lumen, reference_positions=duplicate))
+    outer = contact_surface(V, facet_tags, [1], stiffness)
+    moved = outer.reference_positions.copy()
+    moved[outer.segments[0, 2]] = moved[outer.segments[5, 0]]
+    with pytest.raises(InputError, match="the outer boundary: two surface nodes"):
+        check_surface(dataclasses.replace(outer, reference_positions=moved))
+    # every surface is checked as it is made, on its reference positions
+    from dolfdens.contact import surfaces
+
+    checked = []
+    monkeypatch.setattr(surfaces, "check_surface", lambda surface: checked.append(surface.reference_positions.copy()))
+    contact_surface(V, facet_tags, [1001], stiffness)
+    assert len(checked) == 1 and np.array_equal(checked[0], X)
