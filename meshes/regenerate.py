@@ -1,7 +1,8 @@
 """Regenerate the committed tissue meshes from fixed seeds (``make meshes``).
 
 Writes, for each mesh NAME below, ``meshes/NAME.msh``, ``NAME.xdmf`` + ``NAME.h5`` and
-``NAME.geometry.json``, and the table ``meshes/README.md``. The small meshes (about 4 × 4
+``NAME.geometry.json``, and the table ``meshes/README.md``; the meshes of :data:`RECIPES` are made from
+their committed ``NAME.recipe.toml`` and not committed themselves. The small meshes (about 4 × 4
 tracheids, a few thousand elements) are for tests; the study meshes (9 × 9 to 10 × 10 tracheids) for the
 runs of the study, at element sizes chosen to stay under 50,000 elements and about 5 MB a file (the study
 set-up of docs/theory.md §6 used about 2 µm in the walls and 1.5 µm in the CML). When the segmentation of the real
@@ -26,10 +27,10 @@ GROWN = {
     "tw": ("TW", (10, 9), 12, 2.5, 2.3),
     "lw": ("LW", (10, 10), 13, 2.5, 2.2),
 }
-#: a strip across one growth ring, earlywood at the bottom to latewood at the top (``grow --ring``):
-#: name: ((n_tangential, n_radial), seed, size µm, CML size µm) — the ring-size section that 2 cores
-#: crush in hours (a narrow ring of 24 cells; the rings of the data have 20–90)
-RING = {"ring": ((6, 24), 21, 2.5, 2.2)}
+#: sections kept as their recipe ``NAME.recipe.toml`` (:mod:`dolfdens.meshing.recipes`): their files
+#: would pass 5 MB, so they are not committed; this script or their first use makes them. "ring" is
+#: a strip across one growth ring, earlywood at the bottom to latewood at the top (``grow --ring``)
+RECIPES = ("ring",)
 #: pictures of the grown study tissues for the documentation (docs/images/)
 PICTURES = {"ew": "grown_ew.png", "tw": "grown_tw.png", "lw": "grown_lw.png", "ring": "grown_ring.png"}
 #: the segmented micrograph, meshed at the study's sizes when its geometry is there
@@ -43,13 +44,14 @@ def _size(path: pathlib.Path) -> str:
 def main(names: list[str]) -> int:
     from mpi4py import MPI
 
+    from dolfdens.meshing import recipes
     from dolfdens.meshing.gmsh_tissue import mesh_tissue
     from dolfdens.tissue.geometry import TissueGeometry
     from dolfdens.tissue.grow import grow_tissue
 
     comm = MPI.COMM_SELF
     rows = []
-    selected = names or [*GROWN, *RING, MICROGRAPH[0]]
+    selected = names or [*GROWN, *RECIPES, MICROGRAPH[0]]
     for name in selected:
         stem = HERE / name
         start = time.perf_counter()
@@ -58,11 +60,13 @@ def main(names: list[str]) -> int:
             geometry = grow_tissue(tissue, cells, seed)
             report = mesh_tissue(geometry, size, cml_size, out=stem, comm=comm)
             label, cells_text, seed_text = tissue, f"{cells[0]}x{cells[1]}", str(seed)
-        elif name in RING:
-            cells, seed, size, cml_size = RING[name]
-            geometry = grow_tissue("EW", cells, seed, ring=True)
-            report = mesh_tissue(geometry, size, cml_size, out=stem, comm=comm)
-            label, cells_text, seed_text = "ring (EW → LW)", f"{cells[0]}x{cells[1]}", str(seed)
+        elif name in RECIPES:
+            recipe = recipes.load_recipe(recipes.recipe_path(stem))
+            report = recipes.build(recipe, stem)
+            geometry = TissueGeometry.load(stem.with_name(stem.name + ".geometry.json"))
+            size, cml_size, cells, seed = recipe.size_um, recipe.cml_size_um, recipe.cells, recipe.seed
+            label = "ring (EW → LW), made on first use" if recipe.ring else f"{recipe.tissue}, made on first use"
+            cells_text, seed_text = f"{cells[0]}x{cells[1]}", str(seed)
         elif name == MICROGRAPH[0]:
             source = HERE / f"{name}.geometry.json"
             if not source.is_file():
@@ -74,7 +78,7 @@ def main(names: list[str]) -> int:
             report = mesh_tissue(geometry, size, cml_size, out=stem, comm=comm, write_geometry=False)
             label, cells_text, seed_text = "EW (micrograph)", f"{len(geometry.tracheids)} cells", "–"
         else:
-            print(f"unknown mesh {name!r}; known: {', '.join([*GROWN, *RING, MICROGRAPH[0]])}", file=sys.stderr)
+            print(f"unknown mesh {name!r}; known: {', '.join([*GROWN, *RECIPES, MICROGRAPH[0]])}", file=sys.stderr)
             return 2
         elapsed = time.perf_counter() - start
         files = {suffix: _size(stem.parent / (stem.name + suffix)) for suffix in (".msh", ".h5", ".geometry.json")}
@@ -141,6 +145,11 @@ def _write_readme(rows) -> None:
         "walls / in the CML (µm). *Min across* is the smallest number of elements across a wall, measured on the",
         "mesh (rays across each wall; wall thickness over the longest piece inside one element); porosity is",
         "Σ lumen areas / section area from integrals over the mesh. The `_small` meshes are for tests.",
+        "",
+        "A mesh *made on first use* is kept as its recipe `NAME.recipe.toml` (tissue, cells, seed, element",
+        "sizes; `dolfdens/meshing/recipes.py`) because its files would pass 5 MB: `make meshes`, or the first",
+        "run or `load_tissue_mesh` that needs it, grows and meshes it here (minutes on one core). Its row is",
+        "from the machine that made this table; another gmsh version may place a few elements differently.",
         "",
         "| name | tissue | cells | seed | size µm | elements | nodes | porosity | min across | area error % "
         "| msh MB | h5 MB | json MB |",

@@ -19,6 +19,7 @@ from dolfdens.errors import InputError
 from dolfdens.log import get_logger
 from dolfdens.meshing import tags as tagging
 from dolfdens.meshing.orientation import orientation_function
+from dolfdens.meshing.recipes import ensure_mesh
 from dolfdens.tissue.geometry import TissueGeometry
 
 GEOMETRY_SUFFIX = ".geometry.json"
@@ -131,12 +132,16 @@ def _warn_if_distorted(mesh, mesh_file: pathlib.Path, comm: MPI.Comm) -> None:
 def load_tissue_mesh(path: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD) -> TissueMesh:
     """Read a tissue mesh (stem or any of its files; ``.xdmf`` preferred, ``.msh`` fallback).
 
-    Raises FileNotFoundError when the mesh or its ``.geometry.json`` is missing, and
+    A mesh whose files are missing but whose ``STEM.recipe.toml`` is there is grown and meshed
+    first (:func:`dolfdens.meshing.recipes.ensure_mesh`). Raises FileNotFoundError when the mesh
+    or its ``.geometry.json`` is missing, and
     :class:`InputError` when the mesh and the geometry do not belong together (their tracheid
     ids or extents differ).
     """
     path = pathlib.Path(path)
     files = mesh_files(path)
+    # a section kept as its recipe (too large to keep its files) is made on first use
+    ensure_mesh(files["msh"].with_suffix(""), comm)
     kind, mesh_file = _choose_mesh_file(path, files)
     if not files["geometry"].is_file():
         raise FileNotFoundError(f"the mesh {mesh_file} has no geometry file {str(files['geometry'])!r} "

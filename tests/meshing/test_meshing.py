@@ -25,7 +25,7 @@ from dolfdens.tissue.geometry import TissueGeometry, Tracheid
 from dolfdens.tissue.grow import grow_tissue
 
 from tests.paths import REPO
-COMMITTED = ["ew_small", "tw_small", "lw_small", "ew", "tw", "lw", "ring"]
+COMMITTED = ["ew_small", "tw_small", "lw_small", "ew", "tw", "lw"]  # meshes/ring is made on first use
 
 
 def circle(radius, center=(0.0, 0.0), spacing=0.05):
@@ -316,8 +316,7 @@ def _expected_tracheids() -> dict[str, int]:
     spec = importlib.util.spec_from_file_location("regenerate", REPO / "meshes" / "regenerate.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    counts = {name: cells[0] * cells[1] for name, (_, cells, *_rest) in module.GROWN.items()}
-    return counts | {name: cells[0] * cells[1] for name, (cells, *_rest) in module.RING.items()}
+    return {name: cells[0] * cells[1] for name, (_, cells, *_rest) in module.GROWN.items()}
 
 
 EXPECTED_TRACHEIDS = _expected_tracheids()
@@ -329,7 +328,7 @@ def test_committed_meshes_load(name):
     for suffix in (".msh", ".xdmf", ".h5", ".geometry.json"):
         path = stem.parent / (stem.name + suffix)
         assert path.is_file(), f"{path} is missing: run make meshes"
-        assert path.stat().st_size < (8e6 if name == "ring" else 6e6)  # the ring strip: 144 tracheids
+        assert path.stat().st_size < 6e6  # larger sections are kept as their recipe
     tissue = load_tissue_mesh(stem, MPI.COMM_SELF)
     elements = tissue.mesh.topology.index_map(2).size_global
     assert elements < (10_000 if name.endswith("_small") else 50_000)
@@ -339,10 +338,7 @@ def test_committed_meshes_load(name):
     assert distorted == 0 and smallest >= MIN_SCALED_JACOBIAN
     provenance = tissue.geometry.provenance
     assert provenance["source"] == "grown"
-    if name == "ring":
-        assert provenance["ring"] is True
-    else:
-        assert provenance["tissue"] == name.split("_")[0].upper() and not provenance.get("ring")
+    assert provenance["tissue"] == name.split("_")[0].upper() and not provenance.get("ring")
 
 
 def test_regenerating_a_small_mesh_gives_the_committed_one(tmp_path):

@@ -19,5 +19,6 @@ def test_there_are_demos():
 def test_a_demo_loads_and_its_mesh_is_there(path):
     config = load_config(path)
     mesh = getattr(config.tissue, "mesh", None)
-    if mesh is not None:
-        assert pathlib.Path(f"{mesh}.xdmf").is_file(), f"{path.name}: {mesh}.xdmf is missing"
+    if mesh is not None:  # committed, or kept as the recipe its first use makes it from
+        assert pathlib.Path(f"{mesh}.xdmf").is_file() or pathlib.Path(f"{mesh}.recipe.toml").is_file(), \
+            f"{path.name}: neither {mesh}.xdmf nor {mesh}.recipe.toml is there"
