@@ -35,8 +35,10 @@ LOWEST_PERIODS_PER_STEP = 3.0
 #: The held rows: the outline's nodes within this fraction of the height of its top and bottom
 #: (T₁ of the shipped sections changes by < 2 % between 0.5 % and 5 %).
 HELD_ROW_BAND = 0.02
-#: Relative convergence of the inverse iteration for T₁ (a step time needs T₁ to a few per mille).
+#: Relative residual of the eigen-solve for T₁ (a step time needs T₁ to a few per mille).
 PERIOD_RTOL = 1e-4
+#: Up to this many dofs T₁'s solves use a factorisation of K (CG + GAMG above).
+PERIOD_DIRECT_MAX_DOFS = 4_000_000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,7 +76,10 @@ def lowest_period(body: Body, mass_scaling: float, held_dofs: np.ndarray, rtol: 
     if comm.allreduce(len(held_dofs)) == 0:
         raise InputError("the lowest period needs some held dofs: a free section has rigid-body modes (T₁ = ∞)")
     motion = PrescribedMotion("held rows", np.asarray(held_dofs, dtype=np.int32), lambda t: 0.0)
-    solver = implicit.LinearStaticSolver(body.V, body.stiffness, [motion], body.model)
+    # each Lanczos iteration solves with K once: factorise it once (a 2-D section of a million
+    # dofs factorises in seconds to a minute) rather than run CG to round-off at every iteration
+    settings = implicit.LinearSolverSettings(method="auto", direct_max_dofs=PERIOD_DIRECT_MAX_DOFS)
+    solver = implicit.LinearStaticSolver(body.V, body.stiffness, [motion], body.model, settings)
     mass = lumped_mass(body.V, body.density * mass_scaling)
     try:
         omega = implicit.lowest_angular_frequency(solver, mass.vector, rtol=rtol)

@@ -468,42 +468,72 @@ class LinearStaticSolver:
         return vec
 
 
+class _InverseOperator:
+    """y = M^{1/2} K⁻¹ M^{1/2} x with the solver's factorised K (a PETSc python-matrix context):
+    symmetric, its largest eigenvalue is 1/ω₁² and the held dofs (zero mass) drop out."""
+
+    def __init__(self, solver: "LinearStaticSolver", sqrt_mass: PETSc.Vec):
+        self.solver, self.sqrt_mass = solver, sqrt_mass
+        self.rhs, self.solution = sqrt_mass.duplicate(), sqrt_mass.duplicate()
+
+    def mult(self, matrix, x: PETSc.Vec, y: PETSc.Vec) -> None:
+        self.rhs.pointwiseMult(self.sqrt_mass, x)
+        self.solver.ksp.solve(self.rhs, self.solution)
+        y.pointwiseMult(self.sqrt_mass, self.solution)
+
+    def destroy(self, matrix) -> None:  # PETSc calls it when the matrix is destroyed
+        self.rhs.destroy()
+        self.solution.destroy()
+
+
 def lowest_angular_frequency(solver: LinearStaticSolver, mass: PETSc.Vec, rtol: float = 1e-8,
                              max_iterations: int = 500) -> float:
-    """Lowest ω (rad/s) of K φ = ω² M φ with the solver's prescribed dofs held, by inverse iteration.
+    """Lowest ω (rad/s) of K φ = ω² M φ with the solver's prescribed dofs held.
 
     ``mass`` is the diagonal (lumped) mass as a PETSc vector (kg per dof, e.g. the explicit
     solver's ``mass.vector``). The prescribed dofs are excluded (their mass is set to zero), so no
-    spurious eigenvalue of the constrained rows enters. The lowest period 2π/ω tells how slowly a
-    quasi-static explicit run must be loaded.
+    spurious eigenvalue of the constrained rows enters. 1/ω₁² is the largest eigenvalue of the
+    symmetric M^{1/2} K⁻¹ M^{1/2}, found by SLEPc's Krylov–Schur (Lanczos) method with one solve of
+    the factorised K per iteration, to a relative residual ``rtol``: where plain inverse iteration
+    converges like (ω₁/ω₂)² per solve — slowly in a large section, whose lowest sway modes lie
+    close together — Lanczos needs a few tens of solves. Started from a rough vector of the
+    coordinates, so the result does not depend on the partition beyond round-off. The lowest
+    period 2π/ω tells how slowly a quasi-static explicit run must be loaded.
     """
+    from slepc4py import SLEPc
+
     from dolfdens.solvers.stable import rough_start_vector
 
-    m = mass.copy()
-    m.setValues(solver.rows.global_rows, np.zeros(len(solver.rows.global_rows)))
-    m.assemble()
-    x = m.duplicate()
+    sqrt_mass = mass.copy()
+    sqrt_mass.setValues(solver.rows.global_rows, np.zeros(len(solver.rows.global_rows)))
+    sqrt_mass.assemble()
+    sqrt_mass.sqrtabs()
+    context = _InverseOperator(solver, sqrt_mass)
+    operator = PETSc.Mat().createPython(solver.K.getSizes(), context=context, comm=solver.K.getComm())
+    operator.setUp()
+    start = sqrt_mass.duplicate()
     V = solver.V
-    x.array[:] = rough_start_vector(V.tabulate_dof_coordinates()[: V.dofmap.index_map.size_local, :2],
-                                    V.dofmap.index_map_bs)
-    x.pointwiseMult(x, m)  # free dofs only
-    y, Mx, My, Ky = x.duplicate(), x.duplicate(), x.duplicate(), x.duplicate()
-    omega2 = np.inf
-    for _ in range(max_iterations):
-        Mx.pointwiseMult(m, x)
-        solver.ksp.solve(Mx, y)
-        solver.K.mult(y, Ky)
-        My.pointwiseMult(m, y)
-        rayleigh = Ky.dot(y) / My.dot(y)
-        y.copy(x)
-        x.scale(1.0 / x.norm())
-        converged = abs(rayleigh - omega2) <= rtol * rayleigh
-        omega2 = rayleigh
-        if converged:
-            break
-    for v in (m, x, y, Mx, My, Ky):
-        v.destroy()
-    return float(np.sqrt(omega2))
+    start.array[:] = rough_start_vector(V.tabulate_dof_coordinates()[: V.dofmap.index_map.size_local, :2],
+                                        V.dofmap.index_map_bs)
+    start.pointwiseMult(start, sqrt_mass)  # free dofs only
+    eps = SLEPc.EPS().create(solver.K.getComm())
+    try:
+        eps.setOperators(operator)
+        eps.setProblemType(SLEPc.EPS.ProblemType.HEP)
+        eps.setType(SLEPc.EPS.Type.KRYLOVSCHUR)
+        eps.setWhichEigenpairs(SLEPc.EPS.Which.LARGEST_REAL)
+        eps.setDimensions(1)
+        eps.setTolerances(rtol, max_iterations)
+        eps.setInitialSpace([start])
+        eps.solve()
+        if eps.getConverged() < 1:
+            raise RuntimeError(f"the lowest natural frequency did not converge in {eps.getIterationNumber()} "
+                               f"Krylov–Schur restarts (rtol {rtol:g})")
+        inverse_omega2 = eps.getEigenvalue(0).real
+    finally:
+        for obj in (eps, operator, start, sqrt_mass):  # the operator frees its context's vectors
+            obj.destroy()
+    return float(1.0 / np.sqrt(inverse_omega2))
 
 
 # ------------------------------------------------------------------------------------------
