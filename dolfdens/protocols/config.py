@@ -46,7 +46,8 @@ fit the key is refused. Defaults reproduce the study's set-up (docs/running.md):
                                   # it catches instabilities; penalty springs near the stability
                                   # limit make the kinetic-energy measure noisy by several %
     retries = 20                  # an inverted element or a blown-up motion goes back to the last
-                                  # good state with half the increment, this many times in a run
+                                  # good state with half the increment, this many times before the
+                                  # increment is back at its estimate
 
     [output]
     field_frames = 50             # deformed shapes in fields.xdmf

@@ -98,9 +98,12 @@ class ExplicitSettings:
         total-Lagrangian kernel of :mod:`dolfdens.native.forces`, falling back to ``"ufl"``
         with a warning if it cannot be compiled) or ``"ufl"`` (dolfinx assembly of the UFL form).
     retries
-        How many times in a run an inverted element or a non-finite motion sends the stepper back
-        to the last good state with half the increment (:meth:`ExplicitSolver.check_health`)
-        instead of aborting; 0 aborts at the first. Only with an estimated increment.
+        How many times in one episode of trouble — from a first cut of the increment until it is
+        back at the full estimate — an inverted element or a non-finite motion sends the stepper
+        back to the last good state with half the increment (:meth:`ExplicitSolver.check_health`)
+        instead of aborting; 0 aborts at the first. Only with an estimated increment. (A lifetime
+        budget would end a long densification that recovers from a retry every few thousand
+        steps: the LW demo had used 4 of 20 by ε = 0.49.)
     """
 
     time_increment: float | None = None
@@ -214,6 +217,7 @@ class ExplicitSolver:
         #: the retries of this run: where it failed, the state it went back to and the cutback
         self.retries: list[dict] = []
         self._retry_count = 0  # with those of the runs it was resumed from
+        self._episode_retries = 0  # since the increment was last at its full estimate
         #: factor on the estimated increment after a retry (1: none) and the step it is held to
         self._cutback, self._cutback_until = 1.0, 0
         dt = settings.time_increment
@@ -285,6 +289,8 @@ class ExplicitSolver:
         if self._cutback < 1.0 and self.step >= self._cutback_until:
             self._cutback = min(1.0, 2.0 * self._cutback)
             self._cutback_until = self.step + self.CUTBACK_HOLD
+            if self._cutback == 1.0:  # the trouble is over: the next one has the whole budget
+                self._episode_retries = 0
         self.dt = self.increment.refresh(self.step, J_min)
         if self._cutback < 1.0:
             self.dt = round_increment(self._cutback * self.dt)
@@ -506,26 +512,29 @@ class ExplicitSolver:
         estimated = self.settings.time_increment is None and bool(self.settings.reestimate_interval)
         cutback = 0.5 * self._cutback
         if (not estimated or good is None or good["step"] >= self.step
-                or self._retry_count >= self.settings.retries or cutback < self.SMALLEST_CUTBACK):
+                or self._episode_retries >= self.settings.retries or cutback < self.SMALLEST_CUTBACK):
             return False
-        failed_step, failed_time, count = self.step, self.time, self._retry_count + 1
+        failed_step, failed_time = self.step, self.time
+        count, episode = self._retry_count + 1, self._episode_retries + 1
         self.load_state(good)
-        self._retry_count = count
+        self._retry_count, self._episode_retries = count, episode
         self._cutback, self._cutback_until = cutback, self.step + max(self.CUTBACK_HOLD, 4 * (failed_step - self.step))
         self.increment.next_refresh = self.step  # the increment is cut at the next step
         self.retries.append({"step": failed_step, "time_s": failed_time, "problem": problem,
                              "back_to_step": self.step, "cutback": cutback})
         logger.warning(f"step {failed_step}, t = {failed_time:.6g} s: {problem}; going back to the last good "
                        f"state (step {self.step}, t = {self.time:.6g} s) with {cutback:g} × the estimated "
-                       f"increment (retry {count} of at most {self.settings.retries})")
+                       f"increment (retry {episode} of at most {self.settings.retries} until the increment is back "
+                       f"at its estimate; {count} in the run)")
         return True
 
     def _why_no_retry(self) -> str:
         """What to add to an abort's reason when the run had gone back before ('' if it had not)."""
-        if not self._retry_count:
+        if not self._episode_retries:
             return ""
-        if self._retry_count >= self.settings.retries:
-            return f" (the run had gone back with a cut increment {self._retry_count} times, all that `retries` allows)"
+        if self._episode_retries >= self.settings.retries:
+            return (f" (the run had gone back with a cut increment {self._episode_retries} times before the "
+                    "increment was back at its estimate, all that `retries` allows)")
         return (f" (with the increment already cut to {self._cutback:g} × the estimate, the smallest "
                 "a retry allows)")
 
@@ -561,7 +570,8 @@ class ExplicitSolver:
                 "positions": self.reference_positions,  # identifies this rank's part of the mesh
                 "density": self.scaled_mass.density.copy(),
                 "accumulators": self.energies.state(),
-                "retries": np.array([self._cutback, self._cutback_until, self._retry_count], dtype=float),
+                "retries": np.array([self._cutback, self._cutback_until, self._retry_count, self._episode_retries],
+                                    dtype=float),
                 # copies: a hook updates its arrays in place, and a saved good state must not follow
                 "hooks": [_copied(h.state_dict()) for h in self.hooks]}
 
@@ -594,8 +604,11 @@ class ExplicitSolver:
         for hook, hook_state in zip(self.hooks, state["hooks"]):
             hook.load_state_dict(_copied(hook_state))
         if "retries" in state:
-            cutback, until, count = np.asarray(state["retries"], dtype=float)
+            values = np.asarray(state["retries"], dtype=float)
+            cutback, until, count = values[:3]
             self._cutback, self._cutback_until, self._retry_count = float(cutback), int(until), int(count)
+            # checkpoints written before the budget was per episode: their retries since the last full increment
+            self._episode_retries = int(values[3]) if len(values) > 3 else (int(count) if cutback < 1.0 else 0)
         self._save_good_state()
 
     def _save_good_state(self) -> None:

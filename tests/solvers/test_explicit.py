@@ -495,12 +495,27 @@ def test_the_cut_increment_grows_back_after_its_hold():
     assert solver._cutback == cut
     solver.run(n_steps=6 * ExplicitSolver.CUTBACK_HOLD)
     assert solver._cutback == 1.0
+    assert solver._episode_retries == 0 and solver.retry_count == len(solver.retries)  # the episode is over
     solver.refresh_time_increment()
     assert solver.dt == round_increment(solver.settings.safety * solver.increment.estimate["critical"])
 
 
+def test_the_retry_budget_is_per_episode_of_trouble():
+    """With retries = 1, two overestimated stretches far apart each cost one retry: the budget
+    counts the returns until the increment is back at its estimate, not over the whole run (a long
+    densification recovers from a retry every few thousand steps)."""
+    first, second = range(300, 500), range(4300, 4500)
+    solver = _overestimating(compression_solver(MPI.COMM_SELF), 1.6, [*first, *second])
+    solver.settings.retries = 1
+    solver.run(n_steps=6000)
+    assert [r["cutback"] for r in solver.retries] == [0.5, 0.5]
+    assert first.start <= solver.retries[0]["step"] < second.start <= solver.retries[1]["step"]
+    assert solver.retry_count == 2 and solver.step == 6000
+
+
 @pytest.mark.parametrize("retries, why", [(0, r"element inverted|NaN/Inf"),
-                                          (2, r"gone back with a cut increment 2 times, all that `retries` allows"),
+                                          (2, r"gone back with a cut increment 2 times before the increment was back at its estimate, "
+                                              r"all that `retries` allows"),
                                           (20, r"already cut to 0.0625 × the estimate")])
 def test_a_run_that_cannot_be_saved_by_retries_aborts_saying_why(retries, why, tmp_path):
     """A wrong increment at every refresh (20 × the stable one) cannot be cured by halving it four
