@@ -75,7 +75,7 @@ from dolfdens.contact.surfaces import ContactSurface
 from dolfdens.errors import InputError, RunawayMotion
 from dolfdens.log import get_logger
 from dolfdens.model.dofs import node_dofs
-from dolfdens.native.contact import CompiledSelfContact, NativeKernelUnavailable
+from dolfdens.native.contact import CompiledSelfContact
 from dolfdens.native.loader import choose_compiled
 
 logger = get_logger("contact")

@@ -27,7 +27,6 @@ import numpy as np
 import dolfinx
 import dolfinx.fem
 from dolfdens import _compat, p2_element
-from dolfdens.errors import InputError
 from dolfdens.log import get_logger
 from dolfdens.model import materials
 from dolfdens.model.dofs import node_dofs
