@@ -500,9 +500,7 @@ def lowest_angular_frequency(solver: LinearStaticSolver, mass: PETSc.Vec, rtol: 
     coordinates, so the result does not depend on the partition beyond round-off. The lowest
     period 2π/ω tells how slowly a quasi-static explicit run must be loaded.
     """
-    from slepc4py import SLEPc
-
-    from dolfdens.solvers.stable import rough_start_vector
+    from dolfdens.solvers.stable import largest_symmetric_eigensolver, rough_start_vector
 
     sqrt_mass = mass.copy()
     sqrt_mass.setValues(solver.rows.global_rows, np.zeros(len(solver.rows.global_rows)))
@@ -516,15 +514,8 @@ def lowest_angular_frequency(solver: LinearStaticSolver, mass: PETSc.Vec, rtol: 
     start.array[:] = rough_start_vector(V.tabulate_dof_coordinates()[: V.dofmap.index_map.size_local, :2],
                                         V.dofmap.index_map_bs)
     start.pointwiseMult(start, sqrt_mass)  # free dofs only
-    eps = SLEPc.EPS().create(solver.K.getComm())
+    eps = largest_symmetric_eigensolver(operator, start, rtol, max_iterations)
     try:
-        eps.setOperators(operator)
-        eps.setProblemType(SLEPc.EPS.ProblemType.HEP)
-        eps.setType(SLEPc.EPS.Type.KRYLOVSCHUR)
-        eps.setWhichEigenpairs(SLEPc.EPS.Which.LARGEST_REAL)
-        eps.setDimensions(1)
-        eps.setTolerances(rtol, max_iterations)
-        eps.setInitialSpace([start])
         eps.solve()
         if eps.getConverged() < 1:
             raise RuntimeError(f"the lowest natural frequency did not converge in {eps.getIterationNumber()} "

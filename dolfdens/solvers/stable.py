@@ -155,6 +155,24 @@ class EigenEstimate:
     converged: bool
 
 
+def largest_symmetric_eigensolver(operator: PETSc.Mat, start: PETSc.Vec | None, rtol: float, max_iterations: int):
+    """A SLEPc Krylov–Schur solver, set up but not run, for the largest (algebraic) eigenvalue of the
+    symmetric ``operator`` (an assembled or a python matrix), started from ``start`` (None:
+    SLEPc's random start, which depends on the partition). The caller destroys it."""
+    from slepc4py import SLEPc
+
+    eps = SLEPc.EPS().create(operator.getComm())
+    eps.setOperators(operator)
+    eps.setProblemType(SLEPc.EPS.ProblemType.HEP)
+    eps.setType(SLEPc.EPS.Type.KRYLOVSCHUR)
+    eps.setWhichEigenpairs(SLEPc.EPS.Which.LARGEST_REAL)
+    eps.setDimensions(1)
+    eps.setTolerances(rtol, max_iterations)
+    if start is not None:
+        eps.setInitialSpace([start])
+    return eps
+
+
 def largest_eigenvalue(operator: PETSc.Mat, inverse_mass: PETSc.Vec, start: np.ndarray | None = None,
                        rtol: float = 1e-8, max_iterations: int = 2000) -> EigenEstimate:
     """Largest (algebraic) eigenvalue of M⁻¹A for a symmetric ``operator`` A and diagonal M (1/s²).
@@ -164,27 +182,17 @@ def largest_eigenvalue(operator: PETSc.Mat, inverse_mass: PETSc.Vec, start: np.n
     does not depend on the partition beyond round-off). The residual of the returned pair is
     computed here, not taken from the solver, and added to the Ritz value.
     """
-    from slepc4py import SLEPc
-
     scale = inverse_mass.copy()
     scale.sqrtabs()
     A = operator.copy()
     A.diagonalScale(scale, scale)
     x = A.createVecRight()
     vector, residual = A.createVecRight(), A.createVecLeft()
-    eps = SLEPc.EPS().create(A.getComm())
+    if start is not None:
+        x.array[:] = start
+        x.scale(1.0 / x.norm())
+    eps = largest_symmetric_eigensolver(A, None if start is None else x, rtol, max_iterations)
     try:
-        if start is not None:
-            x.array[:] = start
-            x.scale(1.0 / x.norm())
-        eps.setOperators(A)
-        eps.setProblemType(SLEPc.EPS.ProblemType.HEP)
-        eps.setType(SLEPc.EPS.Type.KRYLOVSCHUR)
-        eps.setWhichEigenpairs(SLEPc.EPS.Which.LARGEST_REAL)
-        eps.setDimensions(1)
-        eps.setTolerances(rtol, max_iterations)
-        if start is not None:
-            eps.setInitialSpace([x])
         eps.solve()
         iterations = eps.getIterationNumber()
         if eps.getConverged() < 1:
