@@ -457,10 +457,12 @@ def config_from_dict(data: dict, base: pathlib.Path = pathlib.Path("."), source:
         raise InputError(f"{source}: [tissue] mesh_size applies to a geometry or an image, not to a ready mesh")
     for key in sources:
         path = tissue[key]
+        # a mesh is a stem: its XDMF or msh file, or the recipe its first use makes it from
         exists = path.is_file() or (key == "mesh" and any(path.with_name(path.name + s).is_file()
-                                                           for s in (".xdmf", ".msh")))
+                                                           for s in (".xdmf", ".msh", ".recipe.toml")))
         if not exists:
-            raise InputError(f"{source}: [tissue] {key} = {str(path)!r} does not exist")
+            raise InputError(f"{source}: [tissue] {key} = {str(path)!r} does not exist"
+                             + (" (neither its .xdmf, its .msh nor a .recipe.toml)" if key == "mesh" else ""))
     if "cellwall" in sections["material"]:
         from dolfdens.micromechanics import CellWallParameters
 

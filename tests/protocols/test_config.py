@@ -68,8 +68,11 @@ def test_bad_configs_are_refused_naming_key_value_and_what_is_allowed(tables, me
 def test_tissue_source_is_checked(tmp_path):
     with pytest.raises(InputError, match="exactly one of mesh, geometry or image"):
         config_from_dict({"tissue": {}})
-    with pytest.raises(InputError, match=r"\[tissue\] mesh = '.*nothing' does not exist"):
+    with pytest.raises(InputError, match=r"\[tissue\] mesh = '.*nothing' does not exist \(neither its \.xdmf"):
         config_from_dict({"tissue": {"mesh": str(tmp_path / "nothing")}})
+    # a mesh kept as its recipe (made on first use) is a mesh
+    (tmp_path / "kept.recipe.toml").write_text("[grow]\n")
+    assert config_from_dict({"tissue": {"mesh": str(tmp_path / "kept")}}).tissue.mesh == tmp_path / "kept"
     with pytest.raises(InputError, match="needs its pixel_size"):
         config_from_dict({"tissue": {"image": str(MESH.with_suffix(".xdmf"))}})
     with pytest.raises(InputError, match=r"mesh_size = '-1 um': must be positive"):
