@@ -12,9 +12,16 @@ temperature °C, lengths µm.
   tables of a run folder.
 * :func:`snapshot_grid` — deformed sections at chosen strains side by side, runs as rows.
 * :func:`ring_profile` — strain and density across a growth ring (:mod:`dolfdens.studies.ring`).
+
+A study's own figures (:func:`table_figures`) are drawn from its two tables, ``study.csv`` and
+``curves.csv``, read back from the files, and each PNG carries the SHA-256 of those files in its
+metadata (:func:`tables_digest`, :func:`figure_tables`): a figure can be made again from a copy of
+the tables alone, and one that does not belong to its tables is found by comparing hashes (pixels
+differ between platforms; hashes do not).
 """
 from __future__ import annotations
 
+import hashlib
 import math
 import pathlib
 
@@ -26,8 +33,8 @@ from dolfdens.outputs import run_folder
 from dolfdens.plotting import pyplot
 from dolfdens.studies import folding
 from dolfdens.studies.metrics import interpolate_missing
-from dolfdens.studies.runs import run_geometry_path, run_tissue
-from dolfdens.studies.study_table import run_folder_row
+from dolfdens.studies.runs import run_geometry_path
+from dolfdens.studies import study_table
 from dolfdens.tissue.geometry import TissueGeometry
 
 plt = pyplot()
@@ -43,20 +50,39 @@ def _finite(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
-def _save(fig, path) -> pathlib.Path:
+#: The PNG text key under which a figure keeps the hashes of the tables it was drawn from.
+TABLES_KEY = "dolfdens tables"
+
+
+def tables_digest(paths) -> str:
+    """``study.csv sha256:… curves.csv sha256:…``: the SHA-256 of each table file, by file name."""
+    return " ".join(f"{pathlib.Path(p).name} sha256:{hashlib.sha256(pathlib.Path(p).read_bytes()).hexdigest()}"
+                    for p in paths)
+
+
+def figure_tables(path) -> str | None:
+    """The table hashes a figure was drawn from (:func:`tables_digest`), None when it has none."""
+    from PIL import Image
+
+    with Image.open(path) as image:
+        return image.info.get(TABLES_KEY)
+
+
+def _save(fig, path, tables: str | None = None) -> pathlib.Path:
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
+    fig.savefig(path, dpi=130, metadata={TABLES_KEY: tables} if tables else None)
     plt.close(fig)
     return path
 
 
 # ---------------------------------------------------------------------------- P1
 def p1_work(path, rows: list[dict], strains, moisture_key: str = "material.moisture",
-            red_key: str | None = "material.red", title: str = "P1: work of densification") -> pathlib.Path:
+            red_key: str | None = "material.red", title: str = "P1: work of densification",
+            tables: str | None = None) -> pathlib.Path:
     """Work density (MJ/m³) to each strain against ω (%), one line per red; aborted runs drawn as ×
-    at the ω axis of the panels they did not reach."""
+    at the ω axis of the panels they did not reach. ``tables``: the hashes to keep in the PNG."""
     strains = list(strains)
     rows = [r for r in rows if _finite(r.get(moisture_key))]
     if not rows:
@@ -85,7 +111,7 @@ def p1_work(path, rows: list[dict], strains, moisture_key: str = "material.moist
     if reds and reds[0] is not None:
         axes[0][-1].legend(fontsize=8, title="× = run did not reach ε", title_fontsize=7)
     fig.suptitle(title)
-    return _save(fig, path)
+    return _save(fig, path, tables)
 
 
 # ---------------------------------------------------------------------------- P2
@@ -128,8 +154,10 @@ def p2_increase_grid(rows: list[dict], baseline_work: float | None, strain: floa
     return np.array(freqs), np.array(amps), filled, ~known, baseline_work
 
 
-def p2_increase(path, rows: list[dict], baseline_work: float | None = None, strain: float = 0.3) -> pathlib.Path:
-    """Heat map of the work increase of P2 over P1 (%) at ``strain``; interpolated cells hatched."""
+def p2_increase(path, rows: list[dict], baseline_work: float | None = None, strain: float = 0.3,
+                tables: str | None = None) -> pathlib.Path:
+    """Heat map of the work increase of P2 over P1 (%) at ``strain``; interpolated cells hatched.
+    ``tables``: the hashes to keep in the PNG."""
     freqs, amps, increase, interpolated, baseline = p2_increase_grid(rows, baseline_work, strain)
     fig, ax = plt.subplots(figsize=(6.2, 4.8))
     bound = float(np.nanmax(np.abs(increase))) * 100 or 1.0
@@ -150,7 +178,7 @@ def p2_increase(path, rows: list[dict], baseline_work: float | None = None, stra
     ax.set_title(f"P2: work increase over P1 to ε_R = {strain:.0%}\n(W_P1 = {baseline:.4g} pJ/µm; hatched: aborted, "
                  "interpolated)", fontsize=9)
     fig.colorbar(image, ax=ax, label="W_P2 / W_P1 − 1 (%)")
-    return _save(fig, path)
+    return _save(fig, path, tables)
 
 
 # ---------------------------------------------------------------------------- P3 and overlays
@@ -170,15 +198,18 @@ def _label(row: dict, keys, skip=("tissue.mesh", "tissue.geometry", "tissue.imag
     return ", ".join(parts) or row.get("name", "")
 
 
-def p3_porosity(path, rows: list[dict], keys=()) -> pathlib.Path:
-    """Porosity against temperature (°C) and against the mean cavity pressure (MPa), per tissue."""
+def p3_porosity(path, rows: list[dict], curves: dict[str, dict], keys=(), tables: str | None = None) -> pathlib.Path:
+    """Porosity against temperature (°C) and against the mean cavity pressure (MPa), per tissue.
+
+    ``curves`` are the runs' histories by name (:func:`dolfdens.studies.study_table.read_curves`),
+    the rows' ``tissue`` names their tissue; ``tables``: the hashes to keep in the PNG."""
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     drawn = 0
     for row in rows:
-        history = run_folder.run_history(row["folder"])
-        if "temperature_C" not in history:
+        history = curves.get(row.get("name"), {})
+        if "temperature_C" not in history or "cavity_pressure_mean_MPa" not in history:
             continue
-        tissue = run_tissue(row["folder"])
+        tissue = str(row.get("tissue", "?"))
         colour = TISSUE_COLOURS.get(tissue)
         label = f"{tissue} ({_label(row, keys)})" if _label(row, keys) != row.get("name") else tissue
         if row.get("status") != "finished":
@@ -197,17 +228,21 @@ def p3_porosity(path, rows: list[dict], keys=()) -> pathlib.Path:
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     fig.suptitle("P3 self-densification: porosity")
-    return _save(fig, path)
+    return _save(fig, path, tables)
 
 
-def stress_strain_overlay(path, rows: list[dict], keys=(), title: str = "stress–strain curves") -> pathlib.Path:
-    """All runs' σ_R(ε_R), one panel per tissue; aborted runs dashed, ending where they stopped."""
+def stress_strain_overlay(path, rows: list[dict], curves: dict[str, dict], keys=(),
+                          title: str = "stress–strain curves", tables: str | None = None) -> pathlib.Path:
+    """All runs' σ_R(ε_R), one panel per tissue; aborted runs dashed, ending where they stopped.
+
+    ``curves`` are the runs' histories by name (:func:`dolfdens.studies.study_table.read_curves`),
+    the rows' ``tissue`` names their tissue; ``tables``: the hashes to keep in the PNG."""
     groups: dict[str, list] = {}
     for row in rows:
-        history = run_folder.run_history(row["folder"])
+        history = curves.get(row.get("name"), {})
         if len(history.get("strain", [])) < 2 or not np.any(history.get("stress_MPa", np.zeros(1)) != 0):
             continue
-        groups.setdefault(run_tissue(row["folder"]), []).append((row, history))
+        groups.setdefault(str(row.get("tissue", "?")), []).append((row, history))
     if not groups:
         raise InputError("no run with a stress history to draw")
     tissues = sorted(groups, key=lambda t: (list(TISSUE_COLOURS).index(t) if t in TISSUE_COLOURS else 9, t))
@@ -226,7 +261,7 @@ def stress_strain_overlay(path, rows: list[dict], keys=(), title: str = "stress�
         if len(runs) <= 12:
             ax.legend(fontsize=7)
     fig.suptitle(title)
-    return _save(fig, path)
+    return _save(fig, path, tables)
 
 
 # ---------------------------------------------------------------------------- folding
@@ -413,41 +448,65 @@ def ring_profile(path, profiles, title: str = "growth-ring densification") -> pa
 
 
 # ---------------------------------------------------------------------------- a study's figures
-def study_figures(study, rows: list[dict]) -> list[pathlib.Path]:
-    """The figures that fit the study (written into its folder): P1 work against ω when ω varies, the
-    P2 map when frequency and amplitude vary, P3 porosity, stress–strain overlays for plate protocols,
-    a collapse map of every run that has lumens.csv. A figure that cannot be drawn is reported and
-    skipped; the table is written either way."""
-    out = study.out
-    made: list[pathlib.Path] = []
+def table_figures(study, tables_folder: str | pathlib.Path | None = None,
+                  out: str | pathlib.Path | None = None) -> list[pathlib.Path]:
+    """The study's figures drawn from its tables alone (``study.csv`` and ``curves.csv`` in
+    ``tables_folder``, default the study folder) into ``out`` (default the same folder): P1 work
+    against ω when ω varies, the P2 map when frequency and amplitude vary, P3 porosity, stress–strain
+    overlays for plate protocols. Each PNG keeps the tables' hashes (:func:`tables_digest`). A figure
+    that cannot be drawn is reported and skipped.
+    """
+    tables_folder = pathlib.Path(study.out if tables_folder is None else tables_folder)
+    out = tables_folder if out is None else pathlib.Path(out)
+    table_path = tables_folder / study_table.STUDY_TABLE
+    curves_path = tables_folder / study_table.STUDY_CURVES
+    for path in (table_path, curves_path):
+        if not path.is_file():
+            raise InputError(f"{path} is missing: a study's figures are drawn from its study.csv and curves.csv "
+                             "(dolfdens sweep writes both; --table-only writes them again from the run folders)")
+    rows = study_table.read_table(table_path)
+    curves = study_table.read_curves(curves_path)
+    digest = tables_digest((table_path, curves_path))
     keys = list(study.keys)
     protocol = study.protocol
     jobs = []
     if protocol in ("P1", "P2", "mixed") and "material.moisture" in keys:
         jobs.append(("work_vs_moisture", lambda: p1_work(out / "work_vs_moisture.png", rows, study.strains,
                                                           red_key="material.red" if "material.red" in keys else None,
-                                                          title=f"{study.name}: work of densification")))
+                                                          title=f"{study.name}: work of densification",
+                                                          tables=digest)))
     if protocol == "P2" and "protocol.frequency" in keys and "protocol.amplitude" in keys:
         def p2():
             baseline = None
             if study.baseline is not None:
-                baseline = run_folder_row(study.baseline, (0.3,)).get("work_pJ@0.3")
+                baseline = rows[0].get("baseline_work_pJ@0.3") if rows else None
                 if not _finite(baseline):
                     raise InputError(f"[study] baseline {study.baseline} did not reach 30 % strain")
-            return p2_increase(out / "p2_work_increase.png", rows, baseline, 0.3)
+            return p2_increase(out / "p2_work_increase.png", rows, baseline, 0.3, tables=digest)
         jobs.append(("p2_work_increase", p2))
     if protocol == "P3":
-        jobs.append(("porosity", lambda: p3_porosity(out / "p3_porosity.png", rows, keys)))
+        jobs.append(("porosity", lambda: p3_porosity(out / "p3_porosity.png", rows, curves, keys, tables=digest)))
     if protocol in ("P1", "P2", "mixed"):
-        jobs.append(("stress_strain", lambda: stress_strain_overlay(out / "stress_strain.png", rows, keys,
-                                                                    f"{study.name}: stress–strain")))
+        jobs.append(("stress_strain", lambda: stress_strain_overlay(out / "stress_strain.png", rows, curves, keys,
+                                                                    f"{study.name}: stress–strain", tables=digest)))
+    return _draw(jobs)
+
+
+def run_figures(study, rows: list[dict]) -> list[pathlib.Path]:
+    """The figures drawn into the run folders: a collapse map of every run that has lumens.csv."""
     settings = folding.FoldingSettings.from_dict(study.folding)
+    jobs = []
     for row in rows:
         folder = pathlib.Path(row["folder"])
         if run_folder.RunFolder(folder).lumens.is_file():
             def draw(folder=folder):
                 return folding_report(folder, settings, title=f"{study.name}: {folder.name}")[1]
             jobs.append((f"collapse map of {folder.name}", draw))
+    return _draw(jobs)
+
+
+def _draw(jobs) -> list[pathlib.Path]:
+    made: list[pathlib.Path] = []
     for name, job in jobs:
         try:
             made.append(job())

@@ -1,6 +1,8 @@
-"""The study table: one row per run folder — its status, what :mod:`~dolfdens.studies.metrics`
-reads off its history, and its folding figures — written as ``study.csv`` (docs/studies.md,
-"study.csv").
+"""The study's tables: one row per run folder — its status, what :mod:`~dolfdens.studies.metrics`
+reads off its history, and its folding figures — written as ``study.csv``, and every run's curves
+(strain, stress, porosity, and for P3 temperature and cavity pressure at each output step) as
+``curves.csv`` (docs/studies.md, "study.csv"). The two tables are all the study's figures are
+drawn from, so a study folder keeps its figures reproducible without its run folders.
 
 The parameters of the rows are in internal units (strain and moisture as fractions, µm, s, Hz,
 °C); the metrics' units are in their column names (``work_pJ@0.3`` pJ per µm of depth,
@@ -10,18 +12,29 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import pathlib
 from typing import Any
+
+import numpy as np
 
 from dolfdens.errors import InputError
 from dolfdens.log import get_logger
 from dolfdens.outputs import run_folder
 from dolfdens.studies import folding, metrics
+from dolfdens.studies.runs import run_tissue
 
 logger = get_logger("study_table")
 
 #: The study table's file in the study folder.
 STUDY_TABLE = "study.csv"
+#: The runs' curves in the study folder.
+STUDY_CURVES = "curves.csv"
+#: History columns the curves keep (those a run has), after the point's ``name``.
+CURVE_COLUMNS = ("strain", "stress_MPa", "porosity", "temperature_C", "cavity_pressure_mean_MPa")
+#: Parameters that name a file: written relative to the study folder, so a table does not carry
+#: the machine's paths.
+PATH_KEYS = ("tissue.mesh", "tissue.geometry", "tissue.image")
 
 
 def run_folder_row(folder: str | pathlib.Path, strains, folding_settings: dict | None = None) -> dict:
@@ -63,13 +76,45 @@ def collect(study) -> list[dict]:
     """One row per point of a :class:`~dolfdens.studies.sweep.Study`: its name and folder, its
     parameters (internal units), then :func:`run_folder_row`."""
     rows = []
+    baseline = None
+    if getattr(study, "baseline", None) is not None:
+        baseline = run_folder_row(study.baseline, (0.3,)).get("work_pJ@0.3", float("nan"))
     for point in study.points:
         folder = study.folder(point)
-        row: dict[str, Any] = {"name": point.name, "folder": str(folder)}
+        row: dict[str, Any] = {"name": point.name, "folder": str(folder), "tissue": run_tissue(folder)}
         row.update({key: point.value(key) for key in study.keys if key in point.parameters})
         row.update(run_folder_row(folder, study.strains, study.folding))
+        if baseline is not None:  # the P2 map's reference, so that it is drawn from this table alone
+            row["baseline_work_pJ@0.3"] = baseline
         rows.append(row)
     return rows
+
+
+def curve_rows(rows: list[dict]) -> list[dict]:
+    """Every run's history at its output steps (:data:`CURVE_COLUMNS` it has), in long form: one
+    row per (run, output step), the run by its ``name``. Runs without a history add nothing."""
+    out = []
+    for row in rows:
+        history = run_folder.run_history(row["folder"])
+        columns = [c for c in CURVE_COLUMNS if c in history]
+        if not columns or not len(history[columns[0]]):
+            continue
+        for k in range(len(history[columns[0]])):
+            out.append({"name": row["name"], **{c: float(history[c][k]) for c in columns}})
+    return out
+
+
+def read_curves(path: str | pathlib.Path) -> dict[str, dict[str, np.ndarray]]:
+    """``curves.csv`` as run name → column → values (empty cells → NaN), runs in first-seen order."""
+    curves: dict[str, dict[str, list]] = {}
+    with open(path, newline="") as handle:
+        for row in csv.DictReader(handle):
+            run = curves.setdefault(row["name"], {})
+            for key, text in row.items():
+                if key != "name":
+                    run.setdefault(key, []).append(float(text) if text != "" else np.nan)
+    return {name: {k: np.asarray(v, dtype=float) for k, v in run.items()
+                   if np.any(np.isfinite(np.asarray(v, dtype=float)))} for name, run in curves.items()}
 
 
 def status_counts(rows: list[dict]) -> dict[str, int]:
@@ -77,16 +122,27 @@ def status_counts(rows: list[dict]) -> dict[str, int]:
     return {s: sum(r["status"] == s for r in rows) for s in run_folder.STATUSES}
 
 
+def _relative(value: Any, start: pathlib.Path) -> Any:
+    if isinstance(value, str) and os.path.isabs(value):
+        return os.path.relpath(value, start)
+    return value
+
+
 def write_table(rows: list[dict], path: str | pathlib.Path) -> pathlib.Path:
-    """Write ``study.csv``: the union of the rows' columns, in first-seen order; NaN as empty."""
+    """Write ``study.csv`` (or ``curves.csv``): the union of the rows' columns, in first-seen order;
+    NaN as empty; the run ``folder`` and file parameters (:data:`PATH_KEYS`) relative to the
+    table's folder."""
     columns = run_folder.union_columns(rows)
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    start = path.parent.resolve()
     with open(path, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=columns)
         writer.writeheader()
         for row in rows:
-            writer.writerow({k: ("" if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()})
+            writer.writerow({k: ("" if isinstance(v, float) and math.isnan(v)
+                                 else _relative(v, start) if k == "folder" or k in PATH_KEYS else v)
+                             for k, v in row.items()})
     return path
 
 

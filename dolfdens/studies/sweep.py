@@ -522,7 +522,9 @@ def run_sweep(study: Study, comm: MPI.Comm = MPI.COMM_WORLD, ranks_per_run: int 
 
 def write_results(study: Study, comm: MPI.Comm = MPI.COMM_WORLD,
                   figures: bool = True) -> tuple[list[dict] | None, pathlib.Path | None]:
-    """``study.csv`` and the figures from the run folders, on rank 0 of ``comm`` (collective).
+    """``study.csv``, ``curves.csv`` and the figures from the run folders, on rank 0 of ``comm``
+    (collective). The study's figures are drawn from the two tables as written
+    (:func:`dolfdens.studies.figures.table_figures`), the collapse maps into the run folders.
 
     A failure on rank 0 is passed to every rank, so none waits for rank 0 forever.
     """
@@ -531,12 +533,13 @@ def write_results(study: Study, comm: MPI.Comm = MPI.COMM_WORLD,
         try:
             rows = study_table.collect(study)
             table = study_table.write_table(rows, study.out / study_table.STUDY_TABLE)
+            study_table.write_table(study_table.curve_rows(rows), study.out / study_table.STUDY_CURVES)
             _log_line(study, f"{study_table.STUDY_TABLE} written: "
                       + ", ".join(f"{s} {n}" for s, n in study_table.status_counts(rows).items()))
             if figures:
                 from dolfdens.studies import figures as study_figures
 
-                for path in study_figures.study_figures(study, rows):
+                for path in study_figures.table_figures(study) + study_figures.run_figures(study, rows):
                     logger.info(f"figure {path}")
         except Exception as error:  # noqa: BLE001 - re-raised on every rank below
             failure = (isinstance(error, InputError), f"{type(error).__name__}: {error}")
@@ -545,3 +548,22 @@ def write_results(study: Study, comm: MPI.Comm = MPI.COMM_WORLD,
     if failure is not None:
         raise (InputError if failure[0] else RuntimeError)(f"writing the study's results failed: {failure[1]}")
     return rows, table
+
+
+def publish(study: Study, destination: str | pathlib.Path) -> list[pathlib.Path]:
+    """Copy the study's tables (``study.csv``, ``curves.csv``) to ``destination`` and draw its
+    figures there from the copies: the results without the run folders, e.g. to commit beside the
+    documentation. Returns the files written."""
+    import shutil
+
+    from dolfdens.studies import figures as study_figures
+
+    destination = pathlib.Path(destination)
+    destination.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name in (study_table.STUDY_TABLE, study_table.STUDY_CURVES):
+        source = study.out / name
+        if not source.is_file():
+            raise InputError(f"{source} is missing: run the sweep (or --table-only) before publishing its results")
+        written.append(pathlib.Path(shutil.copyfile(source, destination / name)))
+    return written + study_figures.table_figures(study, destination)

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from dolfdens.cli import main
+from dolfdens.outputs import run_folder
 from dolfdens.studies import figures, runs
 from dolfdens.tissue.geometry import TissueGeometry, Tracheid
 
@@ -69,11 +70,15 @@ def test_study_figures_from_rows(tmp_path):
             name = f"w{omega}_r{red}"
             folder = fake_run(tmp_path / name, status="finished" if omega < 0.24 or red < 1 else "aborted")
             rows.append({"name": name, "folder": str(folder), "material.moisture": omega, "material.red": red,
+                         "tissue": runs.run_tissue(folder),
                          "status": "finished", "work_density_MJ_m3@0.3": 1 + omega + red,
                          "work_density_MJ_m3@0.5": np.nan if omega == 0.24 else 2 + omega})
+    curves = {row["name"]: run_folder.run_history(row["folder"]) for row in rows}
     assert figures.p1_work(tmp_path / "w.png", rows, (0.3, 0.5)).stat().st_size > 10_000
-    assert figures.stress_strain_overlay(tmp_path / "s.png", rows, ["material.moisture", "material.red"]).is_file()
+    assert figures.stress_strain_overlay(tmp_path / "s.png", rows, curves, ["material.moisture", "material.red"]).is_file()
     assert runs.run_tissue(rows[0]["folder"]) == "EW"
+    with pytest.raises(figures.InputError, match="no run with a stress history"):
+        figures.stress_strain_overlay(tmp_path / "s.png", rows, {}, ["material.moisture"])
 
 
 def test_p2_map_and_p3_porosity_figures(tmp_path):
@@ -90,5 +95,6 @@ def test_p2_map_and_p3_porosity_figures(tmp_path):
             writer.writerow(["time_s", "strain", "temperature_C", "cavity_pressure_mean_MPa", "porosity"])
             for t in np.linspace(0, 1, 11):
                 writer.writerow([t, 0.1 * t, t_end * t, -3 * t_end * t * 1e-3, 0.6 - 0.3 * t])
-        p3.append({"name": tissue, "folder": str(folder), "status": "finished"})
-    assert figures.p3_porosity(tmp_path / "p3.png", p3).stat().st_size > 10_000
+        p3.append({"name": tissue, "folder": str(folder), "status": "finished", "tissue": tissue})
+    curves = {row["name"]: run_folder.run_history(row["folder"]) for row in p3}
+    assert figures.p3_porosity(tmp_path / "p3.png", p3, curves).stat().st_size > 10_000

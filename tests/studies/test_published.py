@@ -1,0 +1,122 @@
+"""A study's results without its runs: study.csv and curves.csv hold everything its figures are
+drawn from, each figure carries the SHA-256 of the two tables, and the results committed in
+docs/studies/ are checked to belong to their tables and to be made again from them alone (by hash:
+pixels differ between platforms, hashes do not)."""
+from __future__ import annotations
+
+import csv
+import pathlib
+import shutil
+
+import pytest
+from mpi4py import MPI
+
+from dolfdens.cli import main
+from dolfdens.errors import InputError
+from dolfdens.studies import figures, study_table, sweep
+
+from tests.paths import REPO
+from tests.studies.conftest import base_tables
+
+PUBLISHED = REPO / "docs" / "studies"
+
+
+def published_folders() -> list[pathlib.Path]:
+    return sorted(p.parent for p in PUBLISHED.glob("*/" + study_table.STUDY_TABLE))
+
+
+def pngs(folder: pathlib.Path) -> set[str]:
+    return {p.name for p in folder.glob("*.png")}
+
+
+def test_a_sweep_draws_its_figures_from_its_tables_and_publishes_them(tiny_mesh, tmp_path):
+    data = {"study": {"strains": [0.01, 0.02]}, "base": base_tables(tiny_mesh),
+            "grid": {"material.moisture": ["0%", "30%"]}}
+    study = sweep.study_from_dict(data, tmp_path, "tiny", out=tmp_path / "study")
+    result = sweep.run_sweep(study, MPI.COMM_SELF)
+    assert set(result.statuses.values()) == {"finished"}
+    tables = [study.out / study_table.STUDY_TABLE, study.out / study_table.STUDY_CURVES]
+    digest = figures.tables_digest(tables)
+    assert pngs(study.out) == {"work_vs_moisture.png", "stress_strain.png"}
+    for name in pngs(study.out):
+        assert figures.figure_tables(study.out / name) == digest
+    # curves.csv holds each run's history at its output steps; study.csv its tissue and relative folder
+    curves = study_table.read_curves(tables[1])
+    for point in study.points:
+        with open(study.folder(point) / "history.csv") as handle:
+            history = list(csv.DictReader(handle))
+        assert len(curves[point.name]["strain"]) == len(history) == 11
+        assert curves[point.name]["stress_MPa"][-1] == float(history[-1]["stress_MPa"])
+    rows = study_table.read_table(tables[0])
+    assert [r["folder"] for r in rows] == [p.name for p in study.points] and {r["tissue"] for r in rows} == {"EW"}
+
+    # published: the tables copied and the figures drawn from the copies; the runs are not needed
+    published = tmp_path / "published"
+    written = sweep.publish(study, published)
+    assert {p.name for p in written} == {"study.csv", "curves.csv", "work_vs_moisture.png", "stress_strain.png"}
+    shutil.rmtree(study.out)
+    made = figures.table_figures(study, published, tmp_path / "again")
+    assert {p.name for p in made} == pngs(published)
+    for path in made:
+        assert figures.figure_tables(path) == figures.tables_digest([published / "study.csv", published / "curves.csv"])
+    # a table changed after its figures were drawn no longer matches them
+    with open(published / "curves.csv", "a") as handle:
+        handle.write(f"{study.points[0].name},0.5,1.0,0.1\n")
+    assert figures.figure_tables(published / "stress_strain.png") != figures.tables_digest(
+        [published / "study.csv", published / "curves.csv"])
+
+
+def test_figures_from_tables_need_both_tables(tiny_mesh, tmp_path):
+    study = sweep.study_from_dict({"base": base_tables(tiny_mesh), "grid": {"material.red": [0.5]}}, tmp_path, "s",
+                                  out=tmp_path / "empty")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(InputError, match="study.csv is missing"):
+        figures.table_figures(study)
+    with pytest.raises(InputError, match="run the sweep"):
+        sweep.publish(study, tmp_path / "out")
+
+
+@pytest.mark.parametrize("folder", published_folders(), ids=lambda p: p.name)
+def test_committed_study_figures_belong_to_their_tables(folder, tmp_path):
+    """Each folder of docs/studies/ comes from the study file of its name in demos/studies/; its
+    figures carry the hashes of its committed tables, and the same figures are made from them."""
+    source = REPO / "demos" / "studies" / f"{folder.name}.toml"
+    assert source.is_file(), f"{folder} has no study file {source.name} in demos/studies"
+    study = sweep.load_study(source, out=folder)
+    digest = figures.tables_digest([folder / study_table.STUDY_TABLE, folder / study_table.STUDY_CURVES])
+    committed = pngs(folder)
+    assert committed, f"{folder} has tables but no figures"
+    for name in committed:
+        assert figures.figure_tables(folder / name) == digest, f"{folder / name} was not drawn from these tables"
+    made = figures.table_figures(study, folder, tmp_path)
+    assert {p.name for p in made} == committed
+    assert all(figures.figure_tables(p) == digest for p in made)
+    rows = study_table.read_table(folder / study_table.STUDY_TABLE)
+    assert [r["name"] for r in rows] == [p.name for p in study.points]
+
+
+def test_figures_from_tables_on_the_command_line(tiny_mesh, tmp_path):
+    (tmp_path / "s.toml").write_text(f"""
+[study]
+strains = [0.01]
+[base.tissue]
+mesh = "{tiny_mesh}"
+[base.protocol]
+strain = 0.01
+[base.numerics]
+step_time = "0.05 s"
+outputs = 10
+target_time_increment = "6e-5 s"
+[base.output]
+field_frames = 2
+snapshot_strains = []
+plots = false
+[grid]
+"material.moisture" = ["12%"]
+""")
+    out = ["--out", str(tmp_path / "o")]
+    assert main(["sweep", str(tmp_path / "s.toml"), *out, "--no-figures"]) == 0
+    assert pngs(tmp_path / "o") == set()
+    assert main(["sweep", str(tmp_path / "s.toml"), *out, "--from-tables"]) == 0
+    assert pngs(tmp_path / "o") == {"work_vs_moisture.png", "stress_strain.png"}
+    assert main(["sweep", str(tmp_path / "s.toml"), *out, "--from-tables", "--table-only"]) == 2
