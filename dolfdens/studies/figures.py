@@ -78,29 +78,55 @@ def _save(fig, path, tables: str | None = None) -> pathlib.Path:
 
 
 # ---------------------------------------------------------------------------- P1
+def _tissue_order(tissue: str):
+    return (list(TISSUE_COLOURS).index(tissue) if tissue in TISSUE_COLOURS else 9, tissue)
+
+
+def work_lines(rows: list[dict], column: str, moisture_key: str = "material.moisture",
+               red_key: str | None = "material.red") -> list[tuple[str | None, float | None, np.ndarray, np.ndarray]]:
+    """The lines of :func:`p1_work` for one ``column``: (tissue, red, ω in %, work) per red — and per
+    tissue (the rows' ``tissue``) when the rows hold more than one, else tissue None — each sorted by
+    ω; work NaN where a run did not reach the strain."""
+    rows = [r for r in rows if _finite(r.get(moisture_key))]
+    reds = sorted({r.get(red_key) for r in rows if red_key and _finite(r.get(red_key))}) if red_key else []
+    tissues = sorted({str(r.get("tissue", "?")) for r in rows}, key=_tissue_order)
+    lines = []
+    for tissue in tissues if len(tissues) > 1 else [None]:
+        for red in reds or [None]:
+            chosen = sorted((r for r in rows if (red is None or r.get(red_key) == red)
+                             and (tissue is None or str(r.get("tissue", "?")) == tissue)), key=lambda r: r[moisture_key])
+            if chosen:
+                lines.append((tissue, red, np.array([100 * r[moisture_key] for r in chosen]),
+                              np.array([r.get(column, np.nan) for r in chosen], dtype=float)))
+    return lines
+
+
 def p1_work(path, rows: list[dict], strains, moisture_key: str = "material.moisture",
             red_key: str | None = "material.red", title: str = "P1: work of densification",
             tables: str | None = None) -> pathlib.Path:
-    """Work density (MJ/m³) to each strain against ω (%), one line per red; aborted runs drawn as ×
-    at the ω axis of the panels they did not reach. ``tables``: the hashes to keep in the PNG."""
+    """Work density (MJ/m³) to each strain against ω (%), one line per red — and per tissue when the
+    rows hold more than one, coloured by tissue (:func:`work_lines`); aborted runs drawn as × at the
+    ω axis of the panels they did not reach. ``tables``: the hashes to keep in the PNG."""
     strains = list(strains)
-    rows = [r for r in rows if _finite(r.get(moisture_key))]
-    if not rows:
+    if not any(_finite(r.get(moisture_key)) for r in rows):
         raise InputError(f"no run with a value of {moisture_key} to draw")
     fig, axes = plt.subplots(1, len(strains), figsize=(4.2 * len(strains), 3.8), squeeze=False)
-    reds = sorted({r.get(red_key) for r in rows if red_key and _finite(r.get(red_key))}) if red_key else [None]
+    reds = sorted({r.get(red_key) for r in rows if red_key and _finite(r.get(red_key))}) if red_key else []
     cmap = plt.get_cmap("viridis")
+    markers, styles = "os^Dv", ["-", "--", ":", "-."]
+    labelled = False
     for ax, strain in zip(axes[0], strains):
-        column = f"work_density_MJ_m3@{strain:g}"
-        for k, red in enumerate(reds or [None]):
-            chosen = [r for r in rows if red is None or r.get(red_key) == red]
-            chosen.sort(key=lambda r: r[moisture_key])
-            omega = np.array([100 * r[moisture_key] for r in chosen])
-            work = np.array([r.get(column, np.nan) for r in chosen], dtype=float)
-            colour = cmap(k / max(len(reds) - 1, 1))
-            label = f"red = {red:g}" if red is not None else None
+        for tissue, red, omega, work in work_lines(rows, f"work_density_MJ_m3@{strain:g}", moisture_key, red_key):
+            k = reds.index(red) if red in reds else 0
+            if tissue is not None:
+                colour, style = TISSUE_COLOURS.get(tissue, "0.3"), styles[k % len(styles)]
+                label = tissue + (f", red = {red:g}" if red is not None else "")
+            else:
+                colour, style = cmap(k / max(len(reds) - 1, 1)), "-"
+                label = f"red = {red:g}" if red is not None else None
+            labelled = labelled or label is not None
             ok = np.isfinite(work)
-            ax.plot(omega[ok], work[ok], "o-", color=colour, label=label, ms=4)
+            ax.plot(omega[ok], work[ok], style, marker=markers[k % len(markers)], color=colour, label=label, ms=4)
             if (~ok).any():
                 ax.plot(omega[~ok], np.zeros((~ok).sum()), "x", color=colour, ms=7, clip_on=False)
         ax.set_xlabel("moisture content ω (%)")
@@ -108,7 +134,7 @@ def p1_work(path, rows: list[dict], strains, moisture_key: str = "material.moist
         ax.set_title(f"to ε_R = {strain:.0%}")
         ax.set_ylim(bottom=0)
         ax.grid(alpha=0.3)
-    if reds and reds[0] is not None:
+    if labelled:
         axes[0][-1].legend(fontsize=8, title="× = run did not reach ε", title_fontsize=7)
     fig.suptitle(title)
     return _save(fig, path, tables)

@@ -81,6 +81,19 @@ def test_study_figures_from_rows(tmp_path):
         figures.stress_strain_overlay(tmp_path / "s.png", rows, {}, ["material.moisture"])
 
 
+def test_work_lines_keep_tissues_apart():
+    """A study over tissues and ω (p1_tissues) draws one line per tissue and red, not one zig-zag
+    through all tissues at each ω."""
+    rows = [{"tissue": t, "material.moisture": m, "material.red": r, "work_density_MJ_m3@0.3": w + 10 * m + r}
+            for t, w in (("LW", 100.0), ("EW", 10.0)) for m in (0.3, 0.0) for r in (0.2, 1.0)]
+    lines = figures.work_lines(rows, "work_density_MJ_m3@0.3")
+    assert [(t, r) for t, r, _, _ in lines] == [("EW", 0.2), ("EW", 1.0), ("LW", 0.2), ("LW", 1.0)]
+    tissue, red, omega, work = lines[3]
+    assert list(omega) == [0.0, 30.0] and list(work) == pytest.approx([101.0, 104.0])
+    single = figures.work_lines([r for r in rows if r["tissue"] == "EW"], "work_density_MJ_m3@0.3")
+    assert [(t, r) for t, r, _, _ in single] == [(None, 0.2), (None, 1.0)]
+
+
 def test_p2_map_and_p3_porosity_figures(tmp_path):
     rows = [{"protocol.frequency": f, "protocol.amplitude": a, "status": "aborted" if (f, a) == (5.0, 5.0) else "finished",
              "work_pJ@0.3": np.nan if (f, a) == (5.0, 5.0) else 100.0 * (1 + 0.01 * f * a)}
