@@ -5,9 +5,11 @@
  *                          max |mu - 1| over the eigenvalues mu of C_before^-1 C (NaN if a point's
  *                          C or C_before has a NaN).
  *
- * Arrays (row-major, contiguous): gradients (n, q, 6, 2) dN_a/dX_J in the reference configuration;
- * displacement (n, 6, 2) the cells' nodal displacements; jacobians (n, q); before and after
- * (n, q, 3) as [C11, C22, C12]; drift (n). */
+ * Arrays (row-major, contiguous): gradients (n, stride, 6, 2) dN_a/dX_J in the reference
+ * configuration, of which the first q points of each cell are read (stride = q for
+ * deformation_jacobians; the health checks' points hold the tangents' points first and the nodes
+ * after them, so one array serves both); displacement (n, 6, 2) the cells' nodal displacements;
+ * jacobians (n, q); before and after (n, q, 3) as [C11, C22, C12]; drift (n). */
 #include <math.h>
 #include <stdint.h>
 
@@ -36,7 +38,7 @@ void deformation_jacobians(int64_t n, int64_t q, const double *gradients, const 
         }
 }
 
-void cauchy_green_drift(int64_t n, int64_t q, const double *gradients, const double *displacement,
+void cauchy_green_drift(int64_t n, int64_t q, int64_t stride, const double *gradients, const double *displacement,
                         const double *before, double *after, double *drift)
 {
     for (int64_t c = 0; c < n; ++c) {
@@ -45,7 +47,7 @@ void cauchy_green_drift(int64_t n, int64_t q, const double *gradients, const dou
         int has_nan = 0;
         for (int64_t p = 0; p < q; ++p) {
             double F[4];
-            deformation_gradient(gradients + (c * q + p) * 12, u, F);
+            deformation_gradient(gradients + (c * stride + p) * 12, u, F);
             double *C = after + (c * q + p) * 3;
             C[0] = F[0] * F[0] + F[2] * F[2];
             C[1] = F[1] * F[1] + F[3] * F[3];

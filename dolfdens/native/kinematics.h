@@ -4,5 +4,5 @@
 void deformation_jacobians(int64_t n, int64_t q, const double *gradients, const double *displacement,
                            double *jacobians);
 
-void cauchy_green_drift(int64_t n, int64_t q, const double *gradients, const double *displacement,
+void cauchy_green_drift(int64_t n, int64_t q, int64_t stride, const double *gradients, const double *displacement,
                         const double *before, double *after, double *drift);

@@ -46,14 +46,18 @@ class CompiledKinematics:
     def cauchy_green_drift(self, gradients: np.ndarray, displacement: np.ndarray, before: np.ndarray,
                            after: np.ndarray) -> np.ndarray:
         """FᵀF into ``after`` (n, q, 3) as [C11, C22, C12], F = I + Σ_a u_a ⊗ ∂N_a/∂X from ∂N/∂X
-        ``gradients`` (n, q, 6, 2) and the cells' nodal ``displacement`` (n, 6, 2) (µm); returns
-        each cell's largest :func:`~dolfdens.solvers.element_tangent.relative_change` from
-        ``before`` (n, q, 3) over its points — NaN if a point has one."""
-        n, q = gradients.shape[:2]
+        ``gradients`` (n, ≥ q, 6, 2; the first q points of each cell are read) and the cells' nodal
+        ``displacement`` (n, 6, 2) (µm); returns each cell's largest
+        :func:`~dolfdens.solvers.element_tangent.relative_change` from ``before`` (n, q, 3) over
+        its points — NaN if a point has one."""
+        n, q = before.shape[:2]
+        stride = gradients.shape[1] if gradients.ndim == 4 else -1
+        if stride < q:
+            raise TypeError(f"gradients: expected (n, ≥ {q}, 6, 2) for {q} points a cell, got shape {gradients.shape}")
         drift = np.empty(n)
         ffi = self._ffi
         self._lib.cauchy_green_drift(
-            n, q, checked_pointer(ffi, gradients, np.float64, (n, q, 6, 2), "gradients"),
+            n, q, stride, checked_pointer(ffi, gradients, np.float64, (n, stride, 6, 2), "gradients"),
             checked_pointer(ffi, displacement, np.float64, (n, 6, 2), "displacement"),
             checked_pointer(ffi, before, np.float64, (n, q, 3), "before"),
             checked_pointer(ffi, after, np.float64, (n, q, 3), "after"),

@@ -54,7 +54,9 @@ class DeformationProbe:
         more = () if barrier_degree is None else (barrier_degree,)
         self.points = p2_element.evaluation_points(quadrature_degree, *more)
         nodes = np.asarray(cell_nodes[:n_cells])
-        self.gradients, _ = p2_element.gradients_at(reference_positions[nodes], self.points)
+        #: ∂N/∂X (cells, points, 6, 2) and det ∂X/∂ξ (cells, points) at the points, on the
+        #: reference mesh (the element tangents read the rules' points of the same arrays)
+        self.gradients, self.reference_det = p2_element.gradients_at(reference_positions[nodes], self.points)
         self._cell_dofs = node_dofs(nodes)
         self.compiled = choose_compiled(CompiledKinematics.load, kernel, u.function_space.mesh.comm, "kinematics")
 

@@ -111,6 +111,12 @@ class ElementTangents:
         ``"auto"`` (the compiled K_e and λ_max of :mod:`dolfdens.native.element_tangent` and FᵀF
         of :mod:`dolfdens.native.kinematics` where they build on every rank, else numpy),
         ``"native"`` or ``"numpy"`` (the reference).
+    point_gradients
+        (∂N/∂X (n_cells, P, 6, 2), det ∂X/∂ξ (n_cells, P)) of the owned cells at
+        :func:`dolfdens.p2_element.evaluation_points` of the law's and the barrier's rules — the
+        rules' points first, then the nodes —, as :class:`dolfdens.solvers.diagnostics.DeformationProbe`
+        holds them: the tangents read the rules' points of that array instead of computing their
+        own. None: computed here.
     """
 
     #: Relative change of FᵀF at a point (:func:`relative_change`) since the last evaluation beyond
@@ -122,31 +128,38 @@ class ElementTangents:
     MARGIN_PER_DRIFT = 3.0
 
     def __init__(self, u: dolfinx.fem.Function, stiffness: dolfinx.fem.Function, model: materials.MaterialModel,
-                 cell_nodes: np.ndarray, reference_positions: np.ndarray, n_cells: int, kernel: str = "auto"):
+                 cell_nodes: np.ndarray, reference_positions: np.ndarray, n_cells: int, kernel: str = "auto",
+                 point_gradients: tuple[np.ndarray, np.ndarray] | None = None):
         if model.linear:
             raise ValueError("the linear law has a constant tangent: its element estimate never changes")
         self.u, self.model, self.mesh = u, model, u.function_space.mesh
         self.native = choose_kernel(kernel, self.mesh.comm)
         self.kinematics = choose_compiled(CompiledKinematics.load, kernel, self.mesh.comm, "kinematics")
         self.n_cells = n_cells
-        positions = reference_positions[cell_nodes[:n_cells]]
         self._rules = []  # (gradients, |weights|, A expression) of the law and, if any, the barrier
         rules = [(model.quadrature_degree, False)]
         if materials.has_barrier(model):
             rules.append((model.barrier_rule, True))
-        made = [p2_element.physical_gradients(positions, degree) for degree, _ in rules]
-        # ∂N/∂X at the points of every rule in one array (FᵀF there is what a cell's λ_max depends
-        # on); each rule's K_e reads its slice of it
-        self._point_gradients = np.concatenate([gradients for gradients, _ in made], axis=1)
+        points = p2_element.evaluation_points(*[degree for degree, _ in rules])
+        self.n_points = len(points) - len(p2_element.REFERENCE_NODES)  # FᵀF there is what λ_max depends on
+        if point_gradients is None:
+            gradients, det = p2_element.gradients_at(reference_positions[cell_nodes[:n_cells]], points[: self.n_points])
+        else:
+            gradients, det = point_gradients
+            if gradients.shape[:2] != (n_cells, len(points)) or det.shape != (n_cells, len(points)):
+                raise ValueError(f"point_gradients: expected ∂N/∂X of shape ({n_cells}, {len(points)}, 6, 2) and "
+                                 f"det ∂X/∂ξ ({n_cells}, {len(points)}) at the evaluation points of rules "
+                                 f"{[degree for degree, _ in rules]}, got {gradients.shape} and {det.shape}")
+        #: ∂N/∂X at the rules' points (the first n_points of each cell; a shared array may hold more)
+        self._point_gradients = gradients
         start = 0
-        for (degree, barrier), (gradients, weights) in zip(rules, made):
-            points, _ = p2_element.quadrature(degree)
-            expression = dolfinx.fem.Expression(materials.elasticity_tensor(u, stiffness, model, barrier), points)
-            stop = start + gradients.shape[1]
-            self._rules.append((self._point_gradients[:, start:stop], np.abs(weights), expression))
+        for degree, barrier in rules:
+            rule_points, weights = p2_element.quadrature(degree)
+            expression = dolfinx.fem.Expression(materials.elasticity_tensor(u, stiffness, model, barrier), rule_points)
+            stop = start + len(rule_points)
+            self._rules.append((gradients[:, start:stop], np.abs(weights[None, :] * det[:, start:stop]), expression))
             start = stop
         self._cell_dofs = node_dofs(cell_nodes[:n_cells])
-        self.n_points = self._point_gradients.shape[1]
         #: λ_max × element mass (mass-independent: scaling a cell's density divides its λ_max) and FᵀF
         #: at the last evaluation of each cell
         self.stiffness_eigenvalue = np.full(n_cells, np.nan)
@@ -163,7 +176,7 @@ class ElementTangents:
         F from the nodal displacements (:func:`dolfdens.p2_element.deformation_gradients`, what
         :func:`dolfdens.model.materials.deformation_gradient` is in UFL; the tests compare them).
         """
-        F = p2_element.deformation_gradients(self._point_gradients, self.cell_displacements())
+        F = p2_element.deformation_gradients(self._point_gradients[:, : self.n_points], self.cell_displacements())
         return np.stack([F[..., 0, 0] ** 2 + F[..., 1, 0] ** 2, F[..., 0, 1] ** 2 + F[..., 1, 1] ** 2,
                          F[..., 0, 0] * F[..., 0, 1] + F[..., 1, 0] * F[..., 1, 1]], axis=-1)
 

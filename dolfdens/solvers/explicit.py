@@ -205,7 +205,8 @@ class ExplicitSolver:
         self.locator = diagnostics.CellLocator(self.cell_nodes, self.reference_positions, body.cell_tags)
         self.increment = IncrementControl(settings, self.forces, self.scaled_mass, self.damping, self.hooks,
                                           self._cell_node_positions,
-                                          start_vector(self.reference_positions, self.n_owned // 2))
+                                          start_vector(self.reference_positions, self.n_owned // 2),
+                                          (self.probe.gradients, self.probe.reference_det))
 
         self.energies = EnergyAccounts([m.name for m in self.motions], [h.name for h in self.hooks])
         self._largest_energy = 0.0

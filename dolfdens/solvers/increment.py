@@ -153,6 +153,9 @@ class IncrementControl:
         ``cell_positions(deformed)`` → (local cells, 6, 2) node positions (µm).
     start_vector
         A rough vector over the owned dofs for the eigen-solves (the same on any partition).
+    point_gradients
+        The reference gradients the element tangents read (:class:`~.element_tangent.ElementTangents`;
+        the health checks' :class:`~.diagnostics.DeformationProbe` holds them), or None.
     """
 
     #: A relative change of the element estimate since the last global eigen-solve beyond which it is solved again.
@@ -161,7 +164,8 @@ class IncrementControl:
     GLOBAL_EVERY = 20
 
     def __init__(self, settings, forces: WallForces, mass: ScaledMass, damping: Damping,
-                 hooks: Sequence[ForceHook], cell_positions: Callable[[bool], np.ndarray], start_vector: np.ndarray):
+                 hooks: Sequence[ForceHook], cell_positions: Callable[[bool], np.ndarray], start_vector: np.ndarray,
+                 point_gradients: tuple[np.ndarray, np.ndarray] | None = None):
         self.settings = settings
         self.forces = forces
         self.model = forces.model
@@ -175,7 +179,8 @@ class IncrementControl:
         self.estimate: dict | None = None
         self.omega2_reference: np.ndarray | None = None  # ω² of every owned cell on the undeformed mesh
         self.tangents = None if self.model.linear else ElementTangents(
-            forces.u, forces.body.stiffness, self.model, forces.cell_nodes, forces.reference_positions, self.n_cells)
+            forces.u, forces.body.stiffness, self.model, forces.cell_nodes, forces.reference_positions, self.n_cells,
+            point_gradients=point_gradients)
         self.ratio = 1.0  # global / element estimate of the critical increment at the last global solve
         self.element_at_global = None  # the element estimate (s) at the last global solve
         self.refreshes_since_global = 0

@@ -61,3 +61,25 @@ def test_the_kinematics_kernel_refuses_a_wrong_array():
     kernel = CompiledKinematics.load()
     with pytest.raises(TypeError, match="displacement: expected a contiguous float64 array of shape \\(2, 6, 2\\)"):
         kernel.jacobians(np.zeros((2, 3, 6, 2)), np.zeros((2, 6, 2), dtype=np.float32))
+    with pytest.raises(TypeError, match="gradients: expected \\(n, ≥ 3, 6, 2\\)"):
+        kernel.cauchy_green_drift(np.zeros((2, 2, 6, 2)), np.zeros((2, 6, 2)), np.ones((2, 3, 3)), np.zeros((2, 3, 3)))
+
+
+def test_cauchy_green_reads_the_first_points_of_a_longer_gradient_array():
+    """With gradients of more points a cell than asked for, FᵀF and the drift are those of the
+    first points: the tangents read the health checks' array (their points, then the nodes)."""
+    from dolfdens.native.kinematics import CompiledKinematics
+
+    pytest.importorskip("cffi")
+    kernel = CompiledKinematics.load()
+    rng = np.random.default_rng(4)
+    gradients = rng.normal(size=(5, 7, 6, 2))
+    displacement = 0.1 * rng.normal(size=(5, 6, 2))
+    before = np.tile([1.0, 1.0, 0.0], (5, 3, 1))
+    long, first = np.empty((5, 3, 3)), np.empty((5, 3, 3))
+    drift_long = kernel.cauchy_green_drift(gradients, displacement, before, long)
+    drift_first = kernel.cauchy_green_drift(np.ascontiguousarray(gradients[:, :3]), displacement, before, first)
+    np.testing.assert_array_equal(long, first)
+    np.testing.assert_array_equal(drift_long, drift_first)
+    F = p2_element.deformation_gradients(gradients[:, :3], displacement)
+    np.testing.assert_allclose(long[..., 0], F[..., 0, 0] ** 2 + F[..., 1, 0] ** 2, rtol=1e-14)

@@ -114,6 +114,40 @@ def test_cauchy_green_and_drift_equal_the_ufl_deformation_gradient(kernel):
     assert np.isnan(drift[np.any(nodes == nodes[3, 0], axis=1)]).all() and np.isfinite(drift[~np.any(nodes == nodes[3, 0], axis=1)]).all()
 
 
+@pytest.mark.parametrize("kernel", ["numpy", "native"])
+def test_tangents_on_the_health_checks_gradients_equal_their_own(kernel):
+    """The element tangents read the rules' points of the DeformationProbe's gradient array (which
+    holds the nodes after them) instead of computing their own: the same FᵀF, drift and λ_max."""
+    from dolfdens.solvers.diagnostics import DeformationProbe
+
+    if kernel == "native":
+        pytest.importorskip("cffi")
+    mesh = curved_square(MPI.COMM_SELF)
+    V = _compat.vector_function_space(mesh)
+    n = mesh.topology.index_map(2).size_local
+    stiffness = materials.stiffness_function(mesh, rotate_plane_strain(orthotropic_wall_stiffness(), np.zeros(n)))
+    u = dolfinx.fem.Function(V)
+    nodes, X = _compat.dofmap_array(V), V.tabulate_dof_coordinates()[:, :2]
+    model = materials.MaterialModel("hencky")
+    probe = DeformationProbe(u, model.quadrature_degree, n, nodes, X, model.barrier_rule, kernel=kernel)
+    own = ElementTangents(u, stiffness, model, nodes, X, n, kernel=kernel)
+    shared = ElementTangents(u, stiffness, model, nodes, X, n, kernel=kernel,
+                             point_gradients=(probe.gradients, probe.reference_det))
+    assert shared._point_gradients is probe.gradients and shared.n_points == own.n_points < probe.gradients.shape[1]
+    u.x.array[:] = deformed(V, 0.4, seed=3)
+    before = own.cauchy_green()
+    own.evaluated_at = shared.evaluated_at = 0.5 * (before + np.array([1.0, 1.0, 0.0]))
+    for a, b in zip(own.drift(), shared.drift()):
+        np.testing.assert_allclose(b, a, rtol=1e-14, atol=1e-15)
+    np.testing.assert_array_equal(shared.cauchy_green(), before)
+    mass = np.full(n, 2e-12)
+    cells = np.arange(n)
+    np.testing.assert_allclose(shared.evaluate(cells, mass), own.evaluate(cells, mass), rtol=1e-13)
+    with pytest.raises(ValueError, match="point_gradients: expected"):
+        ElementTangents(u, stiffness, model, nodes, X, n, kernel=kernel,
+                        point_gradients=(probe.gradients[:, :-6], probe.reference_det[:, :-6]))
+
+
 @pytest.mark.parametrize("law", ["hencky", "svk"])
 def test_the_drift_margin_covers_the_change_of_the_element_estimate(law):
     """Homogeneous states down to λ = 0.1 with shear, rotated walls of the whole table: a change d
