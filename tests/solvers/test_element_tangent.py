@@ -36,6 +36,18 @@ def deformed(V, squash: float, seed: int = 0) -> np.ndarray:
     return u.ravel()
 
 
+def wall_square(kernel: str):
+    """The curved square with the wall's stiffness along x: (mesh, V, owned cells, stiffness, u, cell
+    nodes); skips the native kernel's cases where cffi is missing."""
+    if kernel == "native":
+        pytest.importorskip("cffi")
+    mesh = curved_square(MPI.COMM_SELF)
+    V = _compat.vector_function_space(mesh)
+    n = mesh.topology.index_map(2).size_local
+    stiffness = materials.stiffness_function(mesh, rotate_plane_strain(orthotropic_wall_stiffness(), np.zeros(n)))
+    return mesh, V, n, stiffness, dolfinx.fem.Function(V), _compat.dofmap_array(V)
+
+
 @pytest.mark.parametrize("law", ["hencky", "svk"])
 def test_element_tangents_assemble_to_the_tangent_of_the_internal_force(law):
     """Σ_e K_e of the element tangents (A = ∂²W/∂F² from UFL, reference gradients) equals dolfinx's
@@ -83,14 +95,7 @@ def test_cauchy_green_and_drift_equal_the_ufl_deformation_gradient(kernel):
     """FᵀF at the rules' points from the nodal displacements equals UFL's F = I + ∇u evaluated by
     dolfinx (round-off) on a crushed, sheared, wiggled curved square; the drift from an earlier
     state equals relative_change of the two, and a NaN displacement gives that cell a NaN drift."""
-    if kernel == "native":
-        pytest.importorskip("cffi")
-    mesh = curved_square(MPI.COMM_SELF)
-    V = _compat.vector_function_space(mesh)
-    n = mesh.topology.index_map(2).size_local
-    stiffness = materials.stiffness_function(mesh, rotate_plane_strain(orthotropic_wall_stiffness(), np.zeros(n)))
-    u = dolfinx.fem.Function(V)
-    nodes = _compat.dofmap_array(V)
+    mesh, V, n, stiffness, u, nodes = wall_square(kernel)
     tangents = ElementTangents(u, stiffness, materials.MaterialModel("hencky"), nodes,
                                V.tabulate_dof_coordinates()[:, :2], n, kernel=kernel)
     model = tangents.model
@@ -120,14 +125,8 @@ def test_tangents_on_the_health_checks_gradients_equal_their_own(kernel):
     holds the nodes after them) instead of computing their own: the same FᵀF, drift and λ_max."""
     from dolfdens.solvers.diagnostics import DeformationProbe
 
-    if kernel == "native":
-        pytest.importorskip("cffi")
-    mesh = curved_square(MPI.COMM_SELF)
-    V = _compat.vector_function_space(mesh)
-    n = mesh.topology.index_map(2).size_local
-    stiffness = materials.stiffness_function(mesh, rotate_plane_strain(orthotropic_wall_stiffness(), np.zeros(n)))
-    u = dolfinx.fem.Function(V)
-    nodes, X = _compat.dofmap_array(V), V.tabulate_dof_coordinates()[:, :2]
+    mesh, V, n, stiffness, u, nodes = wall_square(kernel)
+    X = V.tabulate_dof_coordinates()[:, :2]
     model = materials.MaterialModel("hencky")
     probe = DeformationProbe(u, model.quadrature_degree, n, nodes, X, model.barrier_rule, kernel=kernel)
     own = ElementTangents(u, stiffness, model, nodes, X, n, kernel=kernel)
