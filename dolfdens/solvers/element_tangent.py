@@ -13,16 +13,18 @@ its own rule where the model carries it). A cell's λ_max depends on its deforma
 FᵀF (rotations leave it unchanged), so it is computed again only once FᵀF at one of the cell's
 points has moved by more than :attr:`ElementTangents.DRIFT` (relative) since the last evaluation;
 in between, the last value is used with a margin that covers such a change
-(:attr:`ElementTangents.MARGIN_PER_DRIFT`). A
-cell is evaluated again on average a few tens of times over a whole densification, so the cost is
-a small fraction of the steps, yet the increment follows the tangent of every cell — which for
-the Hencky law grows like (1 − ln λ)/λ² under compression.
+(:attr:`ElementTangents.MARGIN_PER_DRIFT`). A drifted cell whose value with its margin stays
+far below the stiffest cell's (:attr:`ElementTangents.RELEVANT`) keeps that bound instead: it
+cannot set the increment. So the increment follows the tangent of every cell that can set it —
+which for the Hencky law grows like (1 − ln λ)/λ² under compression — at a cost that is a small
+fraction of the steps.
 
 Units: µm, MPa, kg, 1/s².
 """
 from __future__ import annotations
 
 import numpy as np
+from mpi4py import MPI
 
 import dolfinx
 import dolfinx.fem
@@ -120,12 +122,21 @@ class ElementTangents:
     """
 
     #: Relative change of FᵀF at a point (:func:`relative_change`) since the last evaluation beyond
-    #: which a cell is evaluated again.
+    #: which a cell is evaluated again — if its value can matter (:attr:`RELEVANT`).
     DRIFT = 0.02
     #: A cell that has drifted by d ≤ DRIFT since its last evaluation gets that value times
     #: 1 + MARGIN_PER_DRIFT · d: a relative change d of FᵀF changed λ_max of either law by at most
-    #: 1.6 d on states sampled down to λ = 0.1 (tests/solvers/test_element_tangent.py).
+    #: 1.6 d on states sampled down to λ = 0.1 (tests/solvers/test_element_tangent.py). Beyond
+    #: DRIFT the margin is compounded, (1 + MARGIN_PER_DRIFT · DRIFT)^(d/DRIFT) (:meth:`margin`).
     MARGIN_PER_DRIFT = 3.0
+    #: A drifted cell whose value with its margin is below this fraction of the largest over all
+    #: cells is not evaluated again: it cannot set the increment, and its margin bounds it. In a
+    #: densified section most drifted cells are crushed walls ringing far below the stiffest
+    #: (in the small LW section at ε = 0.46, 99.6 % of them below half of it).
+    RELEVANT = 0.5
+    #: A cell drifted further than this is evaluated again whatever its value (the compounded
+    #: margin is checked up to here).
+    DRIFT_LIMIT = 0.3
 
     def __init__(self, u: dolfinx.fem.Function, stiffness: dolfinx.fem.Function, model: materials.MaterialModel,
                  cell_nodes: np.ndarray, reference_positions: np.ndarray, n_cells: int, kernel: str = "auto",
@@ -215,21 +226,68 @@ class ElementTangents:
         self.evaluated_at = np.zeros((self.n_cells, self.n_points, 3))
         self.evaluated_at[..., 0] = self.evaluated_at[..., 1] = 1.0
 
-    def omega2(self, element_mass: np.ndarray, every_cell: bool = False) -> np.ndarray:
-        """λ_max(M_e⁻¹ K_e) of every owned cell at the current state, with a margin (1/s²).
+    @classmethod
+    def margin(cls, drift: np.ndarray) -> np.ndarray:
+        """The factor on a cell's last λ_max after a drift d of its FᵀF: 1 + MARGIN_PER_DRIFT · d up
+        to DRIFT, (1 + MARGIN_PER_DRIFT · DRIFT)^(d/DRIFT) beyond (the same growth per DRIFT of
+        drift, compounded); NaN stays NaN."""
+        drift = np.asarray(drift, dtype=float)
+        step = 1.0 + cls.MARGIN_PER_DRIFT * cls.DRIFT
+        with np.errstate(over="ignore"):
+            return np.where(drift <= cls.DRIFT, 1.0 + cls.MARGIN_PER_DRIFT * drift, step ** (drift / cls.DRIFT))
 
-        Cells whose FᵀF moved by more than :attr:`DRIFT` since their last evaluation (all with
-        ``every_cell``) are evaluated again; the others get their last value times
-        1 + :attr:`MARGIN_PER_DRIFT` · drift.
+    def near_barrier(self) -> np.ndarray:
+        """The cells where det F at the last evaluation lay within reach of the barrier's J₀ — in
+        [J₀/(1 + DRIFT_LIMIT), J₀/(1 − DRIFT_LIMIT)] at some point: a drift d changes det F by at
+        most a factor 1 ± d, and the barrier's tangent jumps where det F crosses J₀, which no
+        margin on the last value covers. None of them without a barrier."""
+        if not materials.has_barrier(self.model):
+            return np.zeros(self.n_cells, dtype=bool)
+        j0 = self.model.barrier_j0
+        C = self.evaluated_at
+        J = np.sqrt(np.maximum(C[..., 0] * C[..., 1] - C[..., 2] ** 2, 0.0))
+        return np.any((J >= j0 / (1.0 + self.DRIFT_LIMIT)) & (J <= j0 / (1.0 - self.DRIFT_LIMIT)), axis=1)
+
+    def omega2(self, element_mass: np.ndarray, every_cell: bool = False, needed=None) -> np.ndarray:
+        """λ_max(M_e⁻¹ K_e) of every owned cell at the current state, or a bound of it (1/s²);
+        collective.
+
+        Every cell's last value is raised by its :meth:`margin`. A cell whose FᵀF moved by more
+        than :attr:`DRIFT` since its last evaluation is evaluated again when that bound can matter:
+        at or above :attr:`RELEVANT` × the largest bound over all ranks' cells, for
+        ``needed(bounds)`` (a boolean mask: e.g. the cells variable mass scaling would act on),
+        beyond :attr:`DRIFT_LIMIT`, or within reach of the barrier (:meth:`near_barrier`); the
+        others keep their bound. Whether a cell is evaluated
+        depends only on its own state and on global maxima, so a run does the same on any number
+        of ranks. Rounds of evaluation repeat until no drifted cell's bound is at or above
+        :attr:`RELEVANT` × the new largest value. With ``every_cell`` all are evaluated.
         """
         mass = element_mass[: self.n_cells]
         C, drift = self.drift()
-        stale = np.nonzero((drift > self.DRIFT) | every_cell)[0]
-        if len(stale):
-            self.stiffness_eigenvalue[stale] = self.evaluate(stale, element_mass) * mass[stale]
-            self.evaluated_at[stale] = C[stale]
-            drift[stale] = 0.0
-        return self.stiffness_eigenvalue / mass * (1.0 + self.MARGIN_PER_DRIFT * drift)
+        comm = self.mesh.comm
+        drifted = (drift > self.DRIFT) | np.isnan(drift) | every_cell
+        if every_cell:
+            must = drifted
+        else:
+            must = drifted & ((drift > self.DRIFT_LIMIT) | np.isnan(drift) | self.near_barrier())
+        done = np.zeros(self.n_cells, dtype=bool)
+        while True:
+            bound = self.stiffness_eigenvalue / mass * self.margin(drift)
+            finite = bound[np.isfinite(bound)]
+            top = comm.allreduce(float(finite.max()) if len(finite) else -np.inf, op=MPI.MAX)
+            relevant = must | (bound >= self.RELEVANT * top)
+            if needed is not None:
+                relevant |= needed(bound)
+            stale = np.nonzero(drifted & relevant & ~done)[0]
+            if len(stale):
+                self.stiffness_eigenvalue[stale] = self.evaluate(stale, element_mass) * mass[stale]
+                self.evaluated_at[stale] = C[stale]
+                drift[stale] = 0.0
+                done[stale] = True
+            if not comm.allreduce(bool(len(stale)), op=MPI.LOR):
+                return bound
+            must = np.zeros_like(must)
+
 
     def state(self) -> dict:
         """What a checkpoint keeps, so that a resumed run evaluates the same cells at the same steps."""

@@ -135,7 +135,8 @@ class IncrementControl:
     — times the ratio of the global to the element estimate found by the last global eigen-solve
     (:func:`~.stable.largest_eigenvalue` on the current tangent), which is solved again whenever
     the element estimate has moved by more than :attr:`GLOBAL_DRIFT` since, and at least every
-    :attr:`GLOBAL_EVERY` refreshes.
+    :attr:`GLOBAL_EVERY` refresh intervals (in steps: a crushed section refreshes at almost every
+    step, and a count of refreshes then solved it every few tens of steps).
 
     Parameters
     ----------
@@ -160,7 +161,8 @@ class IncrementControl:
 
     #: A relative change of the element estimate since the last global eigen-solve beyond which it is solved again.
     GLOBAL_DRIFT = 0.05
-    #: Refreshes after which the global eigen-solve is repeated anyway.
+    #: Refresh intervals (``reestimate_interval`` steps each) after which the global eigen-solve is
+    #: repeated anyway.
     GLOBAL_EVERY = 20
 
     def __init__(self, settings, forces: WallForces, mass: ScaledMass, damping: Damping,
@@ -183,7 +185,7 @@ class IncrementControl:
             point_gradients=point_gradients)
         self.ratio = 1.0  # global / element estimate of the critical increment at the last global solve
         self.element_at_global = None  # the element estimate (s) at the last global solve
-        self.refreshes_since_global = 0
+        self.global_step = 0  # the step of the last global eigen-solve
         self.next_refresh = settings.reestimate_interval or 0
         #: every owned cell's λ_max at the last refresh and that refresh's step (the stiffening rate)
         self.omega2_previous: np.ndarray | None = None
@@ -198,10 +200,17 @@ class IncrementControl:
         return stable.element_omega2(positions, stiffness, element_mass[: self.n_cells], self.model.quadrature_degree)
 
     def current_omega2(self, every_cell: bool = False) -> np.ndarray:
-        """λ_max(M_e⁻¹ K_e) of the owned cells at the current state (1/s²)."""
+        """λ_max(M_e⁻¹ K_e) of the owned cells at the current state, or a bound of it where it
+        cannot matter (:meth:`~.element_tangent.ElementTangents.omega2`) (1/s², collective). With a
+        target increment every drifted cell that variable mass scaling would act on is exact."""
         if self.tangents is None:  # the linear law: the tangent never changes
             return self.omega2_reference.copy()
-        return self.tangents.omega2(self.mass.element_mass, every_cell)
+        target = self.settings.target_time_increment
+        needed = None
+        if target is not None:  # the mass a cell below the target gets follows its exact value
+            watched = self.forces.watched
+            needed = lambda bound: (bound > (2.0 / target) ** 2) & ~watched  # noqa: E731
+        return self.tangents.omega2(self.mass.element_mass, every_cell, needed)
 
     def hooks_omega2(self, omega2_material: float) -> float:
         """The largest ω² bound of the force hooks (collective)."""
@@ -257,7 +266,6 @@ class IncrementControl:
                 result[key] *= factor
         self.ratio = result["critical"] / result["element"]
         self.element_at_global = result["element"]
-        self.refreshes_since_global = 0
         return result
 
     def initial(self) -> float:
@@ -309,15 +317,15 @@ class IncrementControl:
         omega2_max = stable.global_max(self.comm, omega2)
         hooks = self.hooks_omega2(omega2_max)
         element = stable.critical_time_increment(omega2_max, hooks) * self.estimate.get("damping_factor", 1.0)
-        self.refreshes_since_global += 1
         drifted = abs(element / self.element_at_global - 1.0) > self.GLOBAL_DRIFT if self.element_at_global else True
-        if self.settings.estimate == "global" and (drifted or self.refreshes_since_global >= self.GLOBAL_EVERY):
+        due = step - self.global_step >= self.GLOBAL_EVERY * max(self.settings.reestimate_interval or 0, 1)
+        if self.settings.estimate == "global" and (drifted or due):
             found = self._largest(self.forces.tangent(deformed=not self.model.linear))
             if found.converged:
                 dt_global = stable.critical_time_increment(found.omega2, hooks) * self.estimate.get("damping_factor", 1.0)
                 self.ratio = dt_global / element
             self.element_at_global = element
-            self.refreshes_since_global = 0
+            self.global_step = step
         elif self.settings.estimate != "global":
             self.ratio = 1.0
         self.estimate = dict(self.estimate, critical=element * self.ratio, element=element)
@@ -356,7 +364,7 @@ class IncrementControl:
         state = {"next_refresh": self.next_refresh,
                  "omega2_reference": np.zeros(0) if self.omega2_reference is None else self.omega2_reference.copy(),
                  "increment": np.array([self.ratio, np.nan if self.element_at_global is None else self.element_at_global,
-                                        self.refreshes_since_global, self.previous_refresh_step], dtype=float),
+                                        self.global_step, self.previous_refresh_step], dtype=float),
                  "omega2_previous": np.zeros(0) if self.omega2_previous is None else self.omega2_previous.copy()}
         if self.tangents is not None:
             state.update(self.tangents.state())
@@ -367,10 +375,12 @@ class IncrementControl:
         if "omega2_reference" in state and len(state["omega2_reference"]):
             self.omega2_reference = np.asarray(state["omega2_reference"], dtype=float).copy()
         if "increment" in state:
-            ratio, element, since, previous_step = np.asarray(state["increment"], dtype=float)
+            ratio, element, global_step, previous_step = np.asarray(state["increment"], dtype=float)
             self.ratio = float(ratio)
             self.element_at_global = None if np.isnan(element) else float(element)
-            self.refreshes_since_global = int(since)
+            # (older checkpoints kept a count of refreshes here: read as a step, it only brings the
+            # next global solve forward)
+            self.global_step = int(global_step)
             self.previous_refresh_step = int(previous_step)
         if "omega2_previous" in state and len(state["omega2_previous"]):
             self.omega2_previous = np.asarray(state["omega2_previous"], dtype=float).copy()

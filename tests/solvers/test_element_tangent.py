@@ -150,33 +150,86 @@ def test_tangents_on_the_health_checks_gradients_equal_their_own(kernel):
 @pytest.mark.parametrize("law", ["hencky", "svk"])
 def test_the_drift_margin_covers_the_change_of_the_element_estimate(law):
     """Homogeneous states down to λ = 0.1 with shear, rotated walls of the whole table: a change d
-    ≤ DRIFT of FᵀF (in its own frame) changes λ_max(M_e⁻¹K_e) by less than MARGIN_PER_DRIFT · d."""
+    ≤ DRIFT of FᵀF (in its own frame) changes λ_max(M_e⁻¹K_e) by less than MARGIN_PER_DRIFT · d, and
+    a change up to DRIFT_LIMIT by less than the compounded margin (ElementTangents.margin) where det F
+    cannot reach the barrier's J₀ (its tangent jumps there) — in the barrier as well as above it."""
     mesh = rectangle(MPI.COMM_SELF, 1.0, 1.0, 1, 1)
     V = _compat.vector_function_space(mesh)
     X = V.tabulate_dof_coordinates()[:, :2]
     nodes = _compat.dofmap_array(V)
     mass = RHO_TEST * cell_areas(mesh)
     rng = np.random.default_rng(3)
-    worst = 0.0
-    for trial in range(24):
+    worst, worst_compounded, large = 0.0, 0.0, 0
+    model = materials.MaterialModel(law)
+    for trial in range(48):  # the second half mostly above the barrier's reach, for the compounded margin
         C = rotate_plane_strain(WALLS[trial % len(WALLS)][None], np.array([rng.uniform(0, np.pi)]))[0]
         u = dolfinx.fem.Function(V)
-        tangents = ElementTangents(u, materials.stiffness_function(mesh, C), materials.MaterialModel(law), nodes, X, 2)
-        stretch = np.exp(rng.uniform(np.log(0.1), 0.3, 2))
+        tangents = ElementTangents(u, materials.stiffness_function(mesh, C), model, nodes, X, 2)
+        stretch = np.exp(rng.uniform(np.log(0.1) if trial < 24 else np.log(0.8), 0.3, 2))
         turn = rng.uniform(0, 2 * np.pi)
         rotation = np.array([[np.cos(turn), -np.sin(turn)], [np.sin(turn), np.cos(turn)]])
         F = rotation @ np.array([[stretch[0], rng.uniform(-1, 1)], [0.0, stretch[1]]])
         u.x.array[:] = (X @ F.T - X).ravel()
         before, C_before = tangents.evaluate(np.arange(2), mass), tangents.cauchy_green()
-        for _ in range(4):
-            dF = rng.standard_normal((2, 2)) * rng.uniform(0.001, 0.01) * np.abs(F).max()
+        for size in (0.001, 0.003, 0.01, 0.03, 0.1):
+            dF = rng.standard_normal((2, 2)) * size * np.abs(F).max()
             u.x.array[:] = (X @ (F + dF).T - X).ravel()
             drift = relative_change(C_before, tangents.cauchy_green()).max(axis=1)
             after = tangents.evaluate(np.arange(2), mass)
             small = (drift <= ElementTangents.DRIFT) & (drift > 0)
             if small.any():
                 worst = max(worst, float(((after / before - 1.0) / drift)[small].max()))
+            # the barrier's tangent jumps where det F crosses J₀: cells within reach of it are always
+            # evaluated again (ElementTangents.near_barrier), so the compounded margin is for the others
+            J = np.linalg.det(F)
+            clear = model.barrier_j0 is None or not (
+                model.barrier_j0 / (1 + ElementTangents.DRIFT_LIMIT) <= J <= model.barrier_j0 / (1 - ElementTangents.DRIFT_LIMIT))
+            beyond = (drift > ElementTangents.DRIFT) & (drift <= ElementTangents.DRIFT_LIMIT) & clear
+            if beyond.any():
+                large += int(beyond.sum())
+                worst_compounded = max(worst_compounded, float((after / before / ElementTangents.margin(drift))[beyond].max()))
     assert 0.1 < worst < ElementTangents.MARGIN_PER_DRIFT, worst
+    assert large >= 20 and 0.5 < worst_compounded < 1.0, (large, worst_compounded)
+
+
+def test_a_drifted_cell_far_below_the_stiffest_keeps_its_bound():
+    """On a crushed, wiggled curved square: after the state moves, the cells whose bound reaches half
+    the largest (or that ``needed`` names) are evaluated again and the others keep last value ×
+    margin — which is never below their exact value — and the largest is that of evaluating all."""
+    mesh, V, n, stiffness, u, nodes = wall_square("native")
+    tangents = ElementTangents(u, stiffness, materials.MaterialModel("hencky"), nodes,
+                               V.tabulate_dof_coordinates()[:, :2], n)
+    mass = 2e-12 * np.random.default_rng(7).uniform(1, 30, n)  # cells 30 times apart in λ_max
+    u.x.array[:] = deformed(V, 0.12, seed=1)  # det F ≈ 0.88: out of the barrier's reach
+    tangents.omega2(mass, every_cell=True)
+    u.x.array[:] = deformed(V, 0.16, seed=1)
+    exact = tangents.evaluate(np.arange(n), mass)
+    _, drift = tangents.drift()
+    drifted = drift > ElementTangents.DRIFT
+    before = tangents.evaluations
+    bound = tangents.omega2(mass)
+    evaluated = tangents.evaluations - before
+    assert np.all(bound >= exact * (1 - 1e-12))
+    assert bound.max() == pytest.approx(exact.max(), rel=1e-12)
+    kept = drifted & ~np.all(np.isclose(tangents.evaluated_at, tangents.cauchy_green(), rtol=1e-12, atol=0), axis=(1, 2))
+    assert 0 < evaluated == drifted.sum() - kept.sum() and kept.sum() > 10  # some drifted cells kept their bounds
+    assert np.all(bound[kept] < ElementTangents.RELEVANT * bound.max())
+    # a cell named by ``needed`` is evaluated even though it is far below the largest
+    chosen = np.nonzero(kept)[0][:1]
+    u.x.array[:] = deformed(V, 0.17, seed=1)
+    mask = np.zeros(n, dtype=bool)
+    mask[chosen] = True
+    tangents.omega2(mass, needed=lambda b: mask)
+    np.testing.assert_allclose(tangents.evaluated_at[chosen], tangents.cauchy_green()[chosen], rtol=1e-12)
+    # within reach of the barrier's J₀ every drifted cell is evaluated again
+    u.x.array[:] = deformed(V, 0.45, seed=1)
+    tangents.omega2(mass, every_cell=True)
+    u.x.array[:] = deformed(V, 0.5, seed=1)
+    assert tangents.near_barrier().all()
+    drifted = (tangents.drift()[1] > ElementTangents.DRIFT).sum()
+    before = tangents.evaluations
+    tangents.omega2(mass)
+    assert tangents.evaluations - before == drifted > 0.9 * n
 
 
 def crushed_patch(law: str, comm=MPI.COMM_SELF):
