@@ -135,8 +135,7 @@ class IncrementControl:
     — times the ratio of the global to the element estimate found by the last global eigen-solve
     (:func:`~.stable.largest_eigenvalue` on the current tangent), which is solved again whenever
     the element estimate has moved by more than :attr:`GLOBAL_DRIFT` since, and at least every
-    :attr:`GLOBAL_EVERY` refresh intervals (in steps: a crushed section refreshes at almost every
-    step, and a count of refreshes then solved it every few tens of steps).
+    :attr:`GLOBAL_EVERY` refreshes.
 
     Parameters
     ----------
@@ -161,8 +160,10 @@ class IncrementControl:
 
     #: A relative change of the element estimate since the last global eigen-solve beyond which it is solved again.
     GLOBAL_DRIFT = 0.05
-    #: Refresh intervals (``reestimate_interval`` steps each) after which the global eigen-solve is
-    #: repeated anyway.
+    #: Refreshes after which the global eigen-solve is repeated anyway. Counted in refreshes, not
+    #: steps: a crushed section refreshes at almost every step, and there the ratio can fall while
+    #: the element estimate stands still (the neighbours of the stiffest cell stiffen around it), and
+    #: a stale ratio above the true one makes the increment too large by as much.
     GLOBAL_EVERY = 20
 
     def __init__(self, settings, forces: WallForces, mass: ScaledMass, damping: Damping,
@@ -185,7 +186,7 @@ class IncrementControl:
             point_gradients=point_gradients)
         self.ratio = 1.0  # global / element estimate of the critical increment at the last global solve
         self.element_at_global = None  # the element estimate (s) at the last global solve
-        self.global_step = 0  # the step of the last global eigen-solve
+        self.refreshes_since_global = 0
         self.next_refresh = settings.reestimate_interval or 0
         #: every owned cell's λ_max at the last refresh and that refresh's step (the stiffening rate)
         self.omega2_previous: np.ndarray | None = None
@@ -266,6 +267,7 @@ class IncrementControl:
                 result[key] *= factor
         self.ratio = result["critical"] / result["element"]
         self.element_at_global = result["element"]
+        self.refreshes_since_global = 0
         return result
 
     def initial(self) -> float:
@@ -317,15 +319,15 @@ class IncrementControl:
         omega2_max = stable.global_max(self.comm, omega2)
         hooks = self.hooks_omega2(omega2_max)
         element = stable.critical_time_increment(omega2_max, hooks) * self.estimate.get("damping_factor", 1.0)
+        self.refreshes_since_global += 1
         drifted = abs(element / self.element_at_global - 1.0) > self.GLOBAL_DRIFT if self.element_at_global else True
-        due = step - self.global_step >= self.GLOBAL_EVERY * max(self.settings.reestimate_interval or 0, 1)
-        if self.settings.estimate == "global" and (drifted or due):
+        if self.settings.estimate == "global" and (drifted or self.refreshes_since_global >= self.GLOBAL_EVERY):
             found = self._largest(self.forces.tangent(deformed=not self.model.linear))
             if found.converged:
                 dt_global = stable.critical_time_increment(found.omega2, hooks) * self.estimate.get("damping_factor", 1.0)
                 self.ratio = dt_global / element
             self.element_at_global = element
-            self.global_step = step
+            self.refreshes_since_global = 0
         elif self.settings.estimate != "global":
             self.ratio = 1.0
         self.estimate = dict(self.estimate, critical=element * self.ratio, element=element)
@@ -364,7 +366,7 @@ class IncrementControl:
         state = {"next_refresh": self.next_refresh,
                  "omega2_reference": np.zeros(0) if self.omega2_reference is None else self.omega2_reference.copy(),
                  "increment": np.array([self.ratio, np.nan if self.element_at_global is None else self.element_at_global,
-                                        self.global_step, self.previous_refresh_step], dtype=float),
+                                        self.refreshes_since_global, self.previous_refresh_step], dtype=float),
                  "omega2_previous": np.zeros(0) if self.omega2_previous is None else self.omega2_previous.copy()}
         if self.tangents is not None:
             state.update(self.tangents.state())
@@ -375,12 +377,10 @@ class IncrementControl:
         if "omega2_reference" in state and len(state["omega2_reference"]):
             self.omega2_reference = np.asarray(state["omega2_reference"], dtype=float).copy()
         if "increment" in state:
-            ratio, element, global_step, previous_step = np.asarray(state["increment"], dtype=float)
+            ratio, element, since, previous_step = np.asarray(state["increment"], dtype=float)
             self.ratio = float(ratio)
             self.element_at_global = None if np.isnan(element) else float(element)
-            # (older checkpoints kept a count of refreshes here: read as a step, it only brings the
-            # next global solve forward)
-            self.global_step = int(global_step)
+            self.refreshes_since_global = int(since)
             self.previous_refresh_step = int(previous_step)
         if "omega2_previous" in state and len(state["omega2_previous"]):
             self.omega2_previous = np.asarray(state["omega2_previous"], dtype=float).copy()
