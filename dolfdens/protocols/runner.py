@@ -299,6 +299,8 @@ class Run:
                 self.files.config.write_text(to_toml(config))
         comm.barrier()
         self.started = _time.perf_counter()
+        #: wall time of the segments this run was resumed from (s; NaN when a checkpoint did not say)
+        self.wall_before = 0.0
         self.dens = setup.build(config, self.out, comm)
         self.recorder = Recorder(self.dens, self.out, resume_time)
         self.output_index = 0
@@ -312,7 +314,7 @@ class Run:
         self.recorder.write_tables()
         if self.comm.rank == 0:
             state = {"output_index": self.output_index, "step": self.dens.solver.step,
-                     "interval_end_step": self.interval_end,
+                     "interval_end_step": self.interval_end, "wall_time_s": self.wall_time(),
                      "configuration": _model_configuration(self.config), **self.recorder.state()}
             run_folder.write_checkpoint_state(self.out, state)
         self.comm.barrier()
@@ -328,9 +330,14 @@ class Run:
         self.dens.solver.load_checkpoint(self.files.checkpoint)
         self.output_index = run_state["output_index"]
         self.interval_end = run_state.get("interval_end_step")
+        self.wall_before = float(run_state.get("wall_time_s", float("nan")))  # older checkpoints: not kept
         self.recorder.restore(run_state)
         logger.info(f"resumed from step {self.dens.solver.step}, t = {self.dens.solver.time:.6g} s "
                     f"(output {self.output_index} of {self.config.numerics.outputs})")
+
+    def wall_time(self) -> float:
+        """Wall time of the run so far, over all the segments it was resumed from (s)."""
+        return self.wall_before + (_time.perf_counter() - self.started)
 
     # ---------------------------------------------------------------- the loop
     def execute(self, stop_after_outputs: int | None = None) -> RunResult:
@@ -444,7 +451,9 @@ class Run:
             "mass": solver.scaled_mass.report(), "mass_scaling_factor": self.config.numerics.mass_scaling,
             # went back to a good state with a cut increment: how often in all, and where in this process
             "retries": {"count": solver.retry_count, "since_start_or_resume": solver.retries},
-            "outputs": self.output_index, "wall_time_s": _time.perf_counter() - self.started,
+            # all segments of a resumed run (NaN if one was checkpointed without it), and this one
+            "outputs": self.output_index, "wall_time_s": self.wall_time(),
+            "wall_time_segment_s": _time.perf_counter() - self.started,
             "ranks": comm.size, "kinetic_to_internal_after_ramp": {"time_average": ke_ie, "peak": peak},
             "warnings": warnings,
         }

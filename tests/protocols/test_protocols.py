@@ -113,7 +113,14 @@ def test_resumed_run_ends_with_the_same_history(short_p1_run, tmp_path):
     straight = run_folder.read_history_rows(short_p1_run / "history.csv")
     stopped = runner.run(config, tmp_path / "halves", MPI.COMM_SELF, stop_after_outputs=5)
     assert stopped.status == "interrupted" and "resume" in stopped.summary
+    first = stopped.summary["wall_time_s"]
+    assert first == pytest.approx(stopped.summary["wall_time_segment_s"], abs=1e-3)
+    kept = run_folder.read_checkpoint_state(tmp_path / "halves")["wall_time_s"]
+    assert 0 < kept <= first
     assert_resumes_to(tmp_path / "halves", straight)
+    # the resumed run's wall time is that of both segments (the checkpoint kept the first's)
+    summary = json.loads((tmp_path / "halves" / "summary.json").read_text())
+    assert summary["wall_time_s"] == pytest.approx(kept + summary["wall_time_segment_s"], abs=1e-3)
 
 
 def test_a_resume_with_another_model_is_refused_naming_what_changed(tiny_ew, tmp_path):
