@@ -288,8 +288,10 @@ class Run:
     """One densification run in ``out`` (collective on ``comm``)."""
 
     def __init__(self, config: RunConfig, out: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,
-                 resume_time: float | None = None):
+                 resume_time: float | None = None, label: str | None = None):
         self.config = config
+        #: what the progress lines start with (the protocol's name; a sweep adds the point's)
+        self.label = label or config.protocol.name
         self.out = pathlib.Path(out)
         self.files = run_folder.RunFolder(self.out)
         self.comm = comm
@@ -348,7 +350,7 @@ class Run:
         n_outputs = numerics.outputs
         interval = numerics.step_time_s / n_outputs
         field_every = max(1, n_outputs // max(self.config.output.field_frames, 1)) if self.config.output.field_frames else None
-        progress = Progress(n_outputs, label=f"{self.config.protocol.name}", interval_s=10.0, comm=self.comm,
+        progress = Progress(n_outputs, label=self.label, interval_s=10.0, comm=self.comm,
                             done_before=self.output_index)
         status, reason = run_folder.FINISHED, None
         interrupted = InterruptFlag()
@@ -470,9 +472,9 @@ class Run:
 
 
 def run(config: RunConfig, out: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,
-        stop_after_outputs: int | None = None) -> RunResult:
+        stop_after_outputs: int | None = None, label: str | None = None) -> RunResult:
     """Run a configuration into ``out``; see :class:`Run`."""
-    return Run(config, out, comm).execute(stop_after_outputs)
+    return Run(config, out, comm, label=label).execute(stop_after_outputs)
 
 
 #: The tables that define the model and its time stepping (the output table may change on a resume).
@@ -512,7 +514,7 @@ def _changed_keys(saved: dict | None, current: dict) -> list[str]:
 
 
 def resume(out: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,
-           stop_after_outputs: int | None = None) -> RunResult:
+           stop_after_outputs: int | None = None, label: str | None = None) -> RunResult:
     """Continue the run in ``out`` from its checkpoint (same number of ranks)."""
     files = run_folder.RunFolder(out)
     if not run_folder.resumable(out):
@@ -521,7 +523,7 @@ def resume(out: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,
     config = load_config(files.config)
     # the solver's own checkpoint file (dolfdens.solvers.checkpoint) says when it was taken
     checkpoint_time = checkpoint.saved_time(files.checkpoint)
-    job = Run(config, out, comm, resume_time=checkpoint_time)
+    job = Run(config, out, comm, resume_time=checkpoint_time, label=label)
     job.load_checkpoint()
     return job.execute(stop_after_outputs)
 

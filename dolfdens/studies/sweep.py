@@ -399,10 +399,12 @@ def execute_point(study: Study, point: StudyPoint, comm: MPI.Comm,
         run_folder.discard_stopped_state(folder)
     comm.barrier()
     try:
+        # two groups' progress lines interleave in one log: each says which point it is
+        label = f"{point.config.protocol.name} {point.name}"
         if resume:
-            result = runner.resume(folder, comm, stop_after_outputs)
+            result = runner.resume(folder, comm, stop_after_outputs, label)
         else:
-            result = runner.run(point.config, folder, comm, stop_after_outputs)
+            result = runner.run(point.config, folder, comm, stop_after_outputs, label)
         status, reason = result.status, result.summary.get("reason")
         failed = False
     except Exception as error:  # a bug or bad data inside one run must not stop the sweep
