@@ -123,8 +123,9 @@ def status_counts(rows: list[dict]) -> dict[str, int]:
 
 
 def _relative(value: Any, start: pathlib.Path) -> Any:
-    if isinstance(value, str) and os.path.isabs(value):
-        return os.path.relpath(value, start)
+    """A path (absolute, or relative to the working directory) relative to ``start``."""
+    if isinstance(value, str) and value:
+        return os.path.relpath(os.path.abspath(value), start)
     return value
 
 

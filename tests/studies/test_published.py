@@ -95,7 +95,7 @@ def test_committed_study_figures_belong_to_their_tables(folder, tmp_path):
     assert [r["name"] for r in rows] == [p.name for p in study.points]
 
 
-def test_figures_from_tables_on_the_command_line(tiny_mesh, tmp_path, capsys):
+def test_figures_from_tables_on_the_command_line(tiny_mesh, tmp_path, capsys, monkeypatch):
     (tmp_path / "s.toml").write_text(f"""
 [study]
 strains = [0.01]
@@ -114,10 +114,13 @@ plots = false
 [grid]
 "material.moisture" = ["12%"]
 """)
-    out = ["--out", str(tmp_path / "o")]
+    monkeypatch.chdir(tmp_path)
+    out = ["--out", "o"]  # relative to the working directory: the table's paths are relative to the table
     assert main(["sweep", str(tmp_path / "s.toml"), *out, "--no-figures"]) == 0
     assert "P1 moisture-12pct  " in capsys.readouterr().out  # a sweep's progress lines name their point
     assert pngs(tmp_path / "o") == set()
     assert main(["sweep", str(tmp_path / "s.toml"), *out, "--from-tables"]) == 0
     assert pngs(tmp_path / "o") == {"work_vs_moisture.png", "stress_strain.png"}
+    row = study_table.read_table(tmp_path / "o" / "study.csv")[0]
+    assert row["folder"] == "moisture-12pct"
     assert main(["sweep", str(tmp_path / "s.toml"), *out, "--from-tables", "--table-only"]) == 2
