@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import pathlib
 import subprocess
 import time as _time
@@ -306,9 +305,6 @@ class Run:
         self.dens = setup.build(config, self.out, comm)
         self.recorder = Recorder(self.dens, self.out, resume_time)
         self.output_index = 0
-        #: the step the current output interval ends at, while one is under way (a run stopped
-        #: inside an interval resumes to the same step, so that it goes on bit for bit)
-        self.interval_end: int | None = None
 
     # ---------------------------------------------------------------- checkpoints
     def save_checkpoint(self) -> None:
@@ -316,7 +312,7 @@ class Run:
         self.recorder.write_tables()
         if self.comm.rank == 0:
             state = {"output_index": self.output_index, "step": self.dens.solver.step,
-                     "interval_end_step": self.interval_end, "wall_time_s": self.wall_time(),
+                     "wall_time_s": self.wall_time(),
                      "configuration": _model_configuration(self.config), **self.recorder.state()}
             run_folder.write_checkpoint_state(self.out, state)
         self.comm.barrier()
@@ -331,7 +327,6 @@ class Run:
                              f"model and numerics — restore them, or start a new run in another folder")
         self.dens.solver.load_checkpoint(self.files.checkpoint)
         self.output_index = run_state["output_index"]
-        self.interval_end = run_state.get("interval_end_step")
         self.wall_before = float(run_state.get("wall_time_s", float("nan")))  # older checkpoints: not kept
         self.recorder.restore(run_state)
         logger.info(f"resumed from step {self.dens.solver.step}, t = {self.dens.solver.time:.6g} s "
@@ -372,18 +367,18 @@ class Run:
                         solver.run(t_end=numerics.step_time_s, land_on_end=True, stop=stop)
                         records = [solver.energy()]
                     else:
-                        if self.interval_end is None:
-                            target = (self.output_index + 1) * interval
-                            steps = max(1, int(math.ceil((target - solver.time) / solver.dt - 1e-9)))
-                            self.interval_end = solver.step + steps
-                        records = solver.run(n_steps=self.interval_end - solver.step, stop=stop)
+                        # the interval ends at its time, re-counted in steps of the current increment
+                        # (a retry's cut or a refresh changes it inside an interval), so an output can
+                        # never drift from its time by more than one increment; a run resumed inside
+                        # an interval goes on to the same time, step for step
+                        records = solver.run(t_end=(self.output_index + 1) * interval, stop=stop) \
+                            or [solver.energy()]
                 except StopRequested:
                     # inside an output interval (an output can be minutes apart in a crushed
                     # section): every rank stops at the same health check, the checkpoint is consistent
                     self.save_checkpoint()
                     status, reason = run_folder.INTERRUPTED, f"interrupted ({interrupted.name}) at t = {solver.time:.6g} s"
                     break
-                self.interval_end = None
                 self.output_index += 1
                 row = recorder.row(records[-1])
                 if field_every and self.output_index % field_every == 0:

@@ -288,6 +288,40 @@ def test_a_signal_stops_the_run_inside_an_output_interval_and_it_resumes_bit_for
     assert stopped.status == "interrupted" and "SIGUSR1" in stopped.summary["reason"]
     state = run_folder.read_checkpoint_state(tmp_path / "signalled")
     assert state["step"] == sent[0]  # stopped at that very health check
-    assert len(stopped.history) < 5 and state["interval_end_step"] > state["step"]  # inside an interval
+    assert len(stopped.history) < 5  # inside an interval: the stop was not at an output
+    assert state["step"] not in {int(row["step"]) for row in straight}
     assert signal.getsignal(signal.SIGUSR1) is signal.SIG_DFL  # the handler was put back
     assert_resumes_to(tmp_path / "signalled", straight)
+
+
+def test_every_output_is_within_one_increment_of_its_time_when_the_increment_changes_inside_it(
+        short_p1_run, tmp_path, monkeypatch):
+    """An output interval is stepped to its time, not to a step count planned from the increment at
+    its start: an increment cut to a quarter in the middle of an interval (as a retry's cut is) and
+    grown back later must neither end an interval early nor carry it past its time (a run on the
+    small LW section once ended 1.5 % past its step time)."""
+    from dolfdens.outputs import run_folder
+    from dolfdens.protocols.config import load_config
+    from dolfdens.solvers.explicit import ExplicitSolver
+    from dolfdens.solvers.increment import round_increment
+
+    config = load_config(short_p1_run / "config.toml")
+    original = ExplicitSolver.refresh_time_increment
+    cut = []
+
+    def refresh(solver):
+        dt = original(solver)
+        if 0.05 <= solver.time <= 0.056:  # in the third of the ten 0.02 s output intervals
+            solver.dt = round_increment(0.25 * dt)
+            cut.append(solver.step)
+        return solver.dt
+
+    monkeypatch.setattr(ExplicitSolver, "refresh_time_increment", refresh)
+    result = runner.run(config, tmp_path / "cut", MPI.COMM_SELF)
+    assert result.status == "finished" and len(cut) >= 2
+    rows = run_folder.read_history_rows(tmp_path / "cut" / "history.csv")
+    interval = config.numerics.step_time_s / config.numerics.outputs
+    for k, row in enumerate(rows[1:-1], start=1):  # a row is the state at the start of its last step
+        target, dt = k * interval, float(row["time_increment_s"])
+        assert target - dt * (1 + 1e-9) <= float(row["time_s"]) < target, (k, row["time_s"], dt)
+    assert float(rows[-1]["time_s"]) == pytest.approx(config.numerics.step_time_s, rel=1e-12)
