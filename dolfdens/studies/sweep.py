@@ -508,16 +508,18 @@ def run_sweep(study: Study, comm: MPI.Comm = MPI.COMM_WORLD, ranks_per_run: int 
             logger.info(f"[group {color}] {point.name}: {status}" + (f" ({reason})" if reason and status != "finished" else ""))
             if status == run_folder.INTERRUPTED:
                 break
+        # the handlers stay until the results are written: a group done with its points waits here
+        # for the others, and mpirun's SIGUSR1 (which stops the runs still going) must not kill it
+        all_outcomes = comm.gather(outcomes if group.rank == 0 else {}, root=0)
+        all_ran = comm.gather(ran if group.rank == 0 else [], root=0)
+        group.Free()
+        if comm.rank == 0:
+            for part in all_outcomes:
+                statuses.update(part)
+            ran = [name for part in all_ran for name in part]
+        rows, table = write_results(study, comm, figures)
     finally:
         interrupted.restore()
-    all_outcomes = comm.gather(outcomes if group.rank == 0 else {}, root=0)
-    all_ran = comm.gather(ran if group.rank == 0 else [], root=0)
-    group.Free()
-    if comm.rank == 0:
-        for part in all_outcomes:
-            statuses.update(part)
-        ran = [name for part in all_ran for name in part]
-    rows, table = write_results(study, comm, figures)
     skipped = [study.points[i].name for i in skipped_idx]
     return SweepResult(study, statuses, ran if comm.rank == 0 else [], skipped, rows, table)
 

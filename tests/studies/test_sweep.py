@@ -232,6 +232,41 @@ def test_two_groups_of_one_rank_give_the_serial_results(tiny_mesh, tmp_path_fact
     comm.barrier()
 
 
+@pytest.mark.mpi(min_size=2)
+def test_a_group_done_with_its_points_survives_the_stop_signal(tiny_mesh, tmp_path_factory, monkeypatch):
+    """mpirun passes SIGUSR1 to every rank: a rank whose group has run all its points and waits for
+    the others must take it as the stop request it is, not die of it (its default action), which
+    killed a sweep of four runs on two ranks after the first group's last run. Here rank 1's group
+    has no point, and rank 0 signals it during its run."""
+    import os
+    import signal
+
+    from dolfdens.solvers.explicit import ExplicitSolver
+
+    comm = MPI.COMM_WORLD
+    base = pathlib.Path(comm.bcast(str(tmp_path_factory.mktemp("idle")) if comm.rank == 0 else None, root=0))
+    study = sweep.study_from_dict({"base": base_tables(tiny_mesh, strain=0.01, step_time="0.05 s"),
+                                   "grid": {"material.red": [1.0]}}, base, "idle", out=base / "study")
+    pids = comm.allgather(os.getpid())
+    original = ExplicitSolver.check_health
+    sent = []
+
+    def check_health(solver):
+        if not sent:
+            sent.append(solver.step)
+            for pid in pids[1:]:
+                os.kill(pid, signal.SIGUSR1)
+        return original(solver)
+
+    monkeypatch.setattr(ExplicitSolver, "check_health", check_health)
+    result = sweep.run_sweep(study, comm, ranks_per_run=1, figures=False)
+    assert comm.allreduce(len(sent)) == 1  # rank 0 ran the one point and sent the signal once
+    statuses = comm.bcast(result.statuses if comm.rank == 0 else None, root=0)
+    assert statuses == {study.points[0].name: "finished"}  # the signal went to the idle rank only
+    assert signal.getsignal(signal.SIGUSR1) is signal.SIG_DFL  # the handler was put back on every rank
+    comm.barrier()
+
+
 def mpirun(n, args, cwd):
     env = child_mpirun_env()
     # --oversubscribe: more ranks than cores (Open MPI 5 ignores the 4.x MCA variable above)
