@@ -140,6 +140,9 @@ def choose_kernel(kernel: str, comm: MPI.Comm):
 class SelfContact:
     """Frictionless penalty self-contact of one surface (a lumen, or the outer boundary).
 
+    Its forces act between parts of the body (``internal``): their net work is reported apart
+    from the loading's (:attr:`dolfdens.solvers.energies.EnergyRecord.contact_work`).
+
     Parameters
     ----------
     name
@@ -178,6 +181,7 @@ class SelfContact:
                  engagement_rate: float = ENGAGEMENT_RATE, damping: float = CONTACT_DAMPING, kernel: str = "auto",
                  exchange: str = "auto"):
         self.name = name
+        self.internal = True
         self.surface = surface
         lengths = surface.reference_lengths()
         self.margin = float(0.5 * lengths.min()) if margin is None else float(margin)

@@ -128,7 +128,8 @@ class Recorder:
             row.update(force_top_uN=0.0, force_bottom_uN=0.0, stress_top_MPa=0.0, stress_bottom_MPa=0.0,
                        stress_MPa=0.0, plate_gap_um=dens.plate_gap(t), plate_x_um=0.0, plate_penetration_um=0.0)
         lumen, outer = dens.lumen_contact.report(), dens.outer_contact.report()
-        row.update(porosity=dens.porosity(areas), work_pJ=record.external_work, kinetic_pJ=record.kinetic,
+        row.update(porosity=dens.porosity(areas), work_pJ=record.loading_work, contact_work_pJ=record.contact_work,
+                   kinetic_pJ=record.kinetic,
                    internal_pJ=record.internal, contact_pJ=sum(record.hook_energy.values()),
                    dissipated_pJ=record.dissipated,
                    fluid_work_pJ=record.hook_work.get("fluid_cavities", 0.0),
@@ -210,7 +211,8 @@ class Recorder:
                                    column["cavity_pressure_mean_MPa"], f"{name}: mean cavity pressure (MPa) against strain")
         pictures.energies(self.out / run_folder.ENERGIES_PLOT, column["time_s"],
                           {"kinetic": column["kinetic_pJ"], "internal": column["internal_pJ"],
-                           "external work": column["work_pJ"], "contact (penalty)": column["contact_pJ"],
+                           "work of the loading": column["work_pJ"], "contact (penalty)": column["contact_pJ"],
+                           "net work of self-contact": column["contact_work_pJ"],
                            "dissipated": column["dissipated_pJ"], "balance error": column["balance_error_pJ"]})
 
     @property

@@ -3,7 +3,8 @@
 At the integer step n, with v_n = (v_{n-½} + v_{n+½})/2: kinetic ½ vₙᵀMvₙ; internal ∫ W(uₙ) dX
 (assembled exactly by the force path); the work of each prescribed motion, of each hook and of the
 damping forces accumulated as the trapezoidal sum Σ Δt fₙ · vₙ; the balance error
-KE + IE + dissipation − (work of motions + work of hooks). Every figure is in pJ per µm of depth,
+KE + IE + dissipation − (work of motions + work of hooks). The work of the loading (motions, plates,
+fluid) is told apart from the net work of the hooks internal to the body (self-contact). Every figure is in pJ per µm of depth,
 accumulated as this rank's partial sums and summed over ranks when a record is made.
 """
 from __future__ import annotations
@@ -29,11 +30,28 @@ class EnergyRecord:
     hook_energy: dict[str, float]
     reactions: dict[str, np.ndarray]  # per motion: summed force (µN) on its dofs, per component
     initial_energy: float = 0.0  # KE + IE + stored energy at step 0 (the reference of the balance)
+    internal_hooks: tuple[str, ...] = ()  # hooks acting between parts of the body (self-contact)
 
     @property
     def external_work(self) -> float:
         """Work done on the body by prescribed motions and hooks, plus what hooks store (pJ)."""
         return sum(self.motion_work.values()) + sum(self.hook_work.values()) + sum(self.hook_energy.values())
+
+    @property
+    def loading_work(self) -> float:
+        """Work of the loading (pJ): prescribed motions, and hooks that load the body from outside
+        (plates — with what their penalty stores —, fluid cavities); the work of densification."""
+        return (sum(self.motion_work.values())
+                + sum(self.hook_work[name] + self.hook_energy[name] for name in self.hook_work
+                      if name not in self.internal_hooks))
+
+    @property
+    def contact_work(self) -> float:
+        """Net work of the hooks internal to the body (pJ): the work of the self-contact forces plus
+        what their penalties store. Zero for an exactly conservative contact; a node-to-segment
+        penalty contact whose acting depth is ramped in (an engaging node) or dropped (a node past
+        the wall) is not, and this is the energy it put in (taken out by the damping)."""
+        return sum(self.hook_work[name] + self.hook_energy[name] for name in self.internal_hooks)
 
     @property
     def total_energy(self) -> float:
@@ -61,9 +79,11 @@ class EnergyAccounts:
     checkpoint keeps (:meth:`state`).
     """
 
-    def __init__(self, motion_names: Sequence[str], hook_names: Sequence[str]):
+    def __init__(self, motion_names: Sequence[str], hook_names: Sequence[str],
+                 internal_hooks: Sequence[str] = ()):
         self.motion_names = list(motion_names)
         self.hook_names = list(hook_names)
+        self.internal_hooks = tuple(internal_hooks)
         self.motion_work = np.zeros(len(self.motion_names))
         self.hook_work = np.zeros(len(self.hook_names))
         self.dissipated = 0.0
@@ -101,7 +121,7 @@ class EnergyAccounts:
         i += len(self.hook_names)
         reactions = {name: sums[i + 2 * k: i + 2 * k + 2].copy() for k, name in enumerate(self.motion_names)}
         record = EnergyRecord(step, time, float(kinetic), float(internal), float(dissipated), motion, hook, stored,
-                              reactions)
+                              reactions, internal_hooks=self.internal_hooks)
         if self.initial_energy is None:
             self.initial_energy = record.total_energy
         record.initial_energy = self.initial_energy

@@ -208,7 +208,7 @@ class ExplicitSolver:
                                           start_vector(self.reference_positions, self.n_owned // 2),
                                           (self.probe.gradients, self.probe.reference_det))
 
-        self.energies = EnergyAccounts([m.name for m in self.motions], [h.name for h in self.hooks])
+        self.energies = _accounts(self.motions, self.hooks)
         self._largest_energy = 0.0
         self._motion_owned = [m.dofs[m.dofs < self.n_owned] for m in self.motions]
         self._motion_owned_pos = [np.nonzero(m.dofs < self.n_owned)[0] for m in self.motions]
@@ -264,7 +264,7 @@ class ExplicitSolver:
 
     def replace_hooks(self, hooks: Sequence[ForceHook]) -> None:
         """Step with other force hooks from now on; their work sums start again from zero."""
-        accounts = EnergyAccounts([m.name for m in self.motions], [h.name for h in hooks])
+        accounts = _accounts(self.motions, hooks)
         accounts.motion_work[:] = self.energies.motion_work
         accounts.dissipated, accounts.initial_energy = self.energies.dissipated, self.energies.initial_energy
         self.hooks[:] = list(hooks)
@@ -704,6 +704,12 @@ class StopRequested(Exception):
 
 class _SteppedBack(Exception):
     """Raised inside a step that sent the stepper back to the last good state (:meth:`ExplicitSolver._retry`)."""
+
+
+def _accounts(motions, hooks) -> EnergyAccounts:
+    """Work accounts for these motions and hooks (the internal hooks named, :class:`ForceHook`)."""
+    return EnergyAccounts([m.name for m in motions], [h.name for h in hooks],
+                          [h.name for h in hooks if getattr(h, "internal", False)])
 
 
 def _copied(state: dict) -> dict:

@@ -99,7 +99,11 @@ class ForceHook(Protocol):
     hook's local share of an energy it stores (penalty energy), ``omega2_bound(mass, ω²_material)``
     its contribution to ω²_max for the stable increment (a penalty hook may cap its stiffness
     against ω²_material). ``state_dict``/``load_state_dict`` make it restartable; ``report`` gives
-    per-output figures (collective).
+    per-output figures (collective). A hook whose forces act between parts of the body (a
+    self-contact) sets ``internal = True``: its net work — the work of its forces plus what it
+    stores — is then what the contact scheme put in or took out, not work of the loading
+    (:attr:`dolfdens.solvers.energies.EnergyRecord.loading_work`); a hook without the attribute
+    loads the body.
     """
 
     name: str

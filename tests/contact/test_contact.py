@@ -252,7 +252,7 @@ def test_ring_squeezed_flat_closes_with_walls_carrying_load():
     penetration stays under 2 % of the wall thickness — measured by the contact and, independently,
     as the depth of any crossing of the deformed lumen polygon — and the plate force stiffens steeply
     once the walls meet (the slope after contact ≫ the bending slope)."""
-    history, _ = ring_crush(MPI.COMM_SELF)
+    history, solver = ring_crush(MPI.COMM_SELF)
     wall = 0.8
     initial_area = history[0]["area"]
     final = history[-1]
@@ -267,6 +267,16 @@ def test_ring_squeezed_flat_closes_with_walls_carrying_load():
     before = np.polyfit(d[first_contact - 6:first_contact - 1], force[first_contact - 6:first_contact - 1], 1)[0]
     after = (force[-1] - force[first_contact]) / (d[-1] - d[first_contact])
     assert after > 5 * before
+    # the work of densification is the plates' (with what their penalties store); the lumen's
+    # self-contact is conservative here: its net work, apart from the loading's, is 5e-5 of it
+    # (measured: −0.12 pJ against 2369 pJ, the lumen storing 4.0 pJ)
+    record = solver.energy()
+    assert record.internal_hooks == ("lumen",)
+    plates = sum(record.hook_work[name] + record.hook_energy[name] for name in ("top", "bottom"))
+    assert record.loading_work == pytest.approx(plates, rel=1e-14)
+    assert record.loading_work + record.contact_work == pytest.approx(record.external_work, rel=1e-12)
+    assert abs(record.contact_work) < 1e-3 * record.loading_work
+    assert record.hook_energy["lumen"] > 0.1 * abs(record.contact_work)
 
 
 @pytest.mark.slow

@@ -35,8 +35,8 @@ def test_p1_run_folder_has_every_output(short_p1_run):
     out = short_p1_run  # 4 % in 0.2 s, 10 outputs, 5 field frames, snapshots at 2 and 4 %
     rows = read_csv(out / "history.csv")
     assert len(rows) == 11
-    for column in ("time_s", "strain", "stress_MPa", "porosity", "work_pJ", "kinetic_pJ", "internal_pJ",
-                   "contact_pJ", "dissipated_pJ", "balance_error_pJ", "active_contacts", "max_penetration_um"):
+    for column in ("time_s", "strain", "stress_MPa", "porosity", "work_pJ", "contact_work_pJ", "kinetic_pJ",
+                   "internal_pJ", "contact_pJ", "dissipated_pJ", "balance_error_pJ", "active_contacts", "max_penetration_um"):
         assert column in rows[0]
     strain = np.array([float(r["strain"]) for r in rows])
     assert strain[-1] == 0.04  # the last step landed on the step time: exactly the target
@@ -44,6 +44,12 @@ def test_p1_run_folder_has_every_output(short_p1_run):
     assert float(rows[-1]["stress_MPa"]) > 0
     porosity = np.array([float(r["porosity"]) for r in rows])
     assert porosity[-1] < porosity[0]
+    # the work of the loading and the net work of self-contact add up to the energy balance's
+    # external work (a section at rest: no energy at step 0)
+    column = {key: np.array([float(r[key]) for r in rows]) for key in rows[0] if key.endswith("_pJ")}
+    stored = column["kinetic_pJ"] + column["internal_pJ"] + column["dissipated_pJ"] + column["contact_pJ"]
+    np.testing.assert_allclose(column["work_pJ"] + column["contact_work_pJ"], stored - column["balance_error_pJ"],
+                               rtol=1e-9, atol=1e-9 * column["work_pJ"].max())
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "finished" and summary["steps"] > 0 and summary["versions"]["dolfinx"]
     assert summary["mesh"]["tracheids"] == 4
