@@ -5,9 +5,10 @@ from __future__ import annotations
 import platform
 
 
-def stack_versions() -> dict:
+def stack_versions(comm=None) -> dict:
     """Versions of dolfdens, dolfinx, UFL, PETSc, MPI, gmsh, numpy, Python and Debian, and the
-    number of MPI ranks of ``MPI.COMM_WORLD``."""
+    number of MPI ranks of ``comm`` (default ``MPI.COMM_WORLD``) — a run's own communicator, which
+    in a sweep is one group's, not the world's."""
     import gmsh
     import numpy
     import ufl
@@ -34,5 +35,5 @@ def stack_versions() -> dict:
         "numpy": numpy.__version__,
         "python": platform.python_version(),
         "debian": debian,
-        "ranks": MPI.COMM_WORLD.size,
+        "ranks": (MPI.COMM_WORLD if comm is None else comm).size,
     }

@@ -431,7 +431,7 @@ class Run:
                             "quasi-static; lengthen the step time or add mass damping")
         summary = {
             "status": status, "reason": reason,
-            "inputs": self.config.to_dict(), "versions": stack_versions(),
+            "inputs": self.config.to_dict(), "versions": stack_versions(comm),
             "mesh": {"path": str(dens.tissue.path), "cells": n_cells, "nodes": n_nodes,
                      "tracheids": int(len(dens.tissue.tracheid_ids)), "width_um": dens.tissue.width,
                      "height_um": dens.tissue.height, "section_area_um2": dens.tissue.section_area,

@@ -6,6 +6,7 @@ The runs are tiny (a 2 × 2-cell EW section to 1–2 % strain in 0.05–0.1 s), 
 from __future__ import annotations
 
 import csv
+import json
 import os
 import pathlib
 import shutil
@@ -225,6 +226,8 @@ def test_two_groups_of_one_rank_give_the_serial_results(tiny_mesh, tmp_path_fact
     for point in study.points[comm.rank:3:comm.size]:
         serial = runner.run(point.config, base / f"serial-{point.name}", MPI.COMM_SELF)
         swept = history(study.folder(point))
+        summary = json.loads((study.folder(point) / "summary.json").read_text())
+        assert summary["ranks"] == summary["versions"]["ranks"] == 1  # the group's, not the world's
         assert len(swept) == len(serial.history)
         for a, b in zip(serial.history, swept):
             for key in ("time_s", "strain", "stress_MPa", "porosity", "work_pJ", "internal_pJ"):
