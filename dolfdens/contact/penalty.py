@@ -176,12 +176,14 @@ class SelfContact:
         pairs, in the same order, and the same forces up to the order of summation.
     """
 
+    #: its forces act between parts of the body: their net work is not the loading's (ForceHook)
+    internal = True
+
     def __init__(self, name: str, surface: ContactSurface, margin: float | None = None, exclusion: float = 1.0,
                  max_penetration: float = 0.5, penalty_cap: float = DEFAULT_PENALTY_CAP,
                  engagement_rate: float = ENGAGEMENT_RATE, damping: float = CONTACT_DAMPING, kernel: str = "auto",
                  exchange: str = "auto"):
         self.name = name
-        self.internal = True
         self.surface = surface
         lengths = surface.reference_lengths()
         self.margin = float(0.5 * lengths.min()) if margin is None else float(margin)

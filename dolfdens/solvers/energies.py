@@ -4,8 +4,9 @@ At the integer step n, with v_n = (v_{n-½} + v_{n+½})/2: kinetic ½ vₙᵀMv�
 (assembled exactly by the force path); the work of each prescribed motion, of each hook and of the
 damping forces accumulated as the trapezoidal sum Σ Δt fₙ · vₙ; the balance error
 KE + IE + dissipation − (work of motions + work of hooks). The work of the loading (motions, plates,
-fluid) is told apart from the net work of the hooks internal to the body (self-contact). Every figure is in pJ per µm of depth,
-accumulated as this rank's partial sums and summed over ranks when a record is made.
+fluid) is told apart from the net work of the hooks internal to the body (self-contact). Every
+figure is in pJ per µm of depth, accumulated as this rank's partial sums and summed over ranks
+when a record is made.
 """
 from __future__ import annotations
 
