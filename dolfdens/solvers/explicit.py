@@ -214,7 +214,10 @@ class ExplicitSolver:
         self._motion_owned_pos = [np.nonzero(m.dofs < self.n_owned)[0] for m in self.motions]
         self._buffers = {"a": np.empty(self.n_local), "v_mid": np.empty(self.n_local)}
         self._warned_near_inversion = False
-        self._last_good = None
+        #: the good states of the last health checks since the last output, oldest first (at most
+        #: :attr:`REWIND_DEPTH`); the newest is what a retry goes back to first
+        self._good_states: list[dict] = []
+        self._last_retry_back_to: int | None = None
         #: the retries of this run: where it failed, the state it went back to and the cutback
         self.retries: list[dict] = []
         self._retry_count = 0  # with those of the runs it was resumed from
@@ -461,14 +464,15 @@ class ExplicitSolver:
         """'tracheid 12 at (x, y) µm' or 'the CML at ...' for a local cell (positions are current)."""
         return self.locator.describe(cell, self.u.x.array)
 
-    def check_health(self) -> bool:
+    def check_health(self, output: bool = False) -> bool:
         """Check for NaN/Inf and inverted elements (collective); True if the run went back.
 
-        A passed check saves the state as the last good one. On a failure with an estimated
-        increment the stepper goes back to the last good state and halves the increment
-        (:meth:`_retry`); otherwise, or when the retries are used up, the last good state is saved
-        to ``failure_dir`` (if set) and :class:`SimulationAborted` is raised on every rank, naming
-        step, time and place.
+        A passed check saves the state as the last good one (``output``: the state is an output's,
+        which a retry must never go back past — what was written of it stays written). On a
+        failure with an estimated increment the stepper goes back to a good state and halves the
+        increment (:meth:`_retry`); otherwise, or when the retries are used up, the last good state
+        is saved to ``failure_dir`` (if set) and :class:`SimulationAborted` is raised on every rank,
+        naming step, time and place.
         """
         u, v = self.u.x.array, self.v.x.array
         problem = diagnostics.non_finite_problem(self.comm, u, v, self.locator, self.n_cells)
@@ -486,7 +490,7 @@ class ExplicitSolver:
             if self._retry(problem):
                 return True
             self._abort(problem + self._why_no_retry())
-        self._save_good_state()
+        self._save_good_state(keep_older=not output)
         return False
 
     #: Steps (at least) that a cut increment is held after a retry; then every refresh doubles it
@@ -494,9 +498,11 @@ class ExplicitSolver:
     CUTBACK_HOLD = 1000
     #: The smallest factor on the estimated increment: a failure that would need less aborts.
     SMALLEST_CUTBACK = 1.0 / 16.0
+    #: Good states kept for the retries: the last health checks' since the last output.
+    REWIND_DEPTH = 4
 
     def _retry(self, problem: str) -> bool:
-        """Go back to the last good state with half the increment; False if not allowed.
+        """Go back to a good state with half the increment; False if not allowed.
 
         An element that inverts, or a motion that blows up, while the increment is *estimated*
         may mean that the estimate fell behind a cell stiffening faster than the refreshes
@@ -504,20 +510,31 @@ class ExplicitSolver:
         for every smaller increment, so the same motion is tried again from the last good state
         (at most ``health_interval`` steps back) with half of the estimated increment, held for
         :attr:`CUTBACK_HOLD` steps or four times the lost ones, then doubled back at each refresh.
-        The physics is unchanged; the retries are logged, counted in the checkpoints and reported.
-        An element that the motion itself turns inside out inverts again at the same time under
-        every cut, and the run aborts after the cuts. A fixed increment is the user's choice and
-        is never cut.
+
+        When the run fails again before it has passed a health check, the trouble began before
+        the state it went back to, and that state carries it: on the small LW section crushed wet
+        and delignified, a wall node that the self-contact had flung at 200 times the plate's
+        speed 10 increments before a health check turned its element inside out 2 increments
+        after it, under every cut. The retry then goes one health check further back, dropping
+        the state it went back to last time, as far as :attr:`REWIND_DEPTH` checks but never past
+        the last output (what was written stays written). The physics is unchanged; the retries
+        are logged, counted in the checkpoints and reported. An element that the motion itself
+        turns inside out inverts again at the same time under every cut, and the run aborts after
+        the cuts. A fixed increment is the user's choice and is never cut.
         """
-        good = self._last_good
         estimated = self.settings.time_increment is None and bool(self.settings.reestimate_interval)
         cutback = 0.5 * self._cutback
-        if (not estimated or good is None or good["step"] >= self.step
+        states = self._good_states
+        if (not estimated or not states or states[-1]["step"] >= self.step
                 or self._episode_retries >= self.settings.retries or cutback < self.SMALLEST_CUTBACK):
             return False
+        if len(states) > 1 and states[-1]["step"] == self._last_retry_back_to:
+            states.pop()  # the state the last retry went back to failed again: one check further
+        good = states[-1]
         failed_step, failed_time = self.step, self.time
         count, episode = self._retry_count + 1, self._episode_retries + 1
-        self.load_state(good)
+        self.load_state(good, as_good_state=False)
+        self._last_retry_back_to = self.step
         self._retry_count, self._episode_retries = count, episode
         self._cutback, self._cutback_until = cutback, self.step + max(self.CUTBACK_HOLD, 4 * (failed_step - self.step))
         self.increment.next_refresh = self.step  # the increment is cut at the next step
@@ -554,8 +571,8 @@ class ExplicitSolver:
 
     def _abort(self, problem: str) -> None:
         message = f"step {self.step}, t = {self.time:.6g} s: {problem}"
-        if self.failure_dir is not None and self._last_good is not None:
-            good = self._last_good
+        if self.failure_dir is not None and self._good_states:
+            good = self._good_states[-1]
             self.save_checkpoint(self.failure_dir, state=good)
             message += f"; last good state (step {good['step']}, t = {good['time']:.6g} s) saved to {self.failure_dir}"
         raise SimulationAborted(message, step=self.step, time=self.time)
@@ -576,8 +593,12 @@ class ExplicitSolver:
                 # copies: a hook updates its arrays in place, and a saved good state must not follow
                 "hooks": [_copied(h.state_dict()) for h in self.hooks]}
 
-    def load_state(self, state: dict) -> None:
-        """Continue from :meth:`state` (collective: the partition is checked on every rank)."""
+    def load_state(self, state: dict, as_good_state: bool = True) -> None:
+        """Continue from :meth:`state` (collective: the partition is checked on every rank).
+
+        The state becomes the only good state (``as_good_state``; a retry, going back to one of
+        the good states, keeps them).
+        """
         same = state["u"].shape == self.u.x.array.shape
         if same and "positions" in state:
             same = np.array_equal(np.asarray(state["positions"]), self.reference_positions)
@@ -610,15 +631,20 @@ class ExplicitSolver:
             self._cutback, self._cutback_until, self._retry_count = float(cutback), int(until), int(count)
             # checkpoints written before the budget was per episode: their retries since the last full increment
             self._episode_retries = int(values[3]) if len(values) > 3 else (int(count) if cutback < 1.0 else 0)
-        self._save_good_state()
+        if as_good_state:
+            self._save_good_state()
 
-    def _save_good_state(self) -> None:
-        self._last_good = self.state()
+    def _save_good_state(self, keep_older: bool = False) -> None:
+        """Save the state as the newest good one; the older ones are dropped unless ``keep_older``
+        (then the newest :attr:`REWIND_DEPTH` are kept)."""
+        state = self.state()
+        self._good_states = (self._good_states[-(self.REWIND_DEPTH - 1):] if keep_older else []) + [state]
+        self._last_retry_back_to = None
 
     @property
     def last_good_state(self) -> dict | None:
         """The state saved at the last passed health check (what an abort writes to ``failure_dir``)."""
-        return self._last_good
+        return self._good_states[-1] if self._good_states else None
 
     def save_checkpoint(self, directory: str | pathlib.Path, state: dict | None = None) -> pathlib.Path:
         """Write the state (this one, or ``state``) to ``directory`` (collective); see :mod:`.checkpoint`."""
@@ -677,8 +703,8 @@ class ExplicitSolver:
                 continue  # a runaway motion sent the stepper back to the last good state
             if self.settings.reestimate_interval and self.settings.time_increment is None:
                 self._follow_collapses()
-            if (self.step % interval == 0 or record is not None) and self.check_health():
-                continue  # back at the last good state: this step's record is void
+            if (self.step % interval == 0 or record is not None) and self.check_health(output=record is not None):
+                continue  # back at a good state: this step's record is void
             if record is not None:
                 records.append(record)
                 self.check_energy(record)

@@ -10,7 +10,7 @@ from mpi4py import MPI
 
 import dolfinx
 from dolfdens import _compat
-from dolfdens.errors import InputError, SimulationAborted
+from dolfdens.errors import InputError, RunawayMotion, SimulationAborted
 from dolfdens.meshing import tags
 from dolfdens.micromechanics import rotate_plane_strain
 from dolfdens.model import materials
@@ -528,6 +528,63 @@ def test_a_run_that_cannot_be_saved_by_retries_aborts_saying_why(retries, why, t
         solver.run(n_steps=5000)
     assert len(solver.retries) == min(retries, 4)
     assert (tmp_path / "failed" / "state.json").is_file()
+
+
+class _SeededTrouble(_PushNode):
+    """A hook whose trouble is seeded before a health check and shows after it, as a wall node
+    flung by a contact shortly before a check turns its element inside out shortly after: stepping
+    through the times ``seed`` (s) with an increment above ``threshold`` (s) dooms the run (a flag
+    in the hook's state, saved with every good state as a node's momentum is), and a doomed run
+    meets a runaway motion from ``t_fail`` (s) on."""
+
+    def __init__(self, seed, threshold, t_fail):
+        super().__init__(0, lambda t: 0.0)
+        self.seed, self.threshold, self.t_fail = seed, threshold, t_fail
+        self.doomed = np.zeros(1)
+
+    def compute(self, state):
+        if self.seed[0] <= state.time < self.seed[1] and state.time_increment > self.threshold:
+            self.doomed[:] = 1.0
+        if self.doomed[0] and state.time >= self.t_fail:
+            raise RunawayMotion("a node flung before the last health check")
+        return np.zeros(0, dtype=np.int64), np.zeros(0)
+
+    def state_dict(self):
+        return {"doomed": self.doomed}
+
+    def load_state_dict(self, state):
+        self.doomed[:] = state["doomed"]
+
+
+def _seeded_solver(seed_steps, fail_step):
+    solver = compression_solver(MPI.COMM_SELF)
+    dt = solver.dt
+    solver.replace_hooks([_SeededTrouble((seed_steps[0] * dt, seed_steps[1] * dt), 0.7 * dt, fail_step * dt)])
+    return solver, dt
+
+
+def test_a_retry_that_fails_again_goes_back_a_health_check_further():
+    """Trouble seeded at steps 350–360, between the health checks of steps 300 and 400, shows at
+    step 402: the state of step 400 carries it under every cut (the old rule went back to it four
+    times and aborted). The second retry goes back to step 300, steps through the seed with a
+    quarter of the increment, and the run ends."""
+    solver, dt = _seeded_solver((350, 360), 402)
+    solver.run(t_end=600 * dt)
+    assert [r["back_to_step"] for r in solver.retries] == [400, 300]
+    assert [r["cutback"] for r in solver.retries] == [0.5, 0.25]
+    assert solver.time >= 600 * dt - solver.dt and solver.hooks[0].doomed[0] == 0.0
+
+
+def test_a_retry_never_goes_back_past_the_last_output():
+    """With an output at step 300 and the trouble seeded before it (steps 250–260), the retries go
+    back to step 400, then to the output's state (step 301, the health check after the step that
+    records step 300), never further — what a run wrote of an output stays true — and the run
+    aborts at the smallest cut, saying so."""
+    solver, dt = _seeded_solver((250, 260), 402)
+    with pytest.raises(SimulationAborted, match="already cut to 0.0625"):
+        solver.run(t_end=600 * dt, output_every=300)
+    back = [r["back_to_step"] for r in solver.retries]
+    assert back[:2] == [400, 301] and min(back) == 301 and len(back) == 4
 
 
 def test_a_fixed_increment_is_never_cut():
