@@ -274,10 +274,25 @@ class ExplicitSolver:
         self.energies = accounts
 
     # ---------------------------------------------------------------- the increment
+    #: The most the increment may grow in a step (a fall is taken at once).
+    GROWTH = 1.02
+
     def refresh_time_increment(self) -> float:
         """Cheap re-estimate of Δt on the deformed mesh (:meth:`IncrementControl.refresh`) after a
         check that the motion is still finite; the cells that carry the barrier are updated on the
-        way. Returns the new Δt (s)."""
+        way. Returns the new Δt (s).
+
+        The increment may grow by at most :attr:`GROWTH` a step since the last refresh (as
+        hydrocodes limit the growth of their step), while it falls at once. A cell the
+        inversion barrier holds can ring at the highest frequency the increment resolves, its det F
+        swinging between steps, and the barrier's stiffness with it (like 1/J²): an estimate
+        made where the swing is high is several times the stable increment where it is low. On
+        the small LW section crushed wet and delignified, a wall cell's det F went 0.41, 0.31, 0.43
+        and then 0.09 in three increments of which the last two were taken at the estimate of
+        det F = 0.43, twice that of 0.31; at 0.09 the barrier flung a mid-side node at 200 times
+        the plate's speed, and 12 increments later the cell turned inside out. Held down for the
+        tens of steps it needs to grow back, the increment stays near the smallest of the swing's
+        estimates."""
         if not self.comm.allreduce(bool(np.isfinite(self.u.x.array).all()), op=MPI.LAND):
             # the motion blew up since the last check: retry from the last good state, or abort
             if self.check_health():
@@ -290,14 +305,18 @@ class ExplicitSolver:
         if self.comm.allreduce(inverted, op=MPI.LOR) and self.check_health():
             return self.refresh_time_increment()
         self.forces.watch_barrier(J_min)
+        held = self.step - self.increment.previous_refresh_step  # steps the increment in use was held
         if self._cutback < 1.0 and self.step >= self._cutback_until:
             self._cutback = min(1.0, 2.0 * self._cutback)
             self._cutback_until = self.step + self.CUTBACK_HOLD
             if self._cutback == 1.0:  # the trouble is over: the next one has the whole budget
                 self._episode_retries = 0
-        self.dt = self.increment.refresh(self.step, J_min)
+        dt = self.increment.refresh(self.step, J_min)
         if self._cutback < 1.0:
-            self.dt = round_increment(self._cutback * self.dt)
+            dt = round_increment(self._cutback * dt)
+        if held > 0 and dt > self.dt:
+            dt = min(dt, round_increment(self.dt * self.GROWTH ** held))
+        self.dt = dt
         # the cells under the barrier and their smallest det F now (the others: inf)
         if materials.has_barrier(self.body.model):
             self._collapse_reference = np.where(J_min < self.body.model.barrier_j0, J_min, np.inf)

@@ -459,6 +459,26 @@ def _overestimating(solver, factor, steps):
     return solver
 
 
+def test_the_increment_falls_at_once_and_grows_back_by_at_most_two_percent_a_step():
+    """An estimate that dips to half for one refresh (as the barrier's at the low point of a
+    ringing cell) is taken at once; refreshed at every step after it, the increment climbs back
+    by ``GROWTH`` a step, not in one jump, and reaches the estimate again."""
+    solver = compression_solver(MPI.COMM_SELF)
+    solver.run(n_steps=50)
+    full = solver.refresh_time_increment()
+    solver.advance()
+    _overestimating(solver, 0.5, [solver.step])
+    dips = [solver.refresh_time_increment()]
+    assert dips[0] == pytest.approx(0.5 * full, rel=0.02)
+    for _ in range(60):
+        solver.advance()
+        dips.append(solver.refresh_time_increment())
+    growth = np.array(dips[1:]) / np.array(dips[:-1])
+    assert growth.max() <= ExplicitSolver.GROWTH * (1 + 5e-3)  # the rounding to three digits
+    assert 30 <= int(np.argmax(np.array(dips) >= 0.99 * full)) <= 40  # 1.02^35 = 2
+    assert dips[-1] == pytest.approx(full, rel=0.02)
+
+
 def test_an_increment_beyond_the_stable_one_goes_back_to_the_last_good_state_with_half_of_it():
     """An increment 2.5 × the stable one for a while (steps 300–500) blows the block's motion up; the
     run goes back to the state of its last health check, halves the increment until it is stable
