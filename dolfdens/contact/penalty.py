@@ -23,6 +23,16 @@ projects onto the corner's other face from behind, within the penetration depth,
 full penalty force of a deep contact at once — an impact that turned an element of a compressed TW
 section inside out.
 
+Corners. Behind a corner where the surface turns into the solid — the inside of a fold, the tip
+of a collapsed lumen seen from its walls — the strips in front of the two faces leave a wedge
+that projects onto neither: node-to-segment contact alone is blind there, and a node of the facing
+wall that slides into the wedge is found only when it leaves it, as deep as it got. On the small
+LW section crushed wet and delignified such catches came at 0.5 a step, 0.2 µm deep on average,
+and releasing their penalty energy was most of the self-contact's work. A node in the wedge is in
+contact with the corner vertex (:func:`~dolfdens.contact.projection.corner_projection`): its gap
+is minus its distance to the vertex, which joins the faces' gaps continuously at the wedge's
+edges, and the vertex takes the whole reaction.
+
 A contact found deep takes hold gradually. The depth a node's penalty acts on may grow by at most
 :data:`ENGAGEMENT_RATE` of the local wall thickness per increment, plus twice the node's approach
 to its master point since the last increment: d = min(penetration, d_previous + ENGAGEMENT_RATE ·
@@ -69,7 +79,8 @@ import numpy as np
 from mpi4py import MPI
 from scipy.spatial import cKDTree
 
-from dolfdens.contact.projection import END_TOLERANCE, NEWTON_ITERATIONS, project, segment_normals, shape_functions
+from dolfdens.contact.projection import (END_TOLERANCE, NEWTON_ITERATIONS, corner_projection, project,
+                                         segment_neighbours, segment_normals, shape_functions)
 from dolfdens.contact.halo import build_halo, node_owners, segments_near
 from dolfdens.contact.surfaces import ContactSurface
 from dolfdens.errors import InputError, RunawayMotion
@@ -259,6 +270,7 @@ class SelfContact:
         self.thickness = self._spread(self._slave_thickness, np.inf)
         self._engagement_step = self.engagement_rate * self.thickness
         self._depth = self.max_penetration * frame.segment_thickness
+        self._segment_next, self._segment_previous = segment_neighbours(frame.segments, n)
         self._engaged = None if engaged is None else self._spread(engaged)
         self._engaged_next = np.zeros(n)
         self._damping_coefficient = self._spread(damping)
@@ -452,7 +464,8 @@ class SelfContact:
             np.maximum(engaged, 0.0, out=engaged)
         if self._native is not None:
             self._active, self._gaps, self._energy, self.engaging = self._native.forces(
-                self._candidate_nodes, self._candidate_segments, self._frame.segments, positions, self.penalty,
+                self._candidate_nodes, self._candidate_segments, self._frame.segments, self._segment_next,
+                self._segment_previous, positions, self.penalty,
                 self._depth, self._node_faces, self._node_face_xi, np.cos(np.radians(FACING_ANGLE)), END_TOLERANCE,
                 NEWTON_ITERATIONS, self._engaged, self._engagement_step, self._displacement,
                 self._damping_coefficient, inverse_dt, forces, engaged)
@@ -482,6 +495,7 @@ class SelfContact:
         p = project(positions[nodes], positions[segment_nodes[:, 0]], positions[segment_nodes[:, 1]],
                     positions[segment_nodes[:, 2]])
         valid = p.inside & (p.gap < 0.0) & (p.gap > -self._depth[segs])
+        self._corner_contacts(positions, nodes, segs, segment_nodes, p, valid)
         if np.any(valid):
             behind = np.nonzero(valid)[0]
             valid[behind] = facing(self._slave_face_normals(positions, nodes[behind]), p.normal[behind])
@@ -515,6 +529,30 @@ class SelfContact:
             for j in range(3):
                 forces[:, c] -= np.bincount(masters[:, j], force[:, c] * weights[:, j], n)
         return slave, gap, float(0.5 * np.sum(k * held * held)), int(limited.sum())
+
+    def _corner_contacts(self, positions: np.ndarray, nodes: np.ndarray, segs: np.ndarray, segment_nodes: np.ndarray,
+                         p, valid: np.ndarray) -> None:
+        """Make the pairs whose slave lies in the wedge behind its segment's corner with the
+        neighbouring segment (:func:`~dolfdens.contact.projection.corner_projection`) contacts with
+        the corner vertex: their gap and normal in ``p`` and ``valid`` are set in place (the
+        closest point stays clamped at the vertex, which takes the whole reaction)."""
+        end_b = p.xi > 0.0
+        neighbour = np.where(end_b, self._segment_next[segs], self._segment_previous[segs])
+        outside = np.nonzero(~p.inside & (p.gap < 0.0) & (neighbour >= 0))[0]
+        if not len(outside):
+            return
+        ends = segment_nodes[outside]
+        vertex = np.where(end_b[outside, None], positions[ends[:, 1]], positions[ends[:, 0]])
+        other = self._frame.segments[neighbour[outside]]
+        other_xi = np.where(end_b[outside], -1.0, 1.0)  # the vertex is the neighbour's other end
+        other_normal = segment_normals(other_xi, positions[other[:, 0]], positions[other[:, 1]], positions[other[:, 2]])
+        wedge, normal, gap = corner_projection(positions[nodes[outside]], vertex, p.normal[outside], other_normal,
+                                               np.where(end_b[outside], 1.0, -1.0))
+        depth = np.minimum(self._depth[segs[outside]], self._depth[neighbour[outside]])
+        wedge &= gap > -depth
+        corner = outside[wedge]
+        p.normal[corner], p.gap[corner] = normal[wedge], gap[wedge]
+        valid[corner] = True
 
     def _slave_face_normals(self, positions: np.ndarray, slaves: np.ndarray) -> np.ndarray:
         """Outward normals (n, 2, 2) of the two segments at each slave node, at the node."""

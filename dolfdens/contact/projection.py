@@ -73,3 +73,43 @@ def project(points: np.ndarray, A: np.ndarray, B: np.ndarray, M: np.ndarray, ite
     normal = segment_normals(xi, A, B, M)
     gap = np.einsum("ij,ij->i", points - x, normal)
     return Projection(xi, x, normal, gap, inside)
+
+
+def segment_neighbours(segments: np.ndarray, n_nodes: int) -> tuple[np.ndarray, np.ndarray]:
+    """For each segment (A, B, M) the segment that starts where it ends (its B is the other's A)
+    and the one that ends where it starts; −1 where there is none (the end of an open chain, or
+    a neighbour outside a rank's part of the surface)."""
+    index = np.arange(len(segments), dtype=np.int64)
+    starting, ending = np.full(n_nodes, -1, dtype=np.int64), np.full(n_nodes, -1, dtype=np.int64)
+    starting[segments[:, 0]] = index
+    ending[segments[:, 1]] = index
+    return starting[segments[:, 1]], ending[segments[:, 0]]
+
+
+def corner_projection(points: np.ndarray, vertex: np.ndarray, end_normal: np.ndarray, neighbour_normal: np.ndarray,
+                      end: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Contact of points with the corner where a segment meets its neighbour, for points whose
+    closest point on the segment is clamped at that end (``end``: +1 for the B end, −1 for A).
+
+    Behind a corner that turns into the solid (the inside of a fold, the tip of a collapsed lumen
+    seen from the solid), points in the wedge between the two segments' end normals project onto
+    neither segment: node-to-segment contact is blind there, and a node of the facing wall that
+    slides into the wedge is found deep only when it leaves it, its whole overlap at once. The
+    closest point of such a point is the corner vertex itself; its signed distance −|p − V| joins
+    the segments' gaps continuously at the wedge's edges, where p − V is along an end normal.
+
+    ``vertex`` is the corner (n, 2), ``end_normal`` the segment's unit outward normal at it,
+    ``neighbour_normal`` the neighbour's. Returns whether each point lies in the wedge (behind
+    both segments and beyond both ends), the unit normal (V − p)/|V − p| that pushes it out, and
+    the gap −|p − V| (µm).
+    """
+    d = points - vertex
+    along_end = -d[:, 0] * end_normal[:, 1] + d[:, 1] * end_normal[:, 0]  # d · dx/dξ at the end
+    along_neighbour = -d[:, 0] * neighbour_normal[:, 1] + d[:, 1] * neighbour_normal[:, 0]
+    behind = ((d[:, 0] * end_normal[:, 0] + d[:, 1] * end_normal[:, 1] < 0.0)
+              & (d[:, 0] * neighbour_normal[:, 0] + d[:, 1] * neighbour_normal[:, 1] < 0.0))
+    wedge = behind & (end * along_end > 0.0) & (end * along_neighbour < 0.0)
+    distance = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
+    normal = -d / np.maximum(distance, 1e-300)[:, None]
+    return wedge, normal, -distance
+

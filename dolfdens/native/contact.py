@@ -107,14 +107,17 @@ class CompiledSelfContact:
         self._pair_capacity = max(capacity, 1024)
         return pair_nodes[:count].copy(), pair_segments[:count].copy()
 
-    def forces(self, pair_nodes: np.ndarray, pair_segments: np.ndarray, segments: np.ndarray, positions: np.ndarray,
+    def forces(self, pair_nodes: np.ndarray, pair_segments: np.ndarray, segments: np.ndarray,
+               segment_next: np.ndarray, segment_previous: np.ndarray, positions: np.ndarray,
                penalty: np.ndarray, depth: np.ndarray, node_faces: np.ndarray, node_face_xi: np.ndarray,
                facing_cosine: float, end_tolerance: float, iterations: int, engaged: np.ndarray,
                engagement_step: np.ndarray, displacement: np.ndarray, damping: np.ndarray, inverse_dt: float,
                forces: np.ndarray, engaged_out: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, int]:
         """Add the contact forces (µN) of the candidate pairs into ``forces`` (n_nodes, 2).
 
-        ``pair_nodes`` must list each slave's pairs consecutively. With a the slave's approach to
+        ``pair_nodes`` must list each slave's pairs consecutively; ``segment_next`` and
+        ``segment_previous`` are each segment's neighbours at its B and A ends (−1: none), for the
+        contacts with a corner (:func:`dolfdens.contact.projection.corner_projection`). With a the slave's approach to
         its master point since the last call (from ``displacement``, each node's (n_nodes, 2)
         displacement since then, µm), the depth a slave's force acts on is min(−gap, ``engaged`` +
         ``engagement_step`` + 2 max(a, 0)) (µm); it is written into ``engaged_out`` (entries of
@@ -133,6 +136,8 @@ class CompiledSelfContact:
             n_pairs, checked_pointer(ffi, pair_nodes, i64, (n_pairs,), "pair_nodes"),
             checked_pointer(ffi, pair_segments, i64, (n_pairs,), "pair_segments"),
             checked_pointer(ffi, segments, i64, (n_segments, 3), "segments"),
+            checked_pointer(ffi, segment_next, i64, (n_segments,), "segment_next"),
+            checked_pointer(ffi, segment_previous, i64, (n_segments,), "segment_previous"),
             checked_pointer(ffi, positions, f64, (n_nodes, 2), "positions"),
             checked_pointer(ffi, penalty, f64, (n_nodes,), "penalty"),
             checked_pointer(ffi, depth, f64, (n_segments,), "depth"),

@@ -4,7 +4,8 @@
  * For each (slave node, segment) candidate: the closest point on the quadratic segment by
  * Newton's method from the chord projection (as dolfdens.contact.projection.project), the signed
  * gap along the outward normal, and the conditions of a contact — the closest point within the
- * segment, the node behind it but less than the penetration depth, and the surfaces facing each
+ * segment (or, behind the corner it makes with its neighbour, in the wedge where the corner vertex
+ * is the closest point: see corner()), the node behind it but less than the penetration depth, and the surfaces facing each
  * other (some own segment of the slave with a normal whose cosine with the master's is below
  * facing_cosine). Of a slave's valid masters the one with the least penetration acts. With
  * a = -(Δx_slave - Σ N_j Δx_j) · n the slave's approach to its master point since the last call
@@ -100,8 +101,48 @@ static int facing(int64_t slave, const double *master_normal, const int64_t *seg
     return smallest < facing_cosine;
 }
 
+/* Contact with the corner at the end of `segment` where the closest point is clamped (xi = +1: B,
+ * -1: A), for a point behind the segment there: in the wedge behind both this segment and its
+ * neighbour at that end and beyond both ends, the closest point is the vertex V; the normal
+ * becomes (V - p)/|V - p| and the gap -|p - V| (as dolfdens.contact.projection.corner_projection).
+ * Returns whether it is such a contact, less deep than both segments' penetration depth. */
+static int corner(const double *p, int64_t segment, double xi, const int64_t *segments, const double *positions,
+                  const int64_t *segment_next, const int64_t *segment_previous, const double *depth,
+                  double *normal, double *gap)
+{
+    if (!(*gap < 0.0))
+        return 0;
+    const int end_b = xi > 0.0;
+    const int64_t neighbour = end_b ? segment_next[segment] : segment_previous[segment];
+    if (neighbour < 0)
+        return 0;
+    const int64_t *s = segments + 3 * segment;
+    const double *vertex = positions + 2 * (end_b ? s[1] : s[0]);
+    const int64_t *o = segments + 3 * neighbour;
+    double x[2], dx[2], other[2];
+    segment_point(positions + 2 * o[0], positions + 2 * o[1], positions + 2 * o[2], end_b ? -1.0 : 1.0, x, dx);
+    unit_normal(dx, other);
+    const double d[2] = {p[0] - vertex[0], p[1] - vertex[1]};
+    const double along_end = -d[0] * normal[1] + d[1] * normal[0];
+    const double along_other = -d[0] * other[1] + d[1] * other[0];
+    const double end = end_b ? 1.0 : -1.0;
+    if (!((d[0] * normal[0] + d[1] * normal[1] < 0.0) && (d[0] * other[0] + d[1] * other[1] < 0.0)
+          && end * along_end > 0.0 && end * along_other < 0.0))
+        return 0;
+    const double distance = sqrt(d[0] * d[0] + d[1] * d[1]);
+    const double limit = depth[segment] < depth[neighbour] ? depth[segment] : depth[neighbour];
+    if (!(-distance > -limit))
+        return 0;
+    const double scale = distance > 1e-300 ? distance : 1e-300;
+    normal[0] = -d[0] / scale;
+    normal[1] = -d[1] / scale;
+    *gap = -distance;
+    return 1;
+}
+
 int64_t self_contact_forces(int64_t n_pairs, const int64_t *pair_nodes, const int64_t *pair_segments,
-                            const int64_t *segments, const double *positions, const double *penalty,
+                            const int64_t *segments, const int64_t *segment_next, const int64_t *segment_previous,
+                            const double *positions, const double *penalty,
                             const double *depth, const int64_t *node_faces, const double *node_face_xi,
                             double facing_cosine, double end_tolerance, int iterations,
                             const double *engaged_in, const double *engagement_step, const double *displacement,
@@ -124,8 +165,13 @@ int64_t self_contact_forces(int64_t n_pairs, const int64_t *pair_nodes, const in
             double xi, normal[2], gap;
             const int inside = project(p, positions + 2 * s[0], positions + 2 * s[1], positions + 2 * s[2],
                                        iterations, end_tolerance, &xi, normal, &gap);
-            if (!(inside && gap < 0.0 && gap > -depth[segment]))
+            if (inside) {
+                if (!(gap < 0.0 && gap > -depth[segment]))
+                    continue;
+            } else if (!corner(p, segment, xi, segments, positions, segment_next, segment_previous, depth, normal,
+                               &gap)) {
                 continue;
+            }
             if (!facing(slave, normal, segments, positions, node_faces, node_face_xi, facing_cosine))
                 continue;
             if (!found || gap > best_gap) { /* the least penetration; the first of equals */

@@ -2,7 +2,8 @@
  * cffi, which builds the Python binding from the same text. */
 
 int64_t self_contact_forces(int64_t n_pairs, const int64_t *pair_nodes, const int64_t *pair_segments,
-                            const int64_t *segments, const double *positions, const double *penalty,
+                            const int64_t *segments, const int64_t *segment_next, const int64_t *segment_previous,
+                            const double *positions, const double *penalty,
                             const double *depth, const int64_t *node_faces, const double *node_face_xi,
                             double facing_cosine, double end_tolerance, int iterations,
                             const double *engaged_in, const double *engagement_step, const double *displacement,

@@ -107,6 +107,61 @@ def test_the_faces_of_a_convex_corner_are_never_in_contact_and_those_of_a_concav
     assert any((int(n), int(slanted[0])) in pairs for n in above)
 
 
+def test_the_corner_projection_is_the_signed_distance_to_the_vertex_in_the_wedge():
+    """A lumen's sharp corner seen from the solid: the bottom face runs from (1, 0) to V = (0, 0),
+    the left face on from V to (0, 1), the solid on the far side of both (x < 0 or y < 0).
+    Behind V in the wedge x < 0, y < 0 the closest point is V: gap −|p|, normal towards V. At the
+    wedge's edges (p − V along an end normal) the gap is that segment's, so the gap is continuous
+    (reference: the signed distance to the polyline, by hand)."""
+    from dolfdens.contact.projection import corner_projection
+
+    points = np.array([[-0.3, -0.4], [-1e-9, -0.5], [-0.5, -1e-9], [0.2, -0.3], [-0.3, 0.2], [0.1, 0.1]])
+    n = len(points)
+    vertex = np.zeros((n, 2))
+    bottom_normal, left_normal = np.tile([0.0, 1.0], (n, 1)), np.tile([1.0, 0.0], (n, 1))
+    wedge, normal, gap = corner_projection(points, vertex, bottom_normal, left_normal, np.ones(n))
+    assert wedge.tolist() == [True, True, True, False, False, False]
+    assert gap[0] == pytest.approx(-0.5, rel=1e-15)
+    assert np.allclose(normal[0], [0.6, 0.8], rtol=0, atol=1e-15)
+    assert gap[1] == pytest.approx(points[1] @ bottom_normal[1], abs=1e-9)  # the bottom face's gap
+    assert gap[2] == pytest.approx(points[2] @ left_normal[2], abs=1e-9)  # the left face's
+    # a convex corner, the solid in x > 0, y > 0 (a face down to V, then one along to (1, 0)):
+    # behind it the two faces' strips overlap, and no point lies beyond both ends
+    convex, _, _ = corner_projection(points, vertex, -left_normal, -bottom_normal, np.ones(n))
+    assert not convex.any()
+
+
+def test_a_node_in_the_wedge_behind_a_lumen_corner_is_in_contact_with_the_corner(monkeypatch):
+    """The top half of a square tube with a sharp lumen moved down into the bottom wall and to
+    the left, so that the end of its lumen face lies in the wedge behind the lumen's corner at
+    (1, 1): node-to-segment contact alone is blind there (such nodes project onto neither face;
+    on the small LW section crushed wet, 0.5 a step were found 0.2 µm deep as they left it, and
+    their release was most of the self-contact's work). The wedge's nodes are in contact with the
+    corner vertex, at the gap −|x − V|; without the corner none of them is."""
+    from dolfdens.solvers.problem import StepState
+    from tests.native.test_contact_kernel import corner_fold
+
+    mesh, _, facet_tags = gmsh_mesh(MPI.COMM_SELF, hollow_square_geometry(10.0, 1.0, 0.0), 0.5)
+    V = _compat.vector_function_space(mesh)
+    surface = contact_surface(V, facet_tags, [1001], materials.stiffness_function(mesh, isotropic_stiffness()))
+    x = V.tabulate_dof_coordinates()[:, :2]
+    u = corner_fold(x)
+    contact = SelfContact("lumen", surface, engagement_rate=np.inf)
+    dofs, values = contact.compute(StepState(0, 0.0, 1e-6, u.ravel(), np.zeros(u.size), x))
+    positions = contact._positions
+    active, gaps = contact._active, contact._gaps
+    corner = np.array([1.0, 1.0])
+    in_wedge = (positions[active, 0] < 1.0 - 1e-9) & (positions[active, 1] < 1.0 - 1e-9)
+    assert in_wedge.any(), "no node of the moved face lies in the corner's wedge: the test proves nothing"
+    distance = np.linalg.norm(positions[active[in_wedge]] - corner, axis=1)
+    assert np.allclose(gaps[in_wedge], -distance, rtol=1e-12, atol=0.0)
+    # node-to-segment contact alone finds none of them
+    blind = SelfContact("lumen", surface, engagement_rate=np.inf, kernel="numpy")
+    monkeypatch.setattr(blind, "_corner_contacts", lambda *args: None)
+    blind.compute(StepState(0, 0.0, 1e-6, u.ravel(), np.zeros(u.size), x))
+    assert not set(active[in_wedge].tolist()) & set(blind._active.tolist())
+
+
 def stepped_block_on_a_plate(comm, **tie):
     """The stepped block's outer surface, a bottom plate at y = 0 pushed 1 µm up that ties the
     nodes it touches (``tie``: RigidPlate's tie options), and the dof coordinates."""
@@ -283,9 +338,10 @@ def test_ring_squeezed_flat_closes_with_walls_carrying_load():
 def test_ring_crushed_flat_folds_its_hinges_without_inverting():
     """The thin ring pressed until its walls are squeezed to half their double thickness, with
     the default (Hencky) law and the runs' bulk viscosity: the fold hinges at its ends reach a
-    principal stretch below 0.2 (measured 0.187, det F ≥ 0.25; the barrier at the nodes holds the
-    hinges stiffer than one on interior points did, which reached 0.2 at 60 %), no element
-    inverts, and the energy balance closes to 1e-3 of the largest energy (measured 4.7e-4)."""
+    principal stretch below 0.25 (measured 0.218; 0.187 before the far wall's nodes met the inner
+    corner of the fold, which now holds four of them; the barrier at the nodes holds the hinges
+    stiffer than one on interior points did), no element inverts, and the energy balance closes to
+    1e-3 of the largest energy (measured 4.7e-4)."""
     _, solver = ring_crush(MPI.COMM_SELF, travel_fraction=0.5, bulk_viscosity=0.06)
     assert solver.time >= 0.4  # the ramp is over: the plates have arrived
     F = ufl.Identity(2) + ufl.grad(solver.u)
@@ -295,7 +351,7 @@ def test_ring_crushed_flat_folds_its_hinges_without_inverting():
     values = values.reshape(solver.n_cells, -1, 3)
     mean = 0.5 * (values[..., 0] + values[..., 1])
     spread = np.sqrt(0.25 * (values[..., 0] - values[..., 1]) ** 2 + values[..., 2] ** 2)
-    assert np.sqrt(mean - spread).min() < 0.2
+    assert np.sqrt(mean - spread).min() < 0.25
     assert solver.probe.jacobians().min() > 0.0
     record = solver.energy()
     assert abs(record.balance_error) < 1e-3 * record.scale

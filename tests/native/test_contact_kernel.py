@@ -60,12 +60,26 @@ def square_fold(x):
     return u
 
 
-@pytest.mark.parametrize("case", ["ring", "square"])
+def corner_fold(x):
+    """The top half of a square tube with a sharp lumen (from 1 to 9 µm) moved down by 8.15 µm and
+    left by 0.3 µm: its lumen face lies 0.15 µm behind the bottom one, and its left end in the
+    wedge behind the lumen's corner at (1, 1), where only the corner vertex is close."""
+    u = np.zeros_like(x)
+    t = np.clip(x[:, 1] - 4.5, 0.0, 1.0)
+    weight = t * t * (3.0 - 2.0 * t)
+    u[:, 1] = -8.15 * weight
+    u[:, 0] = -0.3 * weight
+    return u
+
+
+@pytest.mark.parametrize("case", ["ring", "square", "corner"])
 def test_the_kernel_gives_the_numpy_forces_on_overlapping_walls(case):
     if case == "ring":
         results = squeezed(ring_geometry(4.0, 3.2), 0.4, ring_squeeze, [1001])
-    else:
+    elif case == "square":
         results = squeezed(hollow_square_geometry(10.0, 1.0, 1.0), 0.5, square_fold, [1001])
+    else:
+        results = squeezed(hollow_square_geometry(10.0, 1.0, 0.0), 0.5, corner_fold, [1001])
     native, reference = results["native"], results["numpy"]
     assert native[4] == reference[4] > 0  # the same candidates
     assert len(reference[2]) > 5, "the state must have contacts to compare"
