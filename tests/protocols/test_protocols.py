@@ -282,11 +282,11 @@ def test_a_signal_stops_the_run_inside_an_output_interval_and_it_resumes_bit_for
     original = ExplicitSolver.check_health
     sent = []
 
-    def check_health(solver):
+    def check_health(solver, **options):
         if solver.step >= 1234 and not sent:  # once, in the third of the ten output intervals
             sent.append(solver.step)
             os.kill(os.getpid(), signal.SIGUSR1)
-        return original(solver)
+        return original(solver, **options)
 
     monkeypatch.setattr(ExplicitSolver, "check_health", check_health)
     stopped = runner.run(config, tmp_path / "signalled", MPI.COMM_SELF)

@@ -254,12 +254,12 @@ def test_a_group_done_with_its_points_survives_the_stop_signal(tiny_mesh, tmp_pa
     original = ExplicitSolver.check_health
     sent = []
 
-    def check_health(solver):
+    def check_health(solver, **options):
         if not sent:
             sent.append(solver.step)
             for pid in pids[1:]:
                 os.kill(pid, signal.SIGUSR1)
-        return original(solver)
+        return original(solver, **options)
 
     monkeypatch.setattr(ExplicitSolver, "check_health", check_health)
     result = sweep.run_sweep(study, comm, ranks_per_run=1, figures=False)
