@@ -244,9 +244,11 @@ class SelfContact:
         self._previous_time = None
         self.engaging = 0
         self._frame = None
+        # each segment's neighbours on the whole surface: a frame holds those of its segments too
+        self._surface_next, self._surface_previous = segment_neighbours(surface.segments, surface.n_nodes)
         if self.exchange == "halo":
             self._owners = node_owners(surface)
-            self._set_frame(build_halo(surface, self._slave_faces.ravel(), self._owners))
+            self._set_frame(build_halo(surface, self._frame_segments(np.zeros(0, dtype=np.int64)), self._owners))
         else:
             self._set_frame(surface)
 
@@ -349,8 +351,16 @@ class SelfContact:
         squared = max((np.square(end - centres).sum(axis=1).max(initial=0.0) for end in ends))
         self._radius = float(np.sqrt(comm.allreduce(squared, op=MPI.MAX)))
         wanted = segments_near(surface, centres, slave_positions, self.margin + self._radius)
-        self._set_frame(build_halo(surface, np.union1d(wanted, self._slave_faces.ravel()), self._owners))
+        self._set_frame(build_halo(surface, self._frame_segments(wanted), self._owners))
         return self._frame.forward(slave_positions, np.empty((self._frame.n_nodes, 2)))
+
+    def _frame_segments(self, segments: np.ndarray) -> np.ndarray:
+        """The segments of a frame (whole-surface numbers, ascending): ``segments``, the slaves' own,
+        and the neighbours of all of them at both ends — a contact with a corner needs the segment
+        beyond the vertex, on every rank that has the segment before it."""
+        wanted = np.union1d(segments, self._slave_faces.ravel())
+        neighbours = np.concatenate([self._surface_next[wanted], self._surface_previous[wanted]])
+        return np.union1d(wanted, neighbours[neighbours >= 0])
 
     def _numpy_pairs(self, positions: np.ndarray, centres: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
         """The reference of the compiled search: the (slave, segment) pairs whose segment centre lies
@@ -633,7 +643,7 @@ class SelfContact:
         if self.exchange == "halo":
             frame_segments = saved_frame if saved_frame is not None else \
                 (segments if segments is not None else np.zeros(0, dtype=np.int64))
-            self._set_frame(build_halo(surface, np.union1d(frame_segments, self._slave_faces.ravel()), self._owners))
+            self._set_frame(build_halo(surface, self._frame_segments(frame_segments), self._owners))
         # a checkpoint written before the engagement limit existed: its contacts are taken as fully held
         self._engaged = self._spread(slave_rows("engaged")) if "engaged" in state else None
         self._previous = slave_rows("previous_positions") if "previous_positions" in state else None
