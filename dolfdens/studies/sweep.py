@@ -34,8 +34,8 @@ another one drops that one from the base: a tissue source (mesh, geometry, image
 ``numerics.time_increment`` ``numerics.target_time_increment`` (and the reverse).
 
 MPI: the world communicator is split into groups of ``ranks_per_run`` ranks
-(``comm.Split(color=rank // ranks_per_run)``); pending run *i* goes to group *i* mod *n_groups*
-(static, deterministic) and each group runs its runs one after another with
+(``comm.Split(color=rank // ranks_per_run)``); each group takes the next pending run when it is
+free (:class:`PointQueue`, in the study's order) and runs it with
 :func:`dolfdens.protocols.runner.run` on its own sub-communicator. A run folder whose
 ``summary.json`` says *finished* is skipped when the sweep is started again; an *aborted* one too,
 unless ``retry_aborted``; an *interrupted* one with a checkpoint is resumed. A Python exception
@@ -56,6 +56,7 @@ import tomllib
 import traceback
 from typing import Any
 
+import numpy as np
 from mpi4py import MPI
 
 from dolfdens.errors import InputError
@@ -438,6 +439,34 @@ def write_plan(study: Study) -> None:
     (study.out / "study.json").write_text(json.dumps(data, indent=1, default=str))
 
 
+class PointQueue:
+    """The pending points handed out one at a time to whichever group asks first: a counter on rank
+    0 of ``comm`` that each group's rank 0 takes and increments in one MPI one-sided fetch-and-add,
+    so that no rank has to stop and serve the others (rank 0 is running a point itself). A group
+    whose runs are quick takes more of them; handed out in fixed turns, the small LW section's
+    four corners left one group idle for an hour while the other ran its two longest points.
+    Collective to make and to free."""
+
+    def __init__(self, comm: MPI.Comm):
+        self._window = MPI.Win.Allocate(8 if comm.rank == 0 else 0, 8, comm=comm)
+        if comm.rank == 0:
+            self._window.Lock(0)
+            self._window.Put(np.zeros(1, dtype=np.int64), 0)
+            self._window.Unlock(0)
+        comm.Barrier()
+
+    def take(self) -> int:
+        """The next number, from 0 (each number is handed out once)."""
+        taken = np.empty(1, dtype=np.int64)
+        self._window.Lock(0)
+        self._window.Fetch_and_op(np.ones(1, dtype=np.int64), taken, 0, 0, MPI.SUM)
+        self._window.Unlock(0)
+        return int(taken[0])
+
+    def free(self) -> None:
+        self._window.Free()
+
+
 def run_sweep(study: Study, comm: MPI.Comm = MPI.COMM_WORLD, ranks_per_run: int = 1, retry_aborted: bool = False,
               figures: bool = True, stop_after_runs: int | None = None,
               stop_after_outputs: int | None = None) -> SweepResult:
@@ -487,17 +516,20 @@ def run_sweep(study: Study, comm: MPI.Comm = MPI.COMM_WORLD, ranks_per_run: int 
                 + (f" ({kept})" if kept else "") + f", {len(pending_idx)} to run on {n_groups} group(s) of "
                 f"{ranks_per_run} rank(s) → {study.out}/")
     group = comm.Split(color, comm.rank)
-    mine = pending_idx[color::n_groups]
+    queue = PointQueue(comm)
     ran: list[str] = []
     interrupted = InterruptFlag()
     outcomes: dict[str, str] = {}
     try:
-        for count, index in enumerate(mine):
+        for count in itertools.count():
             if stop_after_runs is not None and count >= stop_after_runs:
                 break
             if group.allreduce(interrupted.raised, op=MPI.LOR):
                 break
-            point = study.points[index]
+            taken = group.bcast(queue.take() if group.rank == 0 else None, root=0)
+            if taken >= len(pending_idx):
+                break
+            point = study.points[pending_idx[taken]]
             if group.rank == 0:
                 _log_line(study, f"group {color}: start {point.name}")
             status, reason, wall = execute_point(study, point, group, stop_after_outputs)
@@ -512,6 +544,7 @@ def run_sweep(study: Study, comm: MPI.Comm = MPI.COMM_WORLD, ranks_per_run: int 
         # for the others, and mpirun's SIGUSR1 (which stops the runs still going) must not kill it
         all_outcomes = comm.gather(outcomes if group.rank == 0 else {}, root=0)
         all_ran = comm.gather(ran if group.rank == 0 else [], root=0)
+        queue.free()
         group.Free()
         if comm.rank == 0:
             for part in all_outcomes:

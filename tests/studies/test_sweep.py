@@ -9,6 +9,7 @@ import csv
 import json
 import os
 import pathlib
+import re
 import shutil
 import subprocess
 import sys
@@ -236,11 +237,36 @@ def test_two_groups_of_one_rank_give_the_serial_results(tiny_mesh, tmp_path_fact
 
 
 @pytest.mark.mpi(min_size=2)
+def test_a_free_group_takes_the_next_point(tiny_mesh, tmp_path_factory):
+    """Points go to whichever group is free: of three points, one ten times as long as the others,
+    the group that takes the long one runs only that, and the other group both short ones (dealt out
+    in turns, the first group would have run the long one and a short one after it, the second
+    group idle)."""
+    comm = MPI.COMM_WORLD
+    base = pathlib.Path(comm.bcast(str(tmp_path_factory.mktemp("queue")) if comm.rank == 0 else None, root=0))
+    study = sweep.study_from_dict({"base": base_tables(tiny_mesh, strain=0.01, step_time="0.05 s"),
+                                   "points": [{"numerics.step_time": "0.5 s"}, {"material.red": 0.5},
+                                              {"material.red": 0.6}]}, base, "queue", out=base / "study")
+    result = sweep.run_sweep(study, comm, ranks_per_run=comm.size // 2, figures=False)
+    if comm.rank == 0:
+        assert set(result.statuses.values()) == {"finished"}
+        started = {}
+        for line in (study.out / "sweep.log").read_text().splitlines():
+            found = re.search(r"group (\d+): start (\S+)", line)
+            if found:
+                started.setdefault(int(found.group(1)), []).append(found.group(2))
+        long_group = next(g for g, names in started.items() if study.points[0].name in names)
+        assert started[long_group] == [study.points[0].name]
+        assert sorted(started[1 - long_group]) == sorted(p.name for p in study.points[1:])
+    comm.barrier()
+
+
+@pytest.mark.mpi(min_size=2)
 def test_a_group_done_with_its_points_survives_the_stop_signal(tiny_mesh, tmp_path_factory, monkeypatch):
     """mpirun passes SIGUSR1 to every rank: a rank whose group has run all its points and waits for
     the others must take it as the stop request it is, not die of it (its default action), which
-    killed a sweep of four runs on two ranks after the first group's last run. Here rank 1's group
-    has no point, and rank 0 signals it during its run."""
+    killed a sweep of four runs on two ranks after the first group's last run. Here one group has
+    no point (the study has one), and the rank that runs it signals the other during its run."""
     import os
     import signal
 
@@ -257,13 +283,14 @@ def test_a_group_done_with_its_points_survives_the_stop_signal(tiny_mesh, tmp_pa
     def check_health(solver, **options):
         if not sent:
             sent.append(solver.step)
-            for pid in pids[1:]:
-                os.kill(pid, signal.SIGUSR1)
+            for pid in pids:
+                if pid != os.getpid():
+                    os.kill(pid, signal.SIGUSR1)
         return original(solver, **options)
 
     monkeypatch.setattr(ExplicitSolver, "check_health", check_health)
     result = sweep.run_sweep(study, comm, ranks_per_run=1, figures=False)
-    assert comm.allreduce(len(sent)) == 1  # rank 0 ran the one point and sent the signal once
+    assert comm.allreduce(len(sent)) == 1  # one rank ran the one point and sent the signal once
     statuses = comm.bcast(result.statuses if comm.rank == 0 else None, root=0)
     assert statuses == {study.points[0].name: "finished"}  # the signal went to the idle rank only
     assert signal.getsignal(signal.SIGUSR1) is signal.SIG_DFL  # the handler was put back on every rank
