@@ -287,10 +287,10 @@ class ExplicitSolver:
         inversion barrier holds can ring at the highest frequency the increment resolves, its det F
         swinging between steps, and the barrier's stiffness with it (like 1/J²): an estimate
         made where the swing is high is several times the stable increment where it is low. On
-        the small LW section crushed wet and delignified, a wall cell's det F went 0.41, 0.31, 0.43
-        and then 0.09 in three increments of which the last two were taken at the estimate of
-        det F = 0.43, twice that of 0.31; at 0.09 the barrier flung a mid-side node at 200 times
-        the plate's speed, and 12 increments later the cell turned inside out. Held down for the
+        the small LW section crushed wet and delignified, a wall cell's det F dipped to 0.31 and was
+        back at 0.43 the next increment, where the estimate doubled; seven increments at that later
+        it fell to 0.09 in one, the barrier flung a mid-side node at 200 times the plate's speed,
+        and 13 increments later the cell turned inside out. Held down for the
         tens of steps it needs to grow back, the increment stays near the smallest of the swing's
         estimates."""
         if not self.comm.allreduce(bool(np.isfinite(self.u.x.array).all()), op=MPI.LAND):
@@ -532,7 +532,7 @@ class ExplicitSolver:
 
         When the run fails again before it has passed a health check, the trouble began before
         the state it went back to, and that state carries it: on the small LW section crushed wet
-        and delignified, a wall node that the self-contact had flung at 200 times the plate's
+        and delignified, a wall node that the inversion barrier had flung at 200 times the plate's
         speed 10 increments before a health check turned its element inside out 2 increments
         after it, under every cut. The retry then goes one health check further back, dropping
         the state it went back to last time, as far as :attr:`REWIND_DEPTH` checks but never past
@@ -590,8 +590,8 @@ class ExplicitSolver:
 
     def _abort(self, problem: str) -> None:
         message = f"step {self.step}, t = {self.time:.6g} s: {problem}"
-        if self.failure_dir is not None and self._good_states:
-            good = self._good_states[-1]
+        good = self.last_good_state
+        if self.failure_dir is not None and good is not None:
             self.save_checkpoint(self.failure_dir, state=good)
             message += f"; last good state (step {good['step']}, t = {good['time']:.6g} s) saved to {self.failure_dir}"
         raise SimulationAborted(message, step=self.step, time=self.time)
