@@ -29,8 +29,8 @@ from dolfdens.solvers import implicit
 from dolfdens.solvers.problem import Body, PrescribedMotion
 
 #: Step time in lowest periods T₁ of the section held at its plate rows (docs/running.md: the
-#: demos' 3 s is 1.1–14.5 T₁ of their sections, all quasi-static; 3 keeps the shipped sections'
-#: plate speeds near the EW demo's).
+#: demos' 3 s is 1.1–14.5 T₁ of their sections, all quasi-static; at 3 the small sections' runs
+#: keep KE/IE at 1.4–2.5 % after the ramp, docs/studies.md).
 LOWEST_PERIODS_PER_STEP = 3.0
 #: The held rows: the outline's nodes within this fraction of the height of its top and bottom
 #: (T₁ of the shipped sections changes by < 2 % between 0.5 % and 5 %).

@@ -59,6 +59,7 @@ def run_folder_row(folder: str | pathlib.Path, strains, folding_settings: dict |
     mesh = summary.get("mesh", {})
     row.update(steps=summary.get("steps", float("nan")), wall_time_s=summary.get("wall_time_s", float("nan")),
                ranks=summary.get("ranks", float("nan")), initial_porosity=mesh.get("initial_porosity", float("nan")))
+    row.update(run_quality(summary))
     history = run_folder.run_history(folder)
     if history and len(history.get("strain", [])):
         row.update(metrics.run_metrics(history, strains, mesh.get("section_area_um2")))
@@ -70,6 +71,25 @@ def run_folder_row(folder: str | pathlib.Path, strains, folding_settings: dict |
         else:
             row.update(folding.summary_figures(analysis, strains))
     return row
+
+
+def run_quality(summary: dict) -> dict:
+    """How a run was made, from its ``summary.json``: the step time (s) and, when it was chosen
+    from the section (``step_time = "auto"``), the lowest period T₁ (s) it is a multiple of; the
+    kinetic over internal energy after the ramp (time average and peak, fractions) — how
+    quasi-static the run was; its retries; and the mass variable mass scaling added (a fraction of
+    the model's mass). NaN for what the summary does not hold (an older run, a failed set-up)."""
+    nan = float("nan")
+    step_time = summary.get("step_time") or {}
+    kinetic = summary.get("kinetic_to_internal_after_ramp") or {}
+    retries = summary.get("retries") or {}
+    mass = summary.get("mass") or {}
+    return {"step_time_s": step_time.get("step_time_s", nan),
+            "lowest_period_s": step_time.get("lowest_period_s", nan),
+            "kinetic_to_internal_mean": kinetic.get("time_average", nan),
+            "kinetic_to_internal_peak": kinetic.get("peak", nan),
+            "retries": retries.get("count", nan),
+            "added_mass_fraction": mass.get("variable_added_fraction", nan)}
 
 
 def collect(study) -> list[dict]:

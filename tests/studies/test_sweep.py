@@ -187,6 +187,17 @@ def test_sweep_resumes_skips_finished_and_records_aborted_runs(tiny_mesh, tmp_pa
     work = np.interp(0.015, [r["strain"] for r in reference.history], [r["work_pJ"] for r in reference.history])
     assert table["red-0.5"]["work_pJ@0.015"] == pytest.approx(work, rel=1e-9)
     assert table["red-0.5"]["final_porosity"] == pytest.approx(reference.history[-1]["porosity"], rel=1e-9)
+    # how each run was made, from its summary: the step time, KE/IE after the ramp, retries, added mass
+    summary = json.loads((study.folder(study.points[1]) / "summary.json").read_text())
+    row = table["red-1"]
+    assert row["step_time_s"] == summary["step_time"]["step_time_s"] == summary["time_s"]
+    assert np.isnan(row["lowest_period_s"])  # a step time given in seconds
+    assert row["kinetic_to_internal_mean"] == summary["kinetic_to_internal_after_ramp"]["time_average"] > 0
+    assert row["kinetic_to_internal_peak"] == summary["kinetic_to_internal_after_ramp"]["peak"]
+    assert row["kinetic_to_internal_peak"] >= row["kinetic_to_internal_mean"]
+    assert row["retries"] == summary["retries"]["count"] == 0
+    assert row["added_mass_fraction"] == summary["mass"]["variable_added_fraction"]
+    assert np.isnan(table["mesh-broken"]["kinetic_to_internal_mean"])
     assert not (study.folder(study.points[3]) / "history.csv").exists()
     assert np.isnan(table["mesh-broken"]["work_pJ@0.01"])  # an empty cell: the run never started
     # a third start runs nothing: finished are skipped, aborted kept …
