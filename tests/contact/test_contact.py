@@ -518,6 +518,39 @@ def test_the_engagement_limit_leaves_a_contact_made_by_motion_alone():
     assert not np.array_equal(fresh, expected)  # without the state the contact would start over
 
 
+@pytest.mark.parametrize("kernel", ["native", "numpy"])
+def test_a_sliding_contact_keeps_its_grip(kernel):
+    """The ring's lumen walls pressed together gradually over 500 increments (contacts made by
+    motion), then slid past each other by 1.5 µm over 1500 increments, the overlap changing along
+    the curved walls: pairs turn valid behind their new masters and are held back for a while, but
+    at the end every contact in the middle (|x| < 1 µm) acts on its whole penetration again. A hold
+    that only followed each node's approach (no growth of its own) kept 2.5 % of the penetration
+    there at the end: the approach and the change of the gap differ as a contact slides, and such
+    a hold never catches up (docs/mechanics.md, "The tips of closed lumens")."""
+    from dolfdens.solvers.problem import StepState
+
+    surface, state = ring_overlap(1.0)
+    contact = SelfContact("lumen", surface, kernel=kernel)
+    x = state(0.0).positions
+    weight = np.clip((3.0 - np.abs(x[:, 0])) / 0.5, 0.0, 1.0)
+
+    def slid(factor, slide):
+        u = state(factor).displacement.reshape(-1, 2).copy()
+        u[:, 0] = np.sign(x[:, 1]) * 0.5 * slide * weight
+        return StepState(0, 0.0, 1e-6, u.ravel(), np.zeros(u.size), x)
+
+    for factor in np.linspace(0.5, 1.0, 500):
+        contact.compute(slid(factor, 0.0))
+    held_back = 0
+    for slide in np.linspace(0.0, 1.5, 1500):
+        contact.compute(slid(1.0, slide))
+        held_back = max(held_back, contact.engaging)
+    active, depth = contact._active, -contact._gaps
+    middle = np.abs(contact._positions[active, 0]) < 1.0
+    assert held_back > 0 and np.count_nonzero(middle) >= 10
+    assert np.array_equal(contact._engaged[active[middle]], depth[middle])
+
+
 def corner_fold_contact(comm):
     """The square tube's top half moved into its bottom wall, the end of its lumen face in the
     wedge behind the lumen's corner (:func:`tests.native.test_contact_kernel.corner_fold`): the
