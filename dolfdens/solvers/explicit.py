@@ -288,8 +288,8 @@ class ExplicitSolver:
         swinging between steps, and the barrier's stiffness with it (like 1/J²): an estimate
         made where the swing is high is several times the stable increment where it is low. On
         the small LW section crushed wet and delignified, a wall cell's det F dipped to 0.31 and was
-        back at 0.43 the next increment, where the estimate doubled; seven increments at that later
-        it fell to 0.09 in one, the barrier flung a mid-side node at 200 times the plate's speed,
+        back at 0.43 the next increment, where the estimate doubled; seven increments later, still at
+        that estimate, it fell to 0.09 in one, the barrier flung a mid-side node at 200 times the plate's speed,
         and 13 increments later the cell turned inside out. Held down for the
         tens of steps it needs to grow back, the increment stays near the smallest of the swing's
         estimates."""

@@ -438,9 +438,10 @@ def squashed_ring_contact(comm):
     return positions, forces, energy, contact.report()
 
 
-def ring_overlap(scale):
-    """The ring's lumen surface, its contact (engagement limit on and off) and a state whose lumen
-    walls overlap: the middle moved together by ``scale`` × 3.25 µm (scale 1: overlaps of 0.1–0.33 µm)."""
+def ring_overlap():
+    """The ring's lumen surface and ``state(factor, slide=0)``: the step state whose middle is moved
+    together by ``factor`` × 3.25 µm (1: the lumen walls overlap by 0.1–0.33 µm) and whose two walls
+    are slid past each other by ``slide`` µm."""
     from dolfdens.solvers.problem import StepState
 
     mesh, _, facet_tags = gmsh_mesh(MPI.COMM_SELF, ring_geometry(4.0, 3.2), 0.4)
@@ -449,10 +450,11 @@ def ring_overlap(scale):
     surface = contact_surface(V, facet_tags, [1001], stiffness, thickness_by_tag={1001: 0.8})
     x = V.tabulate_dof_coordinates()[:, :2]
 
-    def state(factor):
+    def state(factor, slide=0.0):
         u = np.zeros_like(x)
         weight = np.clip((3.0 - np.abs(x[:, 0])) / 0.5, 0.0, 1.0)
         u[:, 1] = -np.sign(x[:, 1]) * 3.25 * factor * weight
+        u[:, 0] = np.sign(x[:, 1]) * 0.5 * slide * weight  # the walls slid past each other by ``slide``
         return StepState(0, 0.0, 1e-6, u.ravel(), np.zeros(u.size), x)
 
     return surface, state
@@ -464,7 +466,7 @@ def test_a_contact_found_deep_takes_hold_over_increments():
     is ½ Σ k min(d, n · 0.008 µm)² over the contacts (d their penetration, k their penalty — the
     same pairs as the unlimited penalty finds), and once n · 0.008 µm exceeds the deepest
     penetration the forces are those of the unlimited penalty."""
-    surface, state = ring_overlap(1.0)
+    surface, state = ring_overlap()
     limited = SelfContact("lumen", surface)
     unlimited = SelfContact("lumen", surface, engagement_rate=np.inf)
     _, full = unlimited.compute(state(1.0))
@@ -490,7 +492,7 @@ def test_the_engagement_limit_leaves_a_contact_made_by_motion_alone():
     the squeeze fades out (|x| 2.2–2.7 µm) the walls slide past each other obliquely and pairs do
     become valid 0.05–0.17 µm deep — the case the limit is for — and are held back. A restart from
     the contact's state goes on as the run would have, where a fresh contact would start over."""
-    surface, state = ring_overlap(1.0)
+    surface, state = ring_overlap()
     limited = SelfContact("lumen", surface)
     factors = np.linspace(0.5, 1.0, 1000)
     assert 6.5 * np.diff(factors).max() < 0.5 * 0.008
@@ -527,23 +529,13 @@ def test_a_sliding_contact_keeps_its_grip(kernel):
     that only followed each node's approach (no growth of its own) kept 2.5 % of the penetration
     there at the end: the approach and the change of the gap differ as a contact slides, and such
     a hold never catches up (docs/mechanics.md, "The tips of closed lumens")."""
-    from dolfdens.solvers.problem import StepState
-
-    surface, state = ring_overlap(1.0)
+    surface, state = ring_overlap()
     contact = SelfContact("lumen", surface, kernel=kernel)
-    x = state(0.0).positions
-    weight = np.clip((3.0 - np.abs(x[:, 0])) / 0.5, 0.0, 1.0)
-
-    def slid(factor, slide):
-        u = state(factor).displacement.reshape(-1, 2).copy()
-        u[:, 0] = np.sign(x[:, 1]) * 0.5 * slide * weight
-        return StepState(0, 0.0, 1e-6, u.ravel(), np.zeros(u.size), x)
-
     for factor in np.linspace(0.5, 1.0, 500):
-        contact.compute(slid(factor, 0.0))
+        contact.compute(state(factor))
     held_back = 0
     for slide in np.linspace(0.0, 1.5, 1500):
-        contact.compute(slid(1.0, slide))
+        contact.compute(state(1.0, slide))
         held_back = max(held_back, contact.engaging)
     active, depth = contact._active, -contact._gaps
     middle = np.abs(contact._positions[active, 0]) < 1.0
