@@ -33,22 +33,29 @@ contact with the corner vertex (:func:`~dolfdens.contact.projection.corner_proje
 is minus its distance to the vertex, which joins the faces' gaps continuously at the wedge's
 edges, and the vertex takes the whole reaction.
 
-A contact found deep takes hold gradually. The depth a node's penalty acts on may grow by at most
-:data:`ENGAGEMENT_RATE` of the local wall thickness per increment, plus twice the node's approach
-to its master point since the last increment: d = min(penetration, d_previous + ENGAGEMENT_RATE ·
-thickness + 2 max(a, 0)), a = −(Δx_slave − Σ N_j Δx_j) · n. A node that approaches a surface
-penetrates it by its approach, a few thousandths of the wall at the speeds of a crush, so the
-limit does not act on it; but node-to-segment contact can also find a node already deep, when its
-projection passes from one face of a notch onto the other or a face it lies behind turns to face
-it. The full penalty of such a depth at once is an impact — a kick of 10⁴ µN on one node of a
-compressed TW section inverted its element within a few increments. Taken up over tens of
-increments, several periods of the node's penalty oscillation, the overlap is resolved
-quasi-statically into elastic strain of the walls around it. The limit only ever lowers a force,
-and the energy reported is the penalty energy of the depth the force acts on. Only the approach
-counts, not the nodes' travel: in a fold at a sharp corner of the LW demo's outline two nodes slid
-past each other's segments 0.8 µm deep at 10³ µm/s, and a limit grown by their travel let the
-acting depth grow by 0.2 µm per increment — each kick made the nodes faster and the next kick
-larger, until an element there turned inside out.
+A contact found deep is not kicked out. The depth a node's penalty acts on may grow by at most
+twice the node's approach to its master point since the last increment, plus
+:data:`ENGAGEMENT_RATE` of the local wall thickness: d = min(penetration, d_previous + growth +
+2 max(a, 0)), a = −(Δx_slave − Σ N_j Δx_j) · n. A node that approaches a surface penetrates it by
+its approach, a few thousandths of the wall at the speeds of a crush, so the limit does not act on
+it; but node-to-segment contact can also find a node already deep, when its projection passes from
+one face of a notch onto the other or a face it lies behind turns to face it. The full penalty of
+such a depth at once is an impact — a kick of 10⁴ µN on one node of a compressed TW section
+inverted its element within a few increments. A contact that begins deeper than its hold allows
+(a node without a hold: a new contact, not one passing to another master) is *caught*: its growth
+is 0 until the hold has caught up with the penetration, so it is held where it was found and
+resists only what it approaches afterwards. Its overlap stays; ramping the hold in instead would
+store ½ k d² that no motion paid for, given back when the node is pushed out — at the tips of
+closed lumens the same node was caught, pushed out and caught again every 20–80 increments, and the
+lumens' contact did net work of the order of the loading work (docs/mechanics.md, "The tips of
+closed lumens"). The growth of 1 % of the wall per increment keeps every other contact's hold up
+with its penetration as it slides, where the gap changes by more than the approach. A caught node
+out of contact stays caught while its hold fades. The limit only ever lowers a force, and the
+energy reported is the penalty energy of the depth the force acts on. Only the approach counts, not
+the nodes' travel: in a fold at a sharp corner of the LW demo's outline two nodes slid past each
+other's segments 0.8 µm deep at 10³ µm/s, and a limit grown by their travel let the acting depth
+grow by 0.2 µm per increment — each kick made the nodes faster and the next kick larger, until an
+element there turned inside out.
 
 Contact damping: while a node is in contact, a viscous normal force c · (approach velocity), with
 c = 2 ξ √(m k) a fraction ξ (:data:`CONTACT_DAMPING`, 3 %) of the critical damping of the node's
@@ -171,7 +178,8 @@ class SelfContact:
         Cap of a node's penalty as a fraction of m_i ω²_material (:func:`cap_penalty`).
     engagement_rate
         Growth of the depth a node's force acts on per increment, as a fraction of the local wall
-        thickness (:data:`ENGAGEMENT_RATE`); ``inf`` applies the full penalty of any depth at once.
+        thickness (:data:`ENGAGEMENT_RATE`; none for a contact caught deep); ``inf`` applies the
+        full penalty of any depth at once.
     damping
         Normal contact damping as a fraction of critical (:data:`CONTACT_DAMPING`; 0 for none). Its
         coefficients follow the nodes' masses, which :meth:`omega2_bound` gives at every refresh of
@@ -239,6 +247,9 @@ class SelfContact:
         # per slave: the depth its force acted on at the last step (0 without contact), and
         # c = 2 ξ √(m k) (µN·s/µm) from the masses of the last refresh of the increment
         self._engaged = np.zeros(len(slaves))
+        # per slave: whether its contact was found deep and its hold has not caught up with its
+        # penetration since (such a hold follows the approach only; module docstring)
+        self._caught = np.zeros(len(slaves), dtype=bool)
         self._damping_coefficient = np.zeros(len(slaves))
         self._previous = None  # the slaves' positions at the last step
         self._previous_time = None
@@ -259,6 +270,7 @@ class SelfContact:
         slaves' state carries over (a halo numbers the slaves first, in their order)."""
         engaged = None if self._engaged is None else self._slave_values(self._engaged)
         damping = self._slave_values(self._damping_coefficient)
+        caught = self._slave_values(self._caught)
         self._frame = frame
         n = frame.n_nodes
         if frame is self.surface:
@@ -275,6 +287,7 @@ class SelfContact:
         self._segment_next, self._segment_previous = segment_neighbours(frame.segments, n)
         self._engaged = None if engaged is None else self._spread(engaged)
         self._engaged_next = np.zeros(n)
+        self._caught = self._spread(caught)
         self._damping_coefficient = self._spread(damping)
         self._positions = np.empty((n, 2))
         self._displacement = np.zeros((n, 2))
@@ -472,28 +485,47 @@ class SelfContact:
         else:
             np.subtract(self._engaged, self._engagement_step, out=engaged)
             np.maximum(engaged, 0.0, out=engaged)
+        # a hold caught deep grows by its node's approach only
+        growth = np.where(self._caught, 0.0, self._engagement_step)
         if self._native is not None:
             self._active, self._gaps, self._energy, self.engaging = self._native.forces(
                 self._candidate_nodes, self._candidate_segments, self._frame.segments, self._segment_next,
                 self._segment_previous, positions, self.penalty,
                 self._depth, self._node_faces, self._node_face_xi, np.cos(np.radians(FACING_ANGLE)), END_TOLERANCE,
-                NEWTON_ITERATIONS, self._engaged, self._engagement_step, self._displacement,
+                NEWTON_ITERATIONS, self._engaged, growth, self._displacement,
                 self._damping_coefficient, inverse_dt, forces, engaged)
         else:
             self._active, self._gaps, self._energy, self.engaging = self._numpy_forces(positions, forces, engaged,
-                                                                                       inverse_dt)
+                                                                                       growth, inverse_dt)
+        self._caught = self._caught_next(engaged)
         self._engaged, self._engaged_next = engaged, self._engaged
         return forces
+
+    def _caught_next(self, engaged: np.ndarray) -> np.ndarray:
+        """Which nodes' holds are caught deep after this step (``engaged``: the holds it leaves;
+        ``self._engaged``: those of the step before): a contact that begins with its node deeper than
+        the hold allows (no hold before it: a new contact, not one passing to another master), and
+        one caught before whose hold is still behind its penetration. A caught node out of contact
+        stays caught while its hold fades, so that slipping out for a few increments and back does
+        not start the growth again."""
+        caught = self._caught & (engaged > 0.0)
+        active = self._active
+        if len(active):
+            behind = engaged[active] < -self._gaps  # NaN: not behind (the health check stops the run)
+            new = self._engaged[active] == 0.0
+            caught[active] = (self._caught[active] | new) & behind
+        return caught
 
     def _gather_displacement(self, slave_displacement: np.ndarray) -> None:
         """The whole surface's displacements since the last step, all-gathered (replicated exchange)."""
         if self.surface.comm.size > 1:
             self.surface.gather_node_values(slave_displacement, out=self._displacement)
 
-    def _numpy_forces(self, positions: np.ndarray, forces: np.ndarray, engaged: np.ndarray,
+    def _numpy_forces(self, positions: np.ndarray, forces: np.ndarray, engaged: np.ndarray, growth: np.ndarray,
                       inverse_dt: float) -> tuple[np.ndarray, np.ndarray, float, int]:
         """The reference of the compiled kernel: add the candidate pairs' forces into ``forces`` and
-        the depths they act on into ``engaged`` (``inverse_dt``: 1/Δt of the last increment, for the
+        the depths they act on into ``engaged`` (``growth``: per node, by how much its hold may grow
+        beyond twice its approach, µm; ``inverse_dt``: 1/Δt of the last increment, for the
         damping; the nodes' displacements since then are ``self._displacement``); returns the
         active slaves, their gaps, the penalty energy and how many slaves' depths the engagement
         limit held back (frame numbering)."""
@@ -527,7 +559,7 @@ class SelfContact:
         relative = d[slave] - (weights[:, 0, None] * d[masters[:, 0]] + weights[:, 1, None] * d[masters[:, 1]]
                                + weights[:, 2, None] * d[masters[:, 2]])
         approach = -(relative[:, 0] * normal[:, 0] + relative[:, 1] * normal[:, 1])
-        limit = self._engaged[slave] + self._engagement_step[slave] + 2.0 * np.maximum(approach, 0.0)
+        limit = self._engaged[slave] + growth[slave] + 2.0 * np.maximum(approach, 0.0)
         limited = -gap > limit
         held = np.minimum(-gap, limit)
         engaged[slave] = held
@@ -610,6 +642,7 @@ class SelfContact:
         held = {"slave_rows": 1, "damping_coefficient": self._slave_values(self._damping_coefficient)}
         if self._engaged is not None:
             held["engaged"] = self._slave_values(self._engaged)
+            held["caught"] = self._slave_values(self._caught).astype(float)
         if self._previous is not None:
             held["previous_positions"] = self._previous
             if self._previous_time is not None:
@@ -646,6 +679,9 @@ class SelfContact:
             self._set_frame(build_halo(surface, self._frame_segments(frame_segments), self._owners))
         # a checkpoint written before the engagement limit existed: its contacts are taken as fully held
         self._engaged = self._spread(slave_rows("engaged")) if "engaged" in state else None
+        # a checkpoint written before holds could be caught deep: none is
+        self._caught = self._spread(slave_rows("caught") > 0.5) if "caught" in state else \
+            np.zeros(self._frame.n_nodes, dtype=bool)
         self._previous = slave_rows("previous_positions") if "previous_positions" in state else None
         self._previous_time = float(state["previous_time"]) if "previous_time" in state else None
         if "damping_coefficient" in state:

@@ -120,7 +120,8 @@ class CompiledSelfContact:
         contacts with a corner (:func:`dolfdens.contact.projection.corner_projection`). With a the slave's approach to
         its master point since the last call (from ``displacement``, each node's (n_nodes, 2)
         displacement since then, µm), the depth a slave's force acts on is min(−gap, ``engaged`` +
-        ``engagement_step`` + 2 max(a, 0)) (µm); it is written into ``engaged_out`` (entries of
+        ``engagement_step`` + 2 max(a, 0)) (µm; ``engagement_step`` per node, the growth its hold
+        may take at this call); it is written into ``engaged_out`` (entries of
         slaves without contact are left as they come). The normal force is max(k d + c a Δt⁻¹, 0)
         with ``damping`` c per node (µN·s/µm) and ``inverse_dt`` 1/Δt of the last increment (1/s).
         Returns the active slaves, their gaps (µm, negative), the penalty energy ½ Σ k d² (pJ) and

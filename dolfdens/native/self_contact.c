@@ -11,8 +11,9 @@
  * a = -(Δx_slave - Σ N_j Δx_j) · n the slave's approach to its master point since the last call
  * (Δx: each node's displacement since then), the depth the force acts on,
  * d = min(-g, engaged_in + engagement_step + 2 max(a, 0)), grows by no more than the approach
- * allows (a contact found deep takes hold over several increments); it is written to engaged_out
- * (for slaves without contact the caller has filled in their fading hold). The normal force
+ * allows and the slave's engagement_step (the caller's per-node growth for this call: 1 % of the
+ * wall, or 0 for a hold caught deep); it is written to engaged_out (for slaves without contact
+ * the caller has filled in their fading hold). The normal force
  * max(k d + c a / Δt, 0) n — the penalty and the contact damping c (µN·s/µm) against the normal
  * relative velocity, never pulling — goes to the slave and, weighted by the segment's shape
  * functions, with the opposite sign to the segment's nodes. Pairs must come grouped by slave (all

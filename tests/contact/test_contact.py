@@ -460,28 +460,52 @@ def ring_overlap():
     return surface, state
 
 
-def test_a_contact_found_deep_takes_hold_over_increments():
-    """Walls found overlapping by up to 0.33 µm at once (0.4 of the 0.8 µm wall): the depth each
-    contact acts on grows by 1 % of the wall per increment, so the penalty energy after n increments
-    is ½ Σ k min(d, n · 0.008 µm)² over the contacts (d their penetration, k their penalty — the
-    same pairs as the unlimited penalty finds), and once n · 0.008 µm exceeds the deepest
-    penetration the forces are those of the unlimited penalty."""
+def test_a_contact_found_deep_is_held_by_its_approach_only():
+    """Walls found overlapping by up to 0.33 µm at once (0.4 of the 0.8 µm wall). At the first
+    increment every contact acts on at most 1 % of the wall, 0.008 µm: the penalty energy is
+    ½ Σ k min(d, 0.008 µm)² over the contacts (d their penetration, k their penalty — the same
+    pairs as the unlimited penalty finds), and those deeper are caught. A caught hold does not grow
+    while the walls stand still — ramping it in would store ½ k d² that no motion paid for, which
+    the node gets back as it is pushed out (docs/mechanics.md, "The tips of closed lumens") — and
+    grows by twice the node's approach when they move on: 0.01 µm of approach adds 0.02 µm to
+    every caught hold. Moved apart until no contact is left and its hold has faded, then together
+    again gradually, the contacts are made by motion and act on their whole penetration."""
     surface, state = ring_overlap()
     limited = SelfContact("lumen", surface)
     unlimited = SelfContact("lumen", surface, engagement_rate=np.inf)
-    _, full = unlimited.compute(state(1.0))
+    unlimited.compute(state(1.0))
     depth = -unlimited._gaps
     k = unlimited.penalty[unlimited._active]
     step = 0.01 * 0.8
-    assert depth.max() > 0.3 and unlimited.engaging == 0
-    for n in range(1, int(np.ceil(depth.max() / step)) + 2):
+    assert depth.max() > 0.3 and unlimited.engaging == 0 and not unlimited._caught.any()
+    _, first = limited.compute(state(1.0))
+    held = np.minimum(depth, step)
+    assert limited.stored_energy() == pytest.approx(0.5 * np.sum(k * held**2), rel=1e-12)
+    assert np.array_equal(np.sort(limited._active), np.sort(unlimited._active))
+    caught = set(limited._active[depth > step])
+    assert len(caught) > 5 and set(np.nonzero(limited._caught)[0]) == caught
+    for _ in range(20):
         _, values = limited.compute(state(1.0))
-        held = np.minimum(depth, n * step)
-        assert limited.stored_energy() == pytest.approx(0.5 * np.sum(k * held**2), rel=1e-12)
-        assert limited.engaging == np.count_nonzero(depth > n * step)
-        assert np.array_equal(np.sort(limited._active), np.sort(unlimited._active))
-    assert np.abs(values - full).max() <= 1e-12 * np.abs(full).max()
-    assert limited.report()["engaging"] == 0
+        assert np.array_equal(values, first) and limited.engaging == len(caught)
+    # the middle moved on together by 0.01 µm (each wall 0.005 µm towards the other); the walls'
+    # normals there are within asin(1/3.2) of the motion, so each approach is 0.0095–0.01 µm
+    middle = limited._active[(np.abs(limited._positions[limited._active, 0]) < 1.0)
+                             & limited._caught[limited._active]]
+    before = limited._engaged[middle].copy()
+    limited.compute(state(1.0 + 0.005 / 3.25))
+    grown = limited._engaged[middle] - before
+    assert len(middle) >= 10 and np.all(limited._caught[middle])
+    assert np.all((grown > 0.02 * np.cos(np.arcsin(1.0 / 3.2))) & (grown <= 0.02 + 1e-12))
+    for factor in np.linspace(1.0, 0.5, 100):  # apart: every contact ends, its hold fades
+        limited.compute(state(factor))
+    assert len(limited._active) == 0 and not limited._caught.any() and not limited._engaged.any()
+    for factor in np.linspace(0.5, 1.0, 1000):
+        limited.compute(state(factor))
+    active, depth = limited._active, -limited._gaps
+    middle = np.abs(limited._positions[active, 0]) < 2.0
+    assert np.count_nonzero(middle) >= 10
+    assert np.array_equal(limited._engaged[active[middle]], depth[middle])
+    assert not limited._caught[active[middle]].any()
 
 
 def test_the_engagement_limit_leaves_a_contact_made_by_motion_alone():
@@ -525,22 +549,28 @@ def test_a_sliding_contact_keeps_its_grip(kernel):
     """The ring's lumen walls pressed together gradually over 500 increments (contacts made by
     motion), then slid past each other by 1.5 µm over 1500 increments, the overlap changing along
     the curved walls: pairs turn valid behind their new masters and are held back for a while, but
-    at the end every contact in the middle (|x| < 1 µm) acts on its whole penetration again. A hold
-    that only followed each node's approach (no growth of its own) kept 2.5 % of the penetration
-    there at the end: the approach and the change of the gap differ as a contact slides, and such
-    a hold never catches up (docs/mechanics.md, "The tips of closed lumens")."""
+    at the end every contact in the middle (|x| < 1 µm) that stayed in contact throughout acts on
+    its whole penetration again (a hold that only followed each node's approach once, without the
+    growth of its own, left them 3·10⁻⁷ of it behind: the approach and the change of the gap differ
+    as a contact slides, and such a hold never catches up). The slide carries some walls through
+    each other to half their thickness, where the other side of the wall begins; nodes coming back
+    from there are new contacts found deep, and are caught (held by their approach only)."""
     surface, state = ring_overlap()
     contact = SelfContact("lumen", surface, kernel=kernel)
     for factor in np.linspace(0.5, 1.0, 500):
         contact.compute(state(factor))
-    held_back = 0
+    held_back, ever_caught = 0, np.zeros(len(contact._caught), dtype=bool)
     for slide in np.linspace(0.0, 1.5, 1500):
         contact.compute(state(1.0, slide))
         held_back = max(held_back, contact.engaging)
+        ever_caught |= contact._caught
     active, depth = contact._active, -contact._gaps
     middle = np.abs(contact._positions[active, 0]) < 1.0
-    assert held_back > 0 and np.count_nonzero(middle) >= 10
-    assert np.array_equal(contact._engaged[active[middle]], depth[middle])
+    kept = middle & ~ever_caught[active]
+    assert held_back > 0 and np.count_nonzero(kept) >= 10
+    assert np.array_equal(contact._engaged[active[kept]], depth[kept])
+    caught = contact._caught[active]
+    assert np.all(contact._engaged[active[caught]] < depth[caught])
 
 
 def corner_fold_contact(comm):

@@ -177,7 +177,7 @@ def test_a_checkpoint_of_whole_surface_arrays_is_taken_up(tmp_path):
         contact.compute(state(step))
     saved = copy.deepcopy(contact.state_dict())
     order = np.argsort(contact.surface.owned_surface_nodes)  # whole-surface rows: by surface node
-    old = {key: (value[order] if key in ("engaged", "damping_coefficient", "previous_positions",
+    old = {key: (value[order] if key in ("engaged", "caught", "damping_coefficient", "previous_positions",
                                          "search_positions") else value)
            for key, value in saved.items() if key != "slave_rows"}
     expected = surface_forces(contact, contact.compute(state(26))[1])

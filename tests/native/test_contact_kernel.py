@@ -93,27 +93,29 @@ def test_the_kernel_gives_the_numpy_forces_on_overlapping_walls(case):
 
 def test_the_kernel_and_numpy_take_hold_of_a_deep_contact_alike():
     """The ring's walls found overlapping by 0.1–0.33 µm at once, with the engagement limit at
-    0.008 µm per call: over fifteen calls on the same state the acting depths grow call by call,
-    the shallow contacts are fully held before the deep ones — both paths agree at every call on the
-    forces, the energy and how many contacts are still held back."""
+    0.008 µm per call, then pressed on by 0.008 µm a call: the holds caught deep grow by twice the
+    approach only, so the shallow contacts catch up with their penetration before the deep ones —
+    both paths agree at every call on the forces, the energy, how many contacts are still held back
+    and which are caught."""
     mesh, _, facet_tags = gmsh_mesh(MPI.COMM_SELF, ring_geometry(4.0, 3.2), 0.4)
     V = _compat.vector_function_space(mesh)
     stiffness = materials.stiffness_function(mesh, isotropic_stiffness())
     surface = contact_surface(V, facet_tags, [1001], stiffness, thickness_by_tag={1001: 0.8})
     x = V.tabulate_dof_coordinates()[:, :2]
-    state = StepState(0, 0.0, 1e-6, ring_squeeze(x).ravel(), np.zeros(x.size), x)
     contacts = {kernel: SelfContact("lumen", surface, kernel=kernel) for kernel in ("native", "numpy")}
     engaging = []
     for call in range(15):
+        u = ring_squeeze(x) * (1.0 + call * 0.004 / 3.25)
+        state = StepState(call, call * 1e-6, 1e-6, u.ravel(), np.zeros(x.size), x)
         values = {kernel: contact.compute(state)[1].copy() for kernel, contact in contacts.items()}
         native, reference = contacts["native"], contacts["numpy"]
         assert np.abs(values["native"] - values["numpy"]).max() <= RTOL * np.abs(values["numpy"]).max()
         assert native.stored_energy() == pytest.approx(reference.stored_energy(), rel=RTOL)
         assert native.engaging == reference.engaging
-        engaging.append(reference.engaging)
-    active = len(contacts["numpy"]._active)
-    assert engaging[0] == active > 5  # at first every contact is held back
-    assert 0 < engaging[-1] < active  # by the end the shallow ones have taken hold, the deep ones not yet
+        assert np.array_equal(native._caught, reference._caught)
+        engaging.append((reference.engaging, len(reference._active)))
+    assert engaging[0][0] == engaging[0][1] > 5  # at first every contact is held back
+    assert 0 < engaging[-1][0] < engaging[-1][1]  # by the end the shallow ones have caught up, the deep not yet
 
 
 def test_nan_positions_are_treated_alike():
