@@ -90,12 +90,22 @@ def test_study_files_are_refused_naming_the_key(tiny_mesh, tmp_path, change, mes
         sweep.study_from_dict(data, tmp_path, "study.toml")
 
 
-@pytest.mark.parametrize("name, runs, protocol", [
+STUDY_FILES = [
     ("p1_moisture_red", 30, "P1"), ("p2_frequency_amplitude", 16, "P2"), ("p3_tissues", 3, "P3"),
     ("p1_ew_small", 6, "P1"), ("p1_tissues_small", 3, "P1"), ("step_time_auto_small", 3, "P1"),
+    ("step_time_auto", 3, "P1"), ("laws_small", 6, "P1"),
     ("p1_corners_ew_small", 4, "P1"), ("p1_corners_tw_small", 4, "P1"), ("p1_corners_lw_small", 4, "P1"),
     ("p2_map_small", 10, "P2"), ("p1_moisture_red_small", 12, "P1"),
-    ("p1_corners_ew", 4, "P1"), ("p1_tissues", 6, "P1")])
+    ("p1_corners_ew", 4, "P1"), ("p1_tissues", 6, "P1")]
+
+
+def test_every_study_file_is_checked():
+    """Each study file in demos/studies is one of those the next test parses and validates."""
+    shipped = {path.stem for path in (REPO / "demos" / "studies").glob("*.toml")}
+    assert shipped == {name for name, _, _ in STUDY_FILES}
+
+
+@pytest.mark.parametrize("name, runs, protocol", STUDY_FILES)
 def test_the_study_files_of_the_spec_table_are_valid(name, runs, protocol):
     """demos/studies: docs/theory.md §6 table (ω and red of P1, ω 24 %/red 0.8 and the (freq, amp) grid of P2,
     ω 30 %/red 0.2 and each tissue with its own end temperature in P3)."""
@@ -127,11 +137,16 @@ def test_the_study_files_of_the_spec_table_are_valid(name, runs, protocol):
         tissue = name.split("_")[2]
         assert {(c.material.moisture, c.material.red, c.tissue.mesh.name) for c in configs} == {
             (m, r, f"{tissue}_small") for m in (0.0, 0.3) for r in (0.2, 1.0)}
-    if name == "step_time_auto_small":
+    if name.startswith("step_time_auto"):
         from dolfdens.protocols.config import AUTO
 
+        suffix = "_small" if name.endswith("_small") else ""
         assert {c.numerics.step_time_s for c in configs} == {AUTO}
-        assert [c.tissue.mesh.name for c in configs] == ["ew_small", "tw_small", "lw_small"]
+        assert [c.tissue.mesh.name for c in configs] == [f"{t}{suffix}" for t in ("ew", "tw", "lw")]
+    if name == "laws_small":  # the two wall laws on each small section, the demos' material
+        assert sorted((c.material.law, c.tissue.mesh.name) for c in configs) == sorted(
+            (law, f"{t}_small") for law in ("svk", "hencky") for t in ("ew", "tw", "lw"))
+        assert {(c.material.moisture, c.material.red, c.numerics.step_time_s) for c in configs} == {(0.12, 1.0, 3.0)}
     if name == "p3_tissues":
         assert {(c.material.moisture, c.material.red) for c in configs} == {(0.30, 0.2)}
         assert [(c.tissue.mesh.name, c.protocol.temperature_end_c) for c in configs] == [
