@@ -135,7 +135,9 @@ class IncrementControl:
     — times the ratio of the global to the element estimate found by the last global eigen-solve
     (:func:`~.stable.largest_eigenvalue` on the current tangent), which is solved again whenever
     the element estimate has moved by more than :attr:`GLOBAL_DRIFT` since, and at least every
-    :attr:`GLOBAL_EVERY` refreshes.
+    :attr:`GLOBAL_EVERY` refreshes — but not within :attr:`GLOBAL_MIN_STEPS` steps of the last
+    solve: until then the ratio is 1, the element estimate alone, which is never above the critical
+    increment.
 
     Parameters
     ----------
@@ -165,6 +167,11 @@ class IncrementControl:
     #: the element estimate stands still (the neighbours of the stiffest cell stiffen around it), and
     #: a stale ratio above the true one makes the increment too large by as much.
     GLOBAL_EVERY = 20
+    #: Steps within which the global eigen-solve is not repeated (the ratio is 1 meanwhile). A
+    #: crushed section refreshes every 5–20 steps and its element estimate drifts at nearly every
+    #: refresh: at the end of the LW demo (ε = 0.49) a global solve at every refresh made an
+    #: increment cost 13 times as much as without.
+    GLOBAL_MIN_STEPS = 200
 
     def __init__(self, settings, forces: WallForces, mass: ScaledMass, damping: Damping,
                  hooks: Sequence[ForceHook], cell_positions: Callable[[bool], np.ndarray], start_vector: np.ndarray,
@@ -187,6 +194,7 @@ class IncrementControl:
         self.ratio = 1.0  # global / element estimate of the critical increment at the last global solve
         self.element_at_global = None  # the element estimate (s) at the last global solve
         self.refreshes_since_global = 0
+        self.global_step = None  # the step of the last global solve of a refresh (None: none yet)
         self.next_refresh = settings.reestimate_interval or 0
         #: every owned cell's λ_max at the last refresh and that refresh's step (the stiffening rate)
         self.omega2_previous: np.ndarray | None = None
@@ -321,16 +329,23 @@ class IncrementControl:
         element = stable.critical_time_increment(omega2_max, hooks) * self.estimate.get("damping_factor", 1.0)
         self.refreshes_since_global += 1
         drifted = abs(element / self.element_at_global - 1.0) > self.GLOBAL_DRIFT if self.element_at_global else True
-        if self.settings.estimate == "global" and (drifted or self.refreshes_since_global >= self.GLOBAL_EVERY):
+        stale = drifted or self.refreshes_since_global >= self.GLOBAL_EVERY
+        ratio = self.ratio
+        if self.settings.estimate != "global":
+            ratio = self.ratio = 1.0
+        elif stale and (self.global_step is None or step - self.global_step >= self.GLOBAL_MIN_STEPS):
             found = self._largest(self.forces.tangent(deformed=not self.model.linear))
+            self.ratio = 1.0
             if found.converged:
                 dt_global = stable.critical_time_increment(found.omega2, hooks) * self.estimate.get("damping_factor", 1.0)
                 self.ratio = dt_global / element
+            ratio = self.ratio
             self.element_at_global = element
             self.refreshes_since_global = 0
-        elif self.settings.estimate != "global":
-            self.ratio = 1.0
-        self.estimate = dict(self.estimate, critical=element * self.ratio, element=element)
+            self.global_step = step
+        elif stale:  # too soon for another global solve: the element estimate alone, a bound, this time
+            ratio = 1.0
+        self.estimate = dict(self.estimate, critical=element * ratio, element=element)
         return round_increment(self.settings.safety * self.estimate["critical"])
 
     def _steps_until_due(self, step: int, omega2: np.ndarray, interval: int) -> int:
@@ -366,7 +381,8 @@ class IncrementControl:
         state = {"next_refresh": self.next_refresh,
                  "omega2_reference": np.zeros(0) if self.omega2_reference is None else self.omega2_reference.copy(),
                  "increment": np.array([self.ratio, np.nan if self.element_at_global is None else self.element_at_global,
-                                        self.refreshes_since_global, self.previous_refresh_step], dtype=float),
+                                        self.refreshes_since_global, self.previous_refresh_step,
+                                        np.nan if self.global_step is None else self.global_step], dtype=float),
                  "omega2_previous": np.zeros(0) if self.omega2_previous is None else self.omega2_previous.copy()}
         if self.tangents is not None:
             state.update(self.tangents.state())
@@ -377,7 +393,10 @@ class IncrementControl:
         if "omega2_reference" in state and len(state["omega2_reference"]):
             self.omega2_reference = np.asarray(state["omega2_reference"], dtype=float).copy()
         if "increment" in state:
-            ratio, element, since, previous_step = np.asarray(state["increment"], dtype=float)
+            values = np.asarray(state["increment"], dtype=float)
+            ratio, element, since, previous_step = values[:4]
+            # a checkpoint from before the spacing of the global solves: the next may come at once
+            self.global_step = None if len(values) < 5 or np.isnan(values[4]) else int(values[4])
             self.ratio = float(ratio)
             self.element_at_global = None if np.isnan(element) else float(element)
             self.refreshes_since_global = int(since)

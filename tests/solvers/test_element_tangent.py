@@ -334,3 +334,38 @@ def test_the_increment_on_a_squashed_tissue_section_is_below_the_lanczos_critica
     watched = solver.forces.watched
     assert watched.sum() > 1000 and (~watched).sum() > 1000  # both bands are there
     assert gained.any() and not (gained & watched).any()
+
+
+def test_global_solves_are_spaced_and_the_increment_stays_below_the_critical_one():
+    """A crushed patch squashed further at every refresh (40 → 52 %), refreshed at steps 10–50 and
+    then 230, 240: the first refresh solves globally; the drifted ones within
+    ``GLOBAL_MIN_STEPS`` (200) of it do not and take the element estimate alone (ratio 1); at step
+    230 the solve comes again. At every refresh the increment is below 2/ω_max of the current
+    tangent from a dense eigen-solve."""
+    solver = crushed_patch("hencky")
+    control = solver.increment
+    assert control.GLOBAL_MIN_STEPS == 200
+    solves = []
+    largest = control._largest
+
+    def counted(operator):
+        solves.append(solver.step)
+        return largest(operator)
+
+    control._largest = counted
+    steps = [10, 20, 30, 40, 50, 230, 240]
+    ratios = []  # the ratio each refresh used: critical / element estimate
+    for step, squash in zip(steps, np.linspace(0.40, 0.52, len(steps))):
+        solver.u.x.array[:] = deformed(solver.V, squash)
+        solver.step = step
+        solver.refresh_time_increment()
+        assert solver.dt <= dense_critical(solver)
+        ratios.append(control.estimate["critical"] / control.estimate["element"])
+    assert solves == [10, 230]
+    assert ratios[0] > 1.1 and ratios[5] > 1.1  # the global solve buys a larger increment
+    assert ratios[2:5] == [1.0, 1.0, 1.0] and ratios[6] == 1.0  # drifted, too soon: the element bound
+    assert control.ratio == ratios[5]  # kept for the refreshes that have not drifted
+    state = control.state()
+    control.global_step = None
+    control.load_state(state)
+    assert control.global_step == 230

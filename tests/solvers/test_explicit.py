@@ -464,6 +464,9 @@ def test_the_increment_falls_at_once_and_grows_back_by_at_most_two_percent_a_ste
     ringing cell) is taken at once; refreshed at every step after it, the increment climbs back
     by ``GROWTH`` a step, not in one jump, and reaches the estimate again."""
     solver = compression_solver(MPI.COMM_SELF)
+    # about the growth limit only: the refreshes keep the global solve's ratio (60 of them within
+    # 200 steps would otherwise fall back to the element estimate after 20, IncrementControl)
+    solver.increment.GLOBAL_EVERY = 10**6
     solver.run(n_steps=50)
     full = solver.refresh_time_increment()
     solver.advance()
@@ -475,7 +478,7 @@ def test_the_increment_falls_at_once_and_grows_back_by_at_most_two_percent_a_ste
         dips.append(solver.refresh_time_increment())
     growth = np.array(dips[1:]) / np.array(dips[:-1])
     assert growth.max() <= ExplicitSolver.GROWTH * (1 + 5e-3)  # the rounding to three digits
-    assert 30 <= int(np.argmax(np.array(dips) >= 0.99 * full)) <= 40  # 1.02^35 = 2
+    assert 30 <= int(np.argmax(np.array(dips) >= 0.99 * dips[-1])) <= 40  # 1.02^35 = 2
     assert dips[-1] == pytest.approx(full, rel=0.02)
 
 
