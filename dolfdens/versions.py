@@ -2,7 +2,10 @@
 ``dolfdens info`` (the first thing to paste in a bug report)."""
 from __future__ import annotations
 
+import functools
+import pathlib
 import platform
+import subprocess
 
 
 def stack_versions(comm=None) -> dict:
@@ -36,4 +39,28 @@ def stack_versions(comm=None) -> dict:
         "python": platform.python_version(),
         "debian": debian,
         "ranks": (MPI.COMM_WORLD if comm is None else comm).size,
+        "source": source_revision(),
     }
+
+
+@functools.lru_cache(maxsize=1)
+def source_revision() -> str | None:
+    """The git commit of the source tree dolfdens runs from — ``"<commit>"``, or
+    ``"<commit>+modified"`` when tracked files under ``dolfdens/`` differ from it — or None when the
+    package is not a git checkout's (an installed copy) or git is missing. Looked up once a process,
+    so that a run's summary names the code that made it."""
+    package = pathlib.Path(__file__).resolve().parent
+    root = package.parent
+
+    def git(*args: str) -> str:
+        return subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True, timeout=10,
+                              check=True).stdout.strip()
+
+    try:
+        if pathlib.Path(git("rev-parse", "--show-toplevel")).resolve() != root:
+            return None  # the package lies inside some other repository
+        commit = git("rev-parse", "HEAD")
+        modified = bool(git("status", "--porcelain", "--untracked-files=no", "--", "dolfdens"))
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return commit + ("+modified" if modified else "")

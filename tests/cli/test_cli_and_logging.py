@@ -4,6 +4,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import pathlib
 import shutil
 import subprocess
 import sys
@@ -133,3 +134,29 @@ def test_an_unexpected_error_on_one_rank_aborts_every_rank(tmp_path):
                             env=env, capture_output=True, text=True, timeout=120)
     assert result.returncode != 0
     assert "a failure on rank 1 only" in result.stderr and "aborting all ranks" in result.stderr
+
+
+def test_the_source_revision_names_the_commit_and_local_changes(tmp_path):
+    """A run's summary names the code that made it: the checkout's HEAD (from git itself), with
+    "+modified" exactly when a tracked file under dolfdens/ differs from it; None for a copy of
+    the package outside any repository."""
+    import dolfdens
+    from dolfdens import versions
+
+    root = pathlib.Path(dolfdens.__file__).resolve().parents[1]
+    if not (root / ".git").exists():
+        pytest.skip("dolfdens is not run from a git checkout here")
+    head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                          check=True).stdout.strip()
+    dirty = subprocess.run(["git", "-C", str(root), "diff", "--quiet", "HEAD", "--", "dolfdens"]).returncode != 0
+    versions.source_revision.cache_clear()
+    assert versions.source_revision() == head + ("+modified" if dirty else "")
+    # the same module in a plain folder: no repository, no revision
+    copy = tmp_path / "dolfdens"
+    copy.mkdir()
+    shutil.copy(versions.__file__, copy / "versions.py")
+    probe = ("import importlib.util, sys; spec = importlib.util.spec_from_file_location('v', sys.argv[1]); "
+             "m = importlib.util.module_from_spec(spec); spec.loader.exec_module(m); print(m.source_revision())")
+    out = subprocess.run([sys.executable, "-c", probe, str(copy / "versions.py")], capture_output=True, text=True,
+                         check=True, cwd=tmp_path).stdout.strip()
+    assert out == "None"
