@@ -144,8 +144,8 @@ def test_the_source_revision_names_the_commit_and_local_changes(tmp_path):
     from dolfdens import versions
 
     root = pathlib.Path(dolfdens.__file__).resolve().parents[1]
-    if not (root / ".git").exists():
-        pytest.skip("dolfdens is not run from a git checkout here")
+    if not (root / ".git").exists() or shutil.which("git") is None:
+        pytest.skip("dolfdens is not run from a git checkout here, or git is missing")
     head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
                           check=True).stdout.strip()
     dirty = subprocess.run(["git", "-C", str(root), "diff", "--quiet", "HEAD", "--", "dolfdens"]).returncode != 0
