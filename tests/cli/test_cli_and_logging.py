@@ -146,8 +146,12 @@ def test_the_source_revision_names_the_commit_and_local_changes(tmp_path):
     root = pathlib.Path(dolfdens.__file__).resolve().parents[1]
     if not (root / ".git").exists() or shutil.which("git") is None:
         pytest.skip("dolfdens is not run from a git checkout here, or git is missing")
-    head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
-                          check=True).stdout.strip()
+    found = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True)
+    if found.returncode != 0:  # e.g. a checkout owned by another user, which git refuses to read
+        versions.source_revision.cache_clear()
+        assert versions.source_revision() is None
+        return
+    head = found.stdout.strip()
     dirty = subprocess.run(["git", "-C", str(root), "diff", "--quiet", "HEAD", "--", "dolfdens"]).returncode != 0
     versions.source_revision.cache_clear()
     assert versions.source_revision() == head + ("+modified" if dirty else "")
