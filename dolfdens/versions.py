@@ -64,3 +64,8 @@ def source_revision() -> str | None:
     except (OSError, subprocess.SubprocessError):
         return None
     return commit + ("+modified" if modified else "")
+
+
+# looked up when the package is loaded: a run's summary names the code this process runs, not what
+# the checkout holds by the time the summary is written (a run can take hours)
+source_revision()
