@@ -47,8 +47,9 @@ def stack_versions(comm=None) -> dict:
 def source_revision() -> str | None:
     """The git commit of the source tree dolfdens runs from — ``"<commit>"``, or
     ``"<commit>+modified"`` when tracked files under ``dolfdens/`` differ from it — or None when the
-    package is not a git checkout's (an installed copy) or git is missing. Looked up once a process,
-    so that a run's summary names the code that made it."""
+    package is not a git checkout's (an installed copy) or git is missing. Looked up once, when the
+    package is imported (the call at the bottom of this module), so that a run's summary names the
+    code the process loaded, not the checkout's state when the summary is written hours later."""
     package = pathlib.Path(__file__).resolve().parent
     root = package.parent
 
