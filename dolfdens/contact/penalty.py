@@ -36,7 +36,8 @@ edges, and the vertex takes the whole reaction.
 A contact found deep is not kicked out. The depth a node's penalty acts on may grow by at most
 twice the node's approach to its master point since the last increment, plus
 :data:`ENGAGEMENT_RATE` of the local wall thickness: d = min(penetration, d_previous + growth +
-2 max(a, 0)), a = −(Δx_slave − Σ N_j Δx_j) · n. A node that approaches a surface penetrates it by
+2 max(a, 0) + r min(a, 0)) (and ≥ 0), a = −(Δx_slave − Σ N_j Δx_j) · n, r = 0 except for a hold
+caught deep (below). A node that approaches a surface penetrates it by
 its approach, a few thousandths of the wall at the speeds of a crush, so the limit does not act on
 it; but node-to-segment contact can also find a node already deep, when its projection passes from
 one face of a notch onto the other or a face it lies behind turns to face it. The full penalty of
@@ -49,8 +50,15 @@ store ½ k d² that no motion paid for, given back when the node is pushed out �
 closed lumens the same node was caught, pushed out and caught again every 20–80 increments, and the
 lumens' contact did net work of the order of the loading work (docs/mechanics.md, "The tips of
 closed lumens"). The growth of 1 % of the wall per increment keeps every other contact's hold up
-with its penetration as it slides, where the gap changes by more than the approach. A caught node
-out of contact stays caught while its hold fades. The limit only ever lowers a force, and the
+with its penetration as it slides, where the gap changes by more than the approach. A caught
+hold also gives back twice the node's retreat (r = 2), so that it follows the node's motion both
+ways — d = d_caught + 2 δ, δ the node's approach since it was caught: a spring anchored where the
+node was found, which does no net work over a closed path. Without it (r = 0) a caught node pushed
+back out of its overlap was pushed at the full force of its hold all the way out, and the wall
+carried it back in to be caught again: in the densified LW demo a few nodes at the tips of closed
+lumens were caught every 300–800 increments and the lumens' contact did net work of 0.85 × the
+plates' while the plates stood nearly still. A caught node out of contact stays caught while its
+hold fades. The limit only ever lowers a force, and the
 energy reported is the penalty energy of the depth the force acts on. Only the approach counts, not
 the nodes' travel: in a fold at a sharp corner of the LW demo's outline two nodes slid past each
 other's segments 0.8 µm deep at 10³ µm/s, and a limit grown by their travel let the acting depth
@@ -485,18 +493,19 @@ class SelfContact:
         else:
             np.subtract(self._engaged, self._engagement_step, out=engaged)
             np.maximum(engaged, 0.0, out=engaged)
-        # a hold caught deep grows by its node's approach only
+        # a hold caught deep grows by its node's approach only, and gives its retreat back alike
         growth = np.where(self._caught, 0.0, self._engagement_step)
+        retreat_factor = np.where(self._caught, 2.0, 0.0)
         if self._native is not None:
             self._active, self._gaps, self._energy, self.engaging = self._native.forces(
                 self._candidate_nodes, self._candidate_segments, self._frame.segments, self._segment_next,
                 self._segment_previous, positions, self.penalty,
                 self._depth, self._node_faces, self._node_face_xi, np.cos(np.radians(FACING_ANGLE)), END_TOLERANCE,
-                NEWTON_ITERATIONS, self._engaged, growth, self._displacement,
+                NEWTON_ITERATIONS, self._engaged, growth, retreat_factor, self._displacement,
                 self._damping_coefficient, inverse_dt, forces, engaged)
         else:
-            self._active, self._gaps, self._energy, self.engaging = self._numpy_forces(positions, forces, engaged,
-                                                                                       growth, inverse_dt)
+            self._active, self._gaps, self._energy, self.engaging = self._numpy_forces(
+                positions, forces, engaged, growth, retreat_factor, inverse_dt)
         self._caught = self._caught_next(engaged)
         self._engaged, self._engaged_next = engaged, self._engaged
         return forces
@@ -522,10 +531,11 @@ class SelfContact:
             self.surface.gather_node_values(slave_displacement, out=self._displacement)
 
     def _numpy_forces(self, positions: np.ndarray, forces: np.ndarray, engaged: np.ndarray, growth: np.ndarray,
-                      inverse_dt: float) -> tuple[np.ndarray, np.ndarray, float, int]:
+                      retreat_factor: np.ndarray, inverse_dt: float) -> tuple[np.ndarray, np.ndarray, float, int]:
         """The reference of the compiled kernel: add the candidate pairs' forces into ``forces`` and
         the depths they act on into ``engaged`` (``growth``: per node, by how much its hold may grow
-        beyond twice its approach, µm; ``inverse_dt``: 1/Δt of the last increment, for the
+        beyond twice its approach, µm; ``retreat_factor``: per node, how many times a retreat its
+        hold gives back; ``inverse_dt``: 1/Δt of the last increment, for the
         damping; the nodes' displacements since then are ``self._displacement``); returns the
         active slaves, their gaps, the penalty energy and how many slaves' depths the engagement
         limit held back (frame numbering)."""
@@ -559,9 +569,10 @@ class SelfContact:
         relative = d[slave] - (weights[:, 0, None] * d[masters[:, 0]] + weights[:, 1, None] * d[masters[:, 1]]
                                + weights[:, 2, None] * d[masters[:, 2]])
         approach = -(relative[:, 0] * normal[:, 0] + relative[:, 1] * normal[:, 1])
-        limit = self._engaged[slave] + growth[slave] + 2.0 * np.maximum(approach, 0.0)
+        limit = (self._engaged[slave] + growth[slave] + 2.0 * np.maximum(approach, 0.0)
+                 + retreat_factor[slave] * np.minimum(approach, 0.0))
         limited = -gap > limit
-        held = np.minimum(-gap, limit)
+        held = np.maximum(np.minimum(-gap, limit), 0.0)
         engaged[slave] = held
         magnitude = np.maximum(k * held + self._damping_coefficient[slave] * approach * inverse_dt, 0.0)
         force = magnitude[:, None] * normal

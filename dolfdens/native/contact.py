@@ -111,7 +111,8 @@ class CompiledSelfContact:
                segment_next: np.ndarray, segment_previous: np.ndarray, positions: np.ndarray,
                penalty: np.ndarray, depth: np.ndarray, node_faces: np.ndarray, node_face_xi: np.ndarray,
                facing_cosine: float, end_tolerance: float, iterations: int, engaged: np.ndarray,
-               engagement_step: np.ndarray, displacement: np.ndarray, damping: np.ndarray, inverse_dt: float,
+               engagement_step: np.ndarray, retreat_factor: np.ndarray, displacement: np.ndarray,
+               damping: np.ndarray, inverse_dt: float,
                forces: np.ndarray, engaged_out: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, int]:
         """Add the contact forces (µN) of the candidate pairs into ``forces`` (n_nodes, 2).
 
@@ -119,9 +120,10 @@ class CompiledSelfContact:
         ``segment_previous`` are each segment's neighbours at its B and A ends (−1: none), for the
         contacts with a corner (:func:`dolfdens.contact.projection.corner_projection`). With a the slave's approach to
         its master point since the last call (from ``displacement``, each node's (n_nodes, 2)
-        displacement since then, µm), the depth a slave's force acts on is min(−gap, ``engaged`` +
-        ``engagement_step`` + 2 max(a, 0)) (µm; ``engagement_step`` per node, the growth its hold
-        may take at this call); it is written into ``engaged_out`` (entries of
+        displacement since then, µm), the depth a slave's force acts on is max(min(−gap, ``engaged``
+        + ``engagement_step`` + 2 max(a, 0) + ``retreat_factor`` min(a, 0)), 0) (µm;
+        ``engagement_step`` per node, the growth its hold may take at this call; ``retreat_factor``
+        per node, how many times a retreat its hold gives back); it is written into ``engaged_out`` (entries of
         slaves without contact are left as they come). The normal force is max(k d + c a Δt⁻¹, 0)
         with ``damping`` c per node (µN·s/µm) and ``inverse_dt`` 1/Δt of the last increment (1/s).
         Returns the active slaves, their gaps (µm, negative), the penalty energy ½ Σ k d² (pJ) and
@@ -147,6 +149,7 @@ class CompiledSelfContact:
             float(facing_cosine), float(end_tolerance), int(iterations),
             checked_pointer(ffi, engaged, f64, (n_nodes,), "engaged"),
             checked_pointer(ffi, engagement_step, f64, (n_nodes,), "engagement_step"),
+            checked_pointer(ffi, retreat_factor, f64, (n_nodes,), "retreat_factor"),
             checked_pointer(ffi, displacement, f64, (n_nodes, 2), "displacement"),
             checked_pointer(ffi, damping, f64, (n_nodes,), "damping"), float(inverse_dt),
             checked_pointer(ffi, forces, f64, (n_nodes, 2), "forces"),

@@ -10,10 +10,12 @@
  * facing_cosine). Of a slave's valid masters the one with the least penetration acts. With
  * a = -(Δx_slave - Σ N_j Δx_j) · n the slave's approach to its master point since the last call
  * (Δx: each node's displacement since then), the depth the force acts on,
- * d = min(-g, engaged_in + engagement_step + 2 max(a, 0)), grows by no more than the approach
- * allows and the slave's engagement_step (the caller's per-node growth for this call: 1 % of the
- * wall, or 0 for a hold caught deep); it is written to engaged_out (for slaves without contact
- * the caller has filled in their fading hold). The normal force
+ * d = max(min(-g, engaged_in + engagement_step + 2 max(a, 0) + retreat_factor min(a, 0)), 0), grows
+ * by no more than the approach allows and the slave's engagement_step (the caller's per-node growth
+ * for this call: 1 % of the wall, or 0 for a hold caught deep) and gives back retreat_factor times
+ * a retreat (2 for a hold caught deep, which then follows the node both ways; 0 otherwise); it is
+ * written to engaged_out (for slaves without contact the caller has filled in their fading hold).
+ * The normal force
  * max(k d + c a / Δt, 0) n — the penalty and the contact damping c (µN·s/µm) against the normal
  * relative velocity, never pulling — goes to the slave and, weighted by the segment's shape
  * functions, with the opposite sign to the segment's nodes. Pairs must come grouped by slave (all
@@ -146,8 +148,8 @@ int64_t self_contact_forces(int64_t n_pairs, const int64_t *pair_nodes, const in
                             const double *positions, const double *penalty,
                             const double *depth, const int64_t *node_faces, const double *node_face_xi,
                             double facing_cosine, double end_tolerance, int iterations,
-                            const double *engaged_in, const double *engagement_step, const double *displacement,
-                            const double *damping, double inverse_dt, double *forces,
+                            const double *engaged_in, const double *engagement_step, const double *retreat_factor,
+                            const double *displacement, const double *damping, double inverse_dt, double *forces,
                             double *engaged_out, int64_t *active_nodes, double *active_gaps, double *energy,
                             int64_t *n_engaging)
 {
@@ -196,12 +198,15 @@ int64_t self_contact_forces(int64_t n_pairs, const int64_t *pair_nodes, const in
                                                          + weights[1] * displacement[2 * s[1] + c]
                                                          + weights[2] * displacement[2 * s[2] + c]);
         const double approach = -(relative[0] * best_normal[0] + relative[1] * best_normal[1]);
-        const double limit = engaged_in[slave] + engagement_step[slave] + 2.0 * (approach > 0.0 ? approach : 0.0);
+        const double limit = engaged_in[slave] + engagement_step[slave] + 2.0 * (approach > 0.0 ? approach : 0.0)
+                             + retreat_factor[slave] * (approach < 0.0 ? approach : 0.0);
         double held = -best_gap;
         if (held > limit) { /* written so that a NaN depth stays NaN, as numpy's minimum */
             held = limit;
             ++n_limited;
         }
+        if (held < 0.0) /* a hold given back past nothing acts on nothing */
+            held = 0.0;
         engaged_out[slave] = held;
         double magnitude = stiffness * held + damping[slave] * approach * inverse_dt;
         if (magnitude < 0.0) /* damping never pulls the surfaces together */

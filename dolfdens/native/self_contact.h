@@ -6,8 +6,8 @@ int64_t self_contact_forces(int64_t n_pairs, const int64_t *pair_nodes, const in
                             const double *positions, const double *penalty,
                             const double *depth, const int64_t *node_faces, const double *node_face_xi,
                             double facing_cosine, double end_tolerance, int iterations,
-                            const double *engaged_in, const double *engagement_step, const double *displacement,
-                            const double *damping, double inverse_dt, double *forces,
+                            const double *engaged_in, const double *engagement_step, const double *retreat_factor,
+                            const double *displacement, const double *damping, double inverse_dt, double *forces,
                             double *engaged_out, int64_t *active_nodes, double *active_gaps, double *energy,
                             int64_t *n_engaging);
 

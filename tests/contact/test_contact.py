@@ -508,6 +508,43 @@ def test_a_contact_found_deep_is_held_by_its_approach_only():
     assert not limited._caught[active[middle]].any()
 
 
+@pytest.mark.parametrize("kernel", ["native", "numpy"])
+def test_a_caught_hold_follows_its_node_both_ways_and_does_no_net_work(kernel):
+    """The ring's walls found overlapping by up to 0.33 µm (the contacts deeper than the 0.008 µm
+    of the first increment are caught), then rung in and out three times, each wall by ±0.0015 µm
+    (approach ±0.003 µm) in 40 increments a cycle. A caught hold gives back twice the retreat as it
+    grows by twice the approach, so it is a function of where its node is: after every cycle each
+    hold, every force and the penalty energy are those of the start, and the forces' work over the
+    cycles (the trapezoidal sum, as the stepper's accounts) is nil — up to what the approach, taken
+    along the master's normal of each increment, is not an exact differential of (measured:
+    holds 7.7·10⁻⁸ µm off after a cycle, the net work 6·10⁻¹⁰ of the gross). A hold that kept its
+    growth on the way back (the rule before) ratchets up by 0.012 µm a cycle and its forces do
+    positive work, 2.4·10⁻⁶ of the gross a cycle here; docs/mechanics.md, "The tips of closed
+    lumens", has what that did in the LW demo."""
+    surface, state = ring_overlap()
+    contact = SelfContact("lumen", surface, kernel=kernel)
+    dofs, start = contact.compute(state(1.0))
+    start = start.copy()
+    caught = contact._caught.copy()
+    holds, energy = contact._engaged.copy(), contact.stored_energy()
+    assert np.count_nonzero(caught) > 5
+    u_previous, f_previous = state(1.0).displacement[dofs], start
+    work, gross = 0.0, 0.0
+    for cycle in range(3):
+        for i in range(1, 41):
+            rung = state(1.0 + 0.0015 / 3.25 * np.sin(2.0 * np.pi * i / 40))
+            u = rung.displacement
+            _, values = contact.compute(rung)
+            step_work = 0.5 * np.dot(f_previous + values, u[dofs] - u_previous)
+            work, gross = work + step_work, gross + abs(step_work)
+            u_previous, f_previous = u[dofs], values.copy()
+            assert np.array_equal(contact._caught, caught)  # no hold caught up, none let go
+        assert np.abs(contact._engaged - holds).max() <= 1e-6  # µm
+        assert np.abs(values - start).max() <= 1e-4 * np.abs(start).max()
+        assert contact.stored_energy() == pytest.approx(energy, rel=1e-4)
+    assert gross > 0 and abs(work) <= 1e-8 * gross
+
+
 def test_the_engagement_limit_leaves_a_contact_made_by_motion_alone():
     """The same walls moved together gradually from apart, each side by 3.25 µm × a factor that
     grows from 0.5 to 1 in 1000 increments. In the middle (|x| < 2 µm) the walls translate towards

@@ -94,9 +94,10 @@ def test_the_kernel_gives_the_numpy_forces_on_overlapping_walls(case):
 def test_the_kernel_and_numpy_take_hold_of_a_deep_contact_alike():
     """The ring's walls found overlapping by 0.1–0.33 µm at once, with the engagement limit at
     0.008 µm per call, then pressed on by 0.008 µm a call: the holds caught deep grow by twice the
-    approach only, so the shallow contacts catch up with their penetration before the deep ones —
-    both paths agree at every call on the forces, the energy, how many contacts are still held back
-    and which are caught."""
+    approach only, so the shallow contacts catch up with their penetration before the deep ones;
+    then drawn back by 0.004 µm a call, the caught holds giving back twice the retreat, down to
+    nothing for some after 30 calls — both paths agree at every call on the forces, the energy, how many contacts
+    are still held back and which are caught."""
     mesh, _, facet_tags = gmsh_mesh(MPI.COMM_SELF, ring_geometry(4.0, 3.2), 0.4)
     V = _compat.vector_function_space(mesh)
     stiffness = materials.stiffness_function(mesh, isotropic_stiffness())
@@ -104,8 +105,9 @@ def test_the_kernel_and_numpy_take_hold_of_a_deep_contact_alike():
     x = V.tabulate_dof_coordinates()[:, :2]
     contacts = {kernel: SelfContact("lumen", surface, kernel=kernel) for kernel in ("native", "numpy")}
     engaging = []
-    for call in range(15):
-        u = ring_squeeze(x) * (1.0 + call * 0.004 / 3.25)
+    for call in range(45):
+        factor = 1.0 + min(call, 14) * 0.004 / 3.25 - max(call - 14, 0) * 0.002 / 3.25
+        u = ring_squeeze(x) * factor
         state = StepState(call, call * 1e-6, 1e-6, u.ravel(), np.zeros(x.size), x)
         values = {kernel: contact.compute(state)[1].copy() for kernel, contact in contacts.items()}
         native, reference = contacts["native"], contacts["numpy"]
@@ -114,8 +116,17 @@ def test_the_kernel_and_numpy_take_hold_of_a_deep_contact_alike():
         assert native.engaging == reference.engaging
         assert np.array_equal(native._caught, reference._caught)
         engaging.append((reference.engaging, len(reference._active)))
+        if call == 14:
+            pressed, caught_pressed = reference._engaged.copy(), reference._caught.copy()
+        if call == 24:
+            drawn_back, caught_drawn_back = reference._engaged.copy(), reference._caught.copy()
     assert engaging[0][0] == engaging[0][1] > 5  # at first every contact is held back
-    assert 0 < engaging[-1][0] < engaging[-1][1]  # by the end the shallow ones have caught up, the deep not yet
+    assert 0 < engaging[14][0] < engaging[14][1]  # the shallow ones have caught up, the deep not yet
+    caught = caught_pressed & caught_drawn_back
+    # each wall drawn back by 0.02 µm: a retreat of up to 0.04 µm, of which twice is given back
+    given_back = pressed[caught] - drawn_back[caught]
+    assert np.count_nonzero(given_back > 0.078) >= 8 and given_back.max() <= 0.08 + 1e-12
+    assert (reference._engaged[reference._active] == 0.0).any()  # by the end some down to nothing
 
 
 def test_nan_positions_are_treated_alike():
