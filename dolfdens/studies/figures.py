@@ -3,6 +3,8 @@ stress MPa, work density MJ/m³ (= pJ/µm³: the external work per µm of depth 
 temperature °C, lengths µm.
 
 * :func:`p1_work` — work of densification against ω, one line per red, one panel per strain (P1).
+* :func:`p1_work_moisture_red` — the same, and against red with one line per ω, for a moisture ×
+  lignin grid of one tissue.
 * :func:`p2_increase` — W_P2/W_P1 − 1 at 30 % strain on the (freq, amp) grid; aborted points filled
   by :func:`dolfdens.studies.metrics.interpolate_missing` and hatched.
 * :func:`p3_porosity` — porosity against temperature and against the mean cavity pressure per tissue.
@@ -136,6 +138,53 @@ def p1_work(path, rows: list[dict], strains, moisture_key: str = "material.moist
         ax.grid(alpha=0.3)
     if labelled:
         axes[0][-1].legend(fontsize=8, title="× = run did not reach ε", title_fontsize=7)
+    fig.suptitle(title)
+    return _save(fig, path, tables)
+
+
+def work_against(rows: list[dict], column: str, x_key: str, line_key: str) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """The lines of ``column`` (a work density) against ``x_key``, one per value of ``line_key``:
+    (line value, x values, work) each sorted by x, the lines by their value; work NaN where a run
+    did not reach the strain. Rows without a finite value of either key are left out."""
+    rows = [r for r in rows if _finite(r.get(x_key)) and _finite(r.get(line_key))]
+    lines = []
+    for value in sorted({r[line_key] for r in rows}):
+        chosen = sorted((r for r in rows if r[line_key] == value), key=lambda r: r[x_key])
+        lines.append((value, np.array([r[x_key] for r in chosen], dtype=float),
+                      np.array([r.get(column, np.nan) for r in chosen], dtype=float)))
+    return lines
+
+
+def p1_work_moisture_red(path, rows: list[dict], strains, title: str = "P1: work of densification",
+                         tables: str | None = None) -> pathlib.Path:
+    """Work density (MJ/m³) to each strain (columns) against ω (%) with one line per red (top row)
+    and against red with one line per ω (bottom row): the two views of a moisture × lignin grid of
+    one tissue. Aborted runs are drawn as × on the axis of the panels they did not reach."""
+    strains = list(strains)
+    tissues = {str(r.get("tissue", "?")) for r in rows}
+    if len(tissues) > 1:
+        raise InputError(f"rows of {len(tissues)} tissues ({', '.join(sorted(tissues))}): the moisture × red "
+                         "figure is of one tissue")
+    views = (("material.moisture", "material.red", 100.0, "moisture content ω (%)", "red = {:g}"),
+             ("material.red", "material.moisture", 1.0, "lignin stiffness factor red", "ω = {:.0%}"))
+    fig, axes = plt.subplots(2, len(strains), figsize=(4.2 * len(strains), 7.2), squeeze=False)
+    cmap = plt.get_cmap("viridis")
+    for row_axes, (x_key, line_key, scale, xlabel, label) in zip(axes, views):
+        for ax, strain in zip(row_axes, strains):
+            lines = work_against(rows, f"work_density_MJ_m3@{strain:g}", x_key, line_key)
+            for k, (value, x, work) in enumerate(lines):
+                colour = cmap(k / max(len(lines) - 1, 1))
+                ok = np.isfinite(work)
+                ax.plot(scale * x[ok], work[ok], "-", marker="os^Dv"[k % 5], ms=4, color=colour,
+                        label=label.format(value))
+                if (~ok).any():
+                    ax.plot(scale * x[~ok], np.zeros((~ok).sum()), "x", color=colour, ms=7, clip_on=False)
+            ax.set_xlabel(xlabel)
+            ax.set_ylabel("work of densification (MJ/m³)")
+            ax.set_title(f"to ε_R = {strain:.0%}")
+            ax.set_ylim(bottom=0)
+            ax.grid(alpha=0.3)
+        row_axes[-1].legend(fontsize=8, title="× = run did not reach ε", title_fontsize=7)
     fig.suptitle(title)
     return _save(fig, path, tables)
 
@@ -478,7 +527,7 @@ def table_figures(study, tables_folder: str | pathlib.Path | None = None,
                   out: str | pathlib.Path | None = None) -> list[pathlib.Path]:
     """The study's figures drawn from its tables alone (``study.csv`` and ``curves.csv`` in
     ``tables_folder``, default the study folder) into ``out`` (default the same folder): P1 work
-    against ω when ω varies, the P2 map when frequency and amplitude vary, P3 porosity, stress–strain
+    against ω when ω varies (and against red too when both vary), the P2 map when frequency and amplitude vary, P3 porosity, stress–strain
     overlays for plate protocols. Each PNG keeps the tables' hashes (:func:`tables_digest`). A figure
     that cannot be drawn is reported and skipped.
     """
@@ -501,6 +550,10 @@ def table_figures(study, tables_folder: str | pathlib.Path | None = None,
                                                           red_key="material.red" if "material.red" in keys else None,
                                                           title=f"{study.name}: work of densification",
                                                           tables=digest)))
+    if protocol in ("P1", "P2", "mixed") and "material.moisture" in keys and "material.red" in keys:
+        jobs.append(("work_moisture_red", lambda: p1_work_moisture_red(
+            out / "work_moisture_red.png", rows, study.strains, title=f"{study.name}: work of densification",
+            tables=digest)))
     if protocol == "P2" and "protocol.frequency" in keys and "protocol.amplitude" in keys:
         def p2():
             baseline = None

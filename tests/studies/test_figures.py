@@ -94,6 +94,28 @@ def test_work_lines_keep_tissues_apart():
     assert [(t, r) for t, r, _, _ in single] == [(None, 0.2), (None, 1.0)]
 
 
+def test_the_moisture_red_figure_draws_both_views_of_a_grid(tmp_path):
+    """A moisture × red grid of one tissue: against ω one line per red, against red one line per ω,
+    each sorted along its axis whatever the rows' order; a run that did not reach a strain is NaN
+    there (drawn as ×); rows of two tissues are refused, naming them."""
+    rows = [{"tissue": "EW", "material.moisture": m, "material.red": r,
+             "work_density_MJ_m3@0.3": np.nan if (m, r) == (0.3, 0.2) else 10.0 - 10 * m + r,
+             "work_density_MJ_m3@0.5": 20.0 - 10 * m + 2 * r}
+            for m in (0.3, 0.0, 0.12) for r in (1.0, 0.2)]
+    by_red = figures.work_against(rows, "work_density_MJ_m3@0.3", "material.moisture", "material.red")
+    assert [value for value, _, _ in by_red] == [0.2, 1.0]
+    value, omega, work = by_red[0]
+    assert list(omega) == [0.0, 0.12, 0.3] and work[:2] == pytest.approx([10.2, 9.0]) and np.isnan(work[2])
+    by_moisture = figures.work_against(rows, "work_density_MJ_m3@0.5", "material.red", "material.moisture")
+    assert [value for value, _, _ in by_moisture] == [0.0, 0.12, 0.3]
+    assert [list(red) for _, red, _ in by_moisture] == [[0.2, 1.0]] * 3
+    assert list(by_moisture[2][2]) == pytest.approx([17.4, 19.0])
+    path = figures.p1_work_moisture_red(tmp_path / "g.png", rows, (0.3, 0.5), tables="abc")
+    assert path.stat().st_size > 20_000 and figures.figure_tables(path) == "abc"
+    with pytest.raises(figures.InputError, match="2 tissues \\(EW, LW\\)"):
+        figures.p1_work_moisture_red(tmp_path / "h.png", rows + [dict(rows[0], tissue="LW")], (0.3,))
+
+
 def test_p2_map_and_p3_porosity_figures(tmp_path):
     rows = [{"protocol.frequency": f, "protocol.amplitude": a, "status": "aborted" if (f, a) == (5.0, 5.0) else "finished",
              "work_pJ@0.3": np.nan if (f, a) == (5.0, 5.0) else 100.0 * (1 + 0.01 * f * a)}
