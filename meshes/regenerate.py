@@ -27,10 +27,12 @@ GROWN = {
     "tw": ("TW", (10, 9), 12, 2.5, 2.3),
     "lw": ("LW", (10, 10), 13, 2.5, 2.2),
 }
-#: sections kept as their recipe ``NAME.recipe.toml`` (:mod:`dolfdens.meshing.recipes`): their files
-#: would pass 5 MB, so they are not committed; this script or their first use makes them. "ring" is
-#: a strip across one growth ring, earlywood at the bottom to latewood at the top (``grow --ring``)
-RECIPES = ("ring",)
+#: sections kept as their recipe ``NAME.recipe.toml`` (:mod:`dolfdens.meshing.recipes`), not
+#: committed; this script or their first use makes them. "ring" (its files would pass 5 MB) is a
+#: strip across one growth ring, earlywood at the bottom to latewood at the top (``grow --ring``);
+#: "ew_small_seed4" and "ew_small_fine" are ew_small grown from another seed and meshed finer, for the
+#: scatter study (demos/studies/p1_scatter_small.toml)
+RECIPES = ("ring", "ew_small_seed4", "ew_small_fine")
 #: pictures of the grown study tissues for the documentation (docs/images/)
 PICTURES = {"ew": "grown_ew.png", "tw": "grown_tw.png", "lw": "grown_lw.png", "ring": "grown_ring.png"}
 #: the segmented micrograph, meshed at the study's sizes when its geometry is there
@@ -147,8 +149,10 @@ def _write_readme(rows) -> None:
         "Σ lumen areas / section area from integrals over the mesh. The `_small` meshes are for tests.",
         "",
         "A mesh *made on first use* is kept as its recipe `NAME.recipe.toml` (tissue, cells, seed, element",
-        "sizes; `dolfdens/meshing/recipes.py`) because its files would pass 5 MB: `make meshes`, or the first",
-        "run or `load_tissue_mesh` that needs it, grows and meshes it here (minutes on one core). Its row is",
+        "sizes; `dolfdens/meshing/recipes.py`) because its files would pass 5 MB (ring) or only one study uses",
+        "it (the two variants of ew_small, another seed and a finer mesh, for the scatter of a result): `make",
+        "meshes`, or the first run or `load_tissue_mesh` that needs it, grows and meshes it here (seconds to",
+        "minutes on one core). Its row is",
         "from the machine that made this table; another gmsh version may place a few elements differently.",
         "",
         "| name | tissue | cells | seed | size µm | elements | nodes | porosity | min across | area error % "

@@ -68,10 +68,28 @@ def test_a_bad_recipe_is_refused_naming_the_key(tmp_path, change, message):
 
 
 def test_the_committed_recipes_are_valid():
-    """meshes/ring is kept as its recipe: a growth ring of at least 400 tracheids."""
+    """meshes/ring is kept as its recipe: a growth ring of at least 400 tracheids; the two variants of
+    ew_small for the scatter study are ew_small's tissue grown from another seed at its element
+    sizes, and ew_small's own seed meshed finer."""
     found = {path.name[: -len(recipes.RECIPE_SUFFIX)]: recipes.load_recipe(path)
              for path in (pathlib.Path(__file__).parents[2] / "meshes").glob("*" + recipes.RECIPE_SUFFIX)}
     assert found["ring"].ring and found["ring"].tracheids >= 400
+    tissue, cells, seed, size, cml_size = _grown("ew_small")
+    other_seed, finer = found["ew_small_seed4"], found["ew_small_fine"]
+    for recipe in (other_seed, finer):
+        assert (recipe.tissue, tuple(recipe.cells), recipe.ring) == (tissue, cells, False)
+    assert other_seed.seed != seed and (other_seed.size_um, other_seed.cml_size_um) == (size, cml_size)
+    assert finer.seed == seed and finer.size_um < size and finer.cml_size_um < cml_size
+
+
+def _grown(name: str):
+    """The row of meshes/regenerate.py's table of committed grown meshes."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("regenerate", pathlib.Path(__file__).parents[2] / "meshes" / "regenerate.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.GROWN[name]
 
 
 @pytest.mark.mpi(min_size=2)

@@ -96,7 +96,7 @@ STUDY_FILES = [
     ("step_time_auto", 3, "P1"), ("laws_small", 6, "P1"),
     ("p1_corners_ew_small", 4, "P1"), ("p1_corners_tw_small", 4, "P1"), ("p1_corners_lw_small", 4, "P1"),
     ("p2_map_small", 10, "P2"), ("p1_moisture_red_small", 12, "P1"),
-    ("p1_corners_ew", 4, "P1"), ("p1_tissues", 6, "P1")]
+    ("p1_corners_ew", 4, "P1"), ("p1_tissues", 6, "P1"), ("p1_scatter_small", 3, "P1")]
 
 
 def test_every_study_file_is_checked():
