@@ -3,6 +3,12 @@
     dolfdens ring-profile --curves EW=results/p1_ew TW=results/p1_tw LW=results/p1_lw \\
         --composition EW=0.6,TW=0.15,LW=0.25 --pressure "2 MPa"
     dolfdens ring-profile --curves results/p1_tissues_small --composition ring.csv --pressure 0.5:5:10
+    dolfdens ring-profile --curves results/p1_tissues --direct results/p1_ring --pressure 1,3,10 --out cmp/ring.png
+    dolfdens ring-profile --from-tables cmp
+
+With ``--direct`` the same ring crushed in a P1 run is measured zone by zone and set against the
+model (dolfdens.studies.ring_direct); the zones come from the run's geometry unless
+``--composition`` gives them.
 
 The tissues act in series (dolfdens.studies.ring; docs/studies.md). Units: µm, MPa, kg/m³.
 """
@@ -19,14 +25,17 @@ def register(subparsers) -> None:
                     "curves of its tissues (P1 run folders, a study folder, or CSV files with strain and "
                     "stress_MPa columns) and its composition (fractions or a CSV profile). Each zone takes the "
                     "strain at which its curve first reaches the pressure; the ring's strain is the thickness-"
-                    "weighted mean. Prints a table and draws the profile.")
-    parser.add_argument("--curves", nargs="+", required=True, metavar="NAME=SOURCE",
+                    "weighted mean. Prints a table and draws the profile. With --direct, the same ring crushed "
+                    "in a P1 run is measured zone by zone at the same pressures and compared with the model "
+                    "(ring_direct.csv, ring_direct_curves.csv and ring_direct.png beside --out).")
+    parser.add_argument("--curves", nargs="+", metavar="NAME=SOURCE",
                         help="NAME=RUN_DIR or NAME=CURVE.csv per tissue, or one study folder (its finished runs, "
                              "one per tissue type)")
-    parser.add_argument("--composition", required=True,
+    parser.add_argument("--composition",
                         help="fractions such as EW=0.6,TW=0.15,LW=0.25 (or 60%%), in ring order; or a CSV "
-                             "(start_um,end_um,tissue zones, or position_um plus a fraction column per tissue)")
-    parser.add_argument("--pressure", required=True,
+                             "(start_um,end_um,tissue zones, or position_um plus a fraction column per tissue); "
+                             "with --direct, default: the zones found in the run's geometry by Mork's index")
+    parser.add_argument("--pressure",
                         help="MPa: one value (\"2\", \"2 MPa\", \"500 kPa\"), a list (\"1,2,4\") or a range "
                              "START:STOP:COUNT (\"0.5:5:10\")")
     parser.add_argument("--ring-width", default=None, help="ring width for fractions (default 1000 um)")
@@ -34,6 +43,16 @@ def register(subparsers) -> None:
                         help="initial porosity of a tissue given as a CSV curve (repeat per tissue)")
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("ring_profile.png"),
                         help="figure (PNG); the table goes next to it as .csv (default ring_profile.png)")
+    parser.add_argument("--direct", type=pathlib.Path, default=None, metavar="RUN_DIR",
+                        help="a P1 run folder of the ring itself (with its deformed frames): compare its "
+                             "zones' strains with the model's")
+    parser.add_argument("--band", default=None,
+                        help="with --direct: half-height of the node band that gives a level's displacement "
+                             "(default 2 um)")
+    parser.add_argument("--slab", default=None,
+                        help="with --direct: thickness of the profile's slabs (default 30 um, about one cell)")
+    parser.add_argument("--from-tables", type=pathlib.Path, default=None, metavar="DIR",
+                        help="run nothing: draw ring_direct.png again from the two tables in DIR")
     parser.set_defaults(func=run)
 
 
@@ -117,6 +136,15 @@ def run(args: argparse.Namespace) -> int:
     from dolfdens.studies import figures, ring
 
     logger = get_logger("ring")
+    if args.from_tables is not None:
+        if MPI.COMM_WORLD.rank == 0:
+            logger.info(f"figure {figures.ring_direct_from_tables(args.from_tables)}")
+        return 0
+    for option, value in (("--curves", args.curves), ("--pressure", args.pressure)):
+        if not value:
+            raise InputError(f"{option} is needed (unless --from-tables redraws a comparison)")
+    if args.composition is None and args.direct is None:
+        raise InputError("--composition is needed (or --direct, whose run's geometry gives the zones)")
     porosities = {}
     for item in args.porosity:
         for name, value in _pairs(item, "--porosity").items():
@@ -125,15 +153,36 @@ def run(args: argparse.Namespace) -> int:
     curves = load_curves(args.curves, porosities)
     width = (parse_quantity(args.ring_width, "--ring-width", "length") if args.ring_width is not None
              else ring.DEFAULT_RING_WIDTH_UM)
-    if pathlib.Path(args.composition).is_file():
+    if args.composition is None:
+        composition = None
+    elif pathlib.Path(args.composition).is_file():
         composition = ring.read_composition(args.composition)
     else:
         fractions = {k: units.parse_fraction(v, f"--composition {k}") for k, v in
                      _pairs(args.composition, "--composition").items()}
         composition = ring.Composition.from_fractions(fractions, width)
-    profiles = [ring.ring_profile(curves, composition, p) for p in pressures]
     if MPI.COMM_WORLD.rank != 0:
         return 0
+    out = pathlib.Path(args.out)
+    if out.suffix.lower() != ".png":
+        raise InputError(f"--out {str(out)!r}: the figure is a PNG (name it .png)")
+    comparison = None
+    if args.direct is not None:
+        from dolfdens.studies import ring_direct, study_table
+
+        band = (parse_quantity(args.band, "--band", "length") if args.band is not None
+                else ring_direct.DEFAULT_BAND_UM)
+        slab = (parse_quantity(args.slab, "--slab", "length") if args.slab is not None
+                else ring_direct.DEFAULT_SLAB_UM)
+        comparison = ring_direct.direct_comparison(args.direct, curves, pressures, composition, band, slab)
+        zones = comparison[2]
+        if zones is not None:
+            composition = zones.composition
+            logger.info(f"zones of {args.direct} by Mork's index: "
+                        + ", ".join(f"{t} {a:.0f}–{b:.0f} µm" for t, a, b in
+                                    zip(composition.tissue, composition.start_um, composition.end_um))
+                        + f" ({zones.disagreement:.1%} of the tracheids' own classes differ from their zone's)")
+    profiles = [ring.ring_profile(curves, composition, p) for p in pressures]
     for name, curve in sorted(curves.items()):
         logger.info(f"{name}: {curve.source}  φ0 = {curve.initial_porosity:.3f}  ρ0 = {curve.initial_density_kg_m3:.0f} kg/m³"
                     f"  curve to ε = {curve.strain.max():.2f}, σ up to {curve.max_stress:.3g} MPa")
@@ -147,10 +196,20 @@ def run(args: argparse.Namespace) -> int:
                     f"{profile.initial_mean_density_kg_m3:.1f} → {profile.mean_density_kg_m3:.1f} kg/m³"
                     + (f"  (the {', '.join(profile.unreached)} curve never reaches this pressure)"
                        if profile.unreached else ""))
-    out = pathlib.Path(args.out)
-    if out.suffix.lower() != ".png":
-        raise InputError(f"--out {str(out)!r}: the figure is a PNG (name it .png)")
     table = ring.write_profiles(profiles, out.with_suffix(".csv"))
     figures.ring_profile(out, profiles)
     logger.info(f"\nprofile {table}, figure {out}")
+    if comparison is not None:
+        rows, curve_rows, _ = comparison
+        study_table.write_table(rows, out.parent / ring_direct.COMPARISON_TABLE)
+        study_table.write_table(curve_rows, out.parent / ring_direct.CURVES_TABLE)
+        logger.info(f"\ndirect run {args.direct} against the model (strain, model / direct)")
+        logger.info(f"{'P MPa':>8} " + " ".join(f"{r['tissue']:>15}" for r in rows
+                                                  if r["kind"] in ("zone", "ring") and r["pressure_MPa"] == pressures[0]))
+        for pressure in pressures:
+            cells = [f"{r['model_strain']:6.3f} / {r['direct_strain']:6.3f}" for r in rows
+                     if r["kind"] in ("zone", "ring") and r["pressure_MPa"] == pressure]
+            logger.info(f"{pressure:>8.4g} " + " ".join(f"{c:>15}" for c in cells))
+        logger.info(f"comparison {out.parent / ring_direct.COMPARISON_TABLE}, "
+                    f"figure {figures.ring_direct_from_tables(out.parent)}")
     return 0

@@ -14,6 +14,8 @@ temperature °C, lengths µm.
   tables of a run folder.
 * :func:`snapshot_grid` — deformed sections at chosen strains side by side, runs as rows.
 * :func:`ring_profile` — strain and density across a growth ring (:mod:`dolfdens.studies.ring`).
+* :func:`ring_direct` — the ring's series model against the ring crushed directly
+  (:mod:`dolfdens.studies.ring_direct`), drawn from its two tables.
 
 A study's own figures (:func:`table_figures`) are drawn from its two tables, ``study.csv`` and
 ``curves.csv``, read back from the files, and each PNG carries the SHA-256 of those files in its
@@ -520,6 +522,65 @@ def ring_profile(path, profiles, title: str = "growth-ring densification") -> pa
         axes[2].grid(alpha=0.3)
     fig.suptitle(title)
     return _save(fig, path)
+
+
+def ring_direct(path, rows: list[dict], curve_rows: list[dict], title: str = "growth ring: series model and direct run",
+                tables: str | None = None) -> pathlib.Path:
+    """The series model against a direct ring run (:mod:`dolfdens.studies.ring_direct`), from the
+    rows of its two tables: left, the strain along the ring (undeformed radial position) at each
+    pressure — the direct run's slabs solid, the model's zones dashed; right, the ring's loading
+    curve, direct and model, with the compared pressures marked. ``tables``: the hashes to keep."""
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    pressures = sorted({r["pressure_MPa"] for r in rows})
+    cmap = plt.get_cmap("viridis")
+    for k, pressure in enumerate(pressures):
+        colour = cmap(k / max(len(pressures) - 1, 1))
+        slabs = [r for r in rows if r["pressure_MPa"] == pressure and r["kind"] == "slab"]
+        zones = [r for r in rows if r["pressure_MPa"] == pressure and r["kind"] == "zone"]
+        ring = next(r for r in rows if r["pressure_MPa"] == pressure and r["kind"] == "ring")
+        for kind, ls, label in ((slabs, "-", f"direct, P = {pressure:g} MPa: ε = {ring['direct_strain']:.1%}"),
+                                (zones, "--", f"model: ε = {ring['model_strain']:.1%}")):
+            x = np.column_stack([[r["start_um"] for r in kind], [r["end_um"] for r in kind]]).ravel()
+            value = "direct_strain" if ls == "-" else "model_strain"
+            axes[0].plot(x, np.repeat([100 * r[value] for r in kind], 2), color=colour, ls=ls, label=label)
+        axes[1].plot([100 * ring["direct_strain"], 100 * ring["model_strain"]], [pressure, pressure], "o",
+                     color=colour, ms=4)
+    first = [r for r in rows if r["pressure_MPa"] == pressures[0] and r["kind"] == "zone"]
+    for zone in first:
+        if zone["tissue"] in TISSUE_COLOURS:
+            axes[0].axvspan(zone["start_um"], zone["end_um"], color=TISSUE_COLOURS[zone["tissue"]], alpha=0.08, lw=0)
+            axes[0].text(0.5 * (zone["start_um"] + zone["end_um"]), 0.02, zone["tissue"], ha="center", va="bottom",
+                         transform=axes[0].get_xaxis_transform(), fontsize=8)
+    axes[0].set_xlabel("radial position in the ring, undeformed (µm)")
+    axes[0].set_ylabel("radial strain ε_R (%)")
+    axes[0].legend(fontsize=6, loc="best")
+    for source, ls in (("direct", "-"), ("model", "--")):
+        curve = [r for r in curve_rows if r["source"] == source]
+        axes[1].plot([100 * r["strain"] for r in curve], [r["stress_MPa"] for r in curve], ls=ls, color="k",
+                     label="direct run" if source == "direct" else "series model of the tissues' curves")
+    axes[1].set_xlabel("radial strain of the ring (%)")
+    axes[1].set_ylabel("plate stress (MPa)")
+    axes[1].legend(fontsize=7)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    return _save(fig, path, tables)
+
+
+def ring_direct_from_tables(folder: str | pathlib.Path, out: str | pathlib.Path | None = None) -> pathlib.Path:
+    """:func:`ring_direct` drawn from ``ring_direct.csv`` and ``ring_direct_curves.csv`` in ``folder``
+    into ``out`` (default ``folder/ring_direct.png``); the PNG keeps both tables' hashes."""
+    from dolfdens.studies import ring_direct as direct
+
+    folder = pathlib.Path(folder)
+    paths = [folder / direct.COMPARISON_TABLE, folder / direct.CURVES_TABLE]
+    for table in paths:
+        if not table.is_file():
+            raise InputError(f"{table} is missing: the comparison's figure is drawn from "
+                             f"{direct.COMPARISON_TABLE} and {direct.CURVES_TABLE} (dolfdens ring-profile --direct writes both)")
+    out = folder / "ring_direct.png" if out is None else pathlib.Path(out)
+    return ring_direct(out, study_table.read_table(paths[0]), study_table.read_table(paths[1]),
+                       tables=tables_digest(paths))
 
 
 # ---------------------------------------------------------------------------- a study's figures

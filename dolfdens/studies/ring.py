@@ -77,15 +77,20 @@ class TissueCurve:
         """First strain where the curve reaches ``pressure_mpa`` (MPa); 0 for P ≤ 0; NaN if never."""
         if pressure_mpa <= 0.0:
             return 0.0
-        reached = np.nonzero(self.stress >= pressure_mpa)[0]
-        if len(reached) == 0:
-            return float("nan")
-        k = int(reached[0])
-        if k == 0:
-            return float(self.strain[0])
-        s0, s1 = self.stress[k - 1], self.stress[k]
-        w = (pressure_mpa - s0) / (s1 - s0)
-        return float(self.strain[k - 1] + w * (self.strain[k] - self.strain[k - 1]))
+        return first_crossing(self.strain, self.stress, pressure_mpa)
+
+
+def first_crossing(x: np.ndarray, y: np.ndarray, level: float) -> float:
+    """The first x at which the sampled y(x) reaches ``level`` (linear between the two samples
+    around it; x[0] when y starts there); NaN when it never does."""
+    reached = np.nonzero(y >= level)[0]
+    if len(reached) == 0:
+        return float("nan")
+    k = int(reached[0])
+    if k == 0:
+        return float(x[0])
+    w = (level - y[k - 1]) / (y[k] - y[k - 1])
+    return float(x[k - 1] + w * (x[k] - x[k - 1]))
 
 
 def curve_from_run(folder: str | pathlib.Path, name: str | None = None) -> TissueCurve:
