@@ -12,12 +12,16 @@ def register(subparsers) -> None:
                     "strain and the strain at which it collapses (ratio below --threshold), the order of the "
                     "collapses, compaction bands (rows in which --fraction of the cells collapse within a strain "
                     "--window) and the localisation index (coefficient of variation of the per-row strain). "
-                    "Writes folding_*.csv and collapse_map.png into the run folder (or --out).")
-    parser.add_argument("runs", nargs="+", type=pathlib.Path, help="run folder(s)")
+                    "Writes folding_*.csv, folding.json and, drawn from them, collapse_map.png and "
+                    "folding_localisation.png into the run folder (or --out).")
+    parser.add_argument("runs", nargs="*", type=pathlib.Path, help="run folder(s)")
     parser.add_argument("--threshold", type=float, default=0.3, help="lumen area ratio of a collapse (default 0.3)")
     parser.add_argument("--window", type=float, default=0.05, help="strain window of a band (default 0.05)")
     parser.add_argument("--fraction", type=float, default=0.5, help="share of a row's cells in a band (default 0.5)")
     parser.add_argument("--out", type=pathlib.Path, help="folder for the tables and the map (default: the run folder)")
+    parser.add_argument("--from-tables", type=pathlib.Path, default=None, metavar="DIR",
+                        help="run nothing: draw the figures again from the folding tables in DIR (e.g. a "
+                             "published copy without its run)")
     parser.set_defaults(func=run)
 
 
@@ -27,9 +31,19 @@ def run(args: argparse.Namespace) -> int:
     from dolfdens.log import get_logger
     from dolfdens.studies import figures, folding
 
+    from dolfdens.errors import InputError
+
     logger = get_logger("folding")
     if MPI.COMM_WORLD.rank != 0:
         return 0
+    if args.from_tables is not None:
+        if args.runs:
+            raise InputError("--from-tables draws from tables alone: give no run folder with it")
+        for path in figures.folding_figures(args.from_tables):
+            logger.info(f"figure {path}")
+        return 0
+    if not args.runs:
+        raise InputError("give at least one run folder (or --from-tables DIR)")
     settings = folding.FoldingSettings(args.threshold, args.window, args.fraction)
     for folder in args.runs:
         out = args.out / folder.name if args.out and len(args.runs) > 1 else (args.out or folder)
@@ -43,5 +57,6 @@ def run(args: argparse.Namespace) -> int:
             logger.info(f"  band {k + 1}: row {band.row} at y = {band.position_y_um:.1f} µm, {len(band.cells)}/"
                         f"{band.row_cells} cells, formed at ε = {band.formation_strain:.3f}, orientation "
                         f"{band.orientation_deg:.1f}° from T")
-        logger.info(f"  {out}/folding_tracheids.csv, folding_bands.csv, folding_rows.csv, folding_ratios.csv, {path.name}")
+        logger.info(f"  {out}/folding_tracheids.csv, folding_bands.csv, folding_rows.csv, folding_ratios.csv, "
+                    f"folding.json, {path.name}, {figures.LOCALISATION}")
     return 0

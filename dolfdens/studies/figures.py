@@ -10,8 +10,9 @@ temperature °C, lengths µm.
 * :func:`p3_porosity` — porosity against temperature and against the mean cavity pressure per tissue.
 * :func:`stress_strain_overlay` — stress–strain curves of all runs, one panel per tissue.
 * :func:`collapse_map` — the undeformed section, lumens coloured by their collapse strain, numbered
-  by collapse order, compaction bands drawn; :func:`folding_report` writes it with the folding
-  tables of a run folder.
+  by collapse order, compaction bands drawn; :func:`localisation` — the per-row strains and the
+  localisation index; :func:`folding_report` writes the folding tables of a run folder and both
+  figures drawn from them (:func:`folding_figures`).
 * :func:`snapshot_grid` — deformed sections at chosen strains side by side, runs as rows.
 * :func:`ring_profile` — strain and density across a growth ring (:mod:`dolfdens.studies.ring`).
 * :func:`ring_direct` — the ring's series model against the ring crushed directly
@@ -72,10 +73,11 @@ def figure_tables(path) -> str | None:
         return image.info.get(TABLES_KEY)
 
 
-def _save(fig, path, tables: str | None = None) -> pathlib.Path:
+def _save(fig, path, tables: str | None = None, layout: bool = True) -> pathlib.Path:
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
+    if layout:
+        fig.tight_layout()
     fig.savefig(path, dpi=130, metadata={TABLES_KEY: tables} if tables else None)
     plt.close(fig)
     return path
@@ -342,9 +344,10 @@ def stress_strain_overlay(path, rows: list[dict], curves: dict[str, dict], keys=
 
 
 # ---------------------------------------------------------------------------- folding
-def collapse_map(path, analysis, geometry, title: str = "collapse map") -> pathlib.Path:
+def collapse_map(path, analysis, geometry, title: str = "collapse map", tables: str | None = None) -> pathlib.Path:
     """The undeformed section: walls grey, each lumen coloured by its collapse strain (white: never),
-    the collapse order written in it, compaction bands as lines through their cells' centroids."""
+    the collapse order written in it, compaction bands as lines through their cells' centroids.
+    ``tables``: the hashes to keep in the PNG."""
     from matplotlib.collections import PolyCollection
 
     ids = list(analysis.ids)
@@ -386,7 +389,60 @@ def collapse_map(path, analysis, geometry, title: str = "collapse map") -> pathl
                  "numbers: order of collapse; white: never collapsed", fontsize=9)
     mappable = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
     fig.colorbar(mappable, ax=ax, label="collapse strain ε_R", shrink=0.8)
-    return _save(fig, path)
+    return _save(fig, path, tables)
+
+
+def localisation(path, analysis, title: str = "localisation", tables: str | None = None) -> pathlib.Path:
+    """Per-row strain against the radial strain (one line per row, coloured by its height) and the
+    localisation index (their coefficient of variation), from a folding analysis; bands' formation
+    strains marked. ``tables``: the hashes to keep in the PNG."""
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 6.5), sharex=True)
+    heights = analysis.row_y_um
+    finite = np.isfinite(heights)
+    norm = plt.Normalize(np.nanmin(heights) if finite.any() else 0.0, np.nanmax(heights) if finite.any() else 1.0)
+    cmap = plt.get_cmap("viridis")
+    for r in range(analysis.n_rows):
+        top.plot(100 * analysis.strain, 100 * analysis.row_strain[:, r], color=cmap(norm(heights[r])), lw=1)
+    top.plot(100 * analysis.strain, 100 * analysis.strain, "k:", lw=1, label="the section's strain")
+    top.set_ylabel("row strain (%)")
+    top.legend(fontsize=7)
+    bottom.plot(100 * analysis.strain, analysis.localisation, "k-")
+    for n, band in enumerate(analysis.bands):
+        for ax in (top, bottom):
+            ax.axvline(100 * band.formation_strain, color="darkcyan", lw=0.8, alpha=0.6)
+        bottom.annotate(f"band {n + 1}", (100 * band.formation_strain, 0.98), xycoords=("data", "axes fraction"),
+                        rotation=90, va="top", ha="right", fontsize=7, color="darkcyan")
+    bottom.set_xlabel("radial strain ε_R (%)")
+    bottom.set_ylabel("localisation index")
+    for ax in (top, bottom):
+        ax.grid(alpha=0.3)
+    top.set_title(f"{title}\n{analysis.n_rows} rows ({analysis.row_source}); localisation index = coefficient of "
+                  "variation of the row strains", fontsize=9)
+    fig.tight_layout()
+    # one colour scale for both panels, so that their strain axes stay aligned
+    fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap=cmap), ax=[top, bottom], label="row height, undeformed (µm)",
+                 shrink=0.9)
+    return _save(fig, path, tables, layout=False)
+
+
+#: The localisation figure a study (or ``dolfdens folding``) draws beside the collapse map.
+LOCALISATION = "folding_localisation.png"
+
+
+def folding_figures(folder: str | pathlib.Path, title: str | None = None,
+                    out: str | pathlib.Path | None = None) -> list[pathlib.Path]:
+    """The collapse map and the localisation figure drawn from the folding tables in ``folder``
+    (:func:`dolfdens.studies.folding.read_tables`) into ``out`` (default ``folder``); each PNG keeps
+    the hashes of those tables. ``title`` defaults to the folder's name."""
+    folder = pathlib.Path(folder)
+    out = folder if out is None else pathlib.Path(out)
+    analysis, geometry_path = folding.read_tables(folder)
+    if geometry_path is None:
+        raise InputError(f"{folder / folding.TABLES[-1]} names no tissue geometry: the collapse map needs one")
+    digest = tables_digest([folder / name for name in folding.TABLES])
+    title = folder.name if title is None else title
+    return [collapse_map(out / COLLAPSE_MAP, analysis, TissueGeometry.load(geometry_path), title, digest),
+            localisation(out / LOCALISATION, analysis, title, digest)]
 
 
 def folding_report(folder: str | pathlib.Path, settings: folding.FoldingSettings = folding.FoldingSettings(),
@@ -402,7 +458,8 @@ def folding_report(folder: str | pathlib.Path, settings: folding.FoldingSettings
         Thresholds of the analytics.
     out
         Folder for the ``folding_*.csv`` tables (:func:`dolfdens.studies.folding.write_tables`) and
-        ``collapse_map.png``; default the run folder.
+        ``collapse_map.png`` and ``folding_localisation.png`` (drawn from the tables written,
+        :func:`folding_figures`); default the run folder.
     title
         Of the collapse map; default the run folder's name.
 
@@ -416,9 +473,8 @@ def folding_report(folder: str | pathlib.Path, settings: folding.FoldingSettings
     folder = pathlib.Path(folder)
     out = folder if out is None else pathlib.Path(out)
     analysis = folding.analyse_run(folder, settings)
-    folding.write_tables(analysis, out)
-    geometry = TissueGeometry.load(run_geometry_path(folder))
-    picture = collapse_map(out / COLLAPSE_MAP, analysis, geometry, folder.name if title is None else title)
+    folding.write_tables(analysis, out, run_geometry_path(folder))
+    picture = folding_figures(out, folder.name if title is None else title)[0]
     return analysis, picture
 
 

@@ -29,7 +29,10 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import hashlib
+import json
 import math
+import os
 import pathlib
 
 import numpy as np
@@ -277,12 +280,27 @@ def summary_figures(analysis: FoldingAnalysis, strains=()) -> dict[str, float]:
     return out
 
 
-def write_tables(analysis: FoldingAnalysis, out: str | pathlib.Path) -> list[pathlib.Path]:
-    """``folding_tracheids.csv``, ``folding_bands.csv``, ``folding_rows.csv``, ``folding_ratios.csv`` in ``out``."""
+#: The tables of an analysis, in the order :func:`write_tables` returns them; the figures drawn from
+#: an analysis are drawn from these files (read back by :func:`read_tables`).
+TABLES = ("folding_tracheids.csv", "folding_bands.csv", "folding_rows.csv", "folding_ratios.csv", "folding.json")
+
+
+def write_tables(analysis: FoldingAnalysis, out: str | pathlib.Path,
+                 geometry_path: str | pathlib.Path | None = None) -> list[pathlib.Path]:
+    """``folding_tracheids.csv``, ``folding_bands.csv``, ``folding_rows.csv``, ``folding_ratios.csv`` in
+    ``out``, and ``folding.json``: the settings, how the rows were found, and the tissue geometry
+    the analysis used (its path relative to ``out`` and its SHA-256), so that the analysis can be
+    read back and drawn again from these files (:func:`read_tables`)."""
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    paths = [out / "folding_tracheids.csv", out / "folding_bands.csv", out / "folding_rows.csv",
-             out / "folding_ratios.csv"]
+    paths = [out / name for name in TABLES]
+    about = {"format": "dolfdens-folding", "version": 1, "settings": dataclasses.asdict(analysis.settings),
+             "row_source": analysis.row_source, "geometry": None, "geometry_sha256": None}
+    if geometry_path is not None:
+        geometry_path = pathlib.Path(geometry_path)
+        about["geometry"] = os.path.relpath(geometry_path.resolve(), out.resolve())
+        about["geometry_sha256"] = hashlib.sha256(geometry_path.read_bytes()).hexdigest()
+    paths[4].write_text(json.dumps(about, indent=1) + "\n")
     band_of = {cell: k + 1 for k, band in enumerate(analysis.bands) for cell in band.cells}
     with open(paths[0], "w", newline="") as handle:
         writer = csv.writer(handle)
@@ -315,3 +333,64 @@ def write_tables(analysis: FoldingAnalysis, out: str | pathlib.Path) -> list[pat
         for t in range(len(analysis.strain)):
             writer.writerow([f"{analysis.strain[t]:.6g}"] + [f"{v:.6g}" for v in analysis.ratio[t]])
     return paths
+
+
+def _csv_columns(path: pathlib.Path) -> tuple[list[str], list[list[str]]]:
+    with open(path, newline="") as handle:
+        reader = csv.reader(handle)
+        header = next(reader, None)
+        if header is None:
+            raise InputError(f"{path}: empty table")
+        return header, list(reader)
+
+
+def _number(text: str) -> float:
+    return float(text) if text.strip() else float("nan")
+
+
+def read_tables(folder: str | pathlib.Path) -> tuple[FoldingAnalysis, pathlib.Path | None]:
+    """The analysis :func:`write_tables` wrote into ``folder``, read back from its files (numbers to
+    the tables' six significant digits), and the tissue geometry it names (None when it names none).
+
+    Raises
+    ------
+    InputError
+        When a table is missing, or the geometry file is no longer the one the analysis used.
+    """
+    folder = pathlib.Path(folder)
+    paths = [folder / name for name in TABLES]
+    for path in paths:
+        if not path.is_file():
+            raise InputError(f"{path} is missing: the folding figures are drawn from {', '.join(TABLES)} "
+                             "(dolfdens folding writes them)")
+    about = json.loads(paths[4].read_text())
+    geometry = None
+    if about.get("geometry"):
+        geometry = (folder / about["geometry"]).resolve()
+        if not geometry.is_file():
+            raise InputError(f"{paths[4]}: the geometry {about['geometry']!r} it names is missing ({geometry})")
+        if hashlib.sha256(geometry.read_bytes()).hexdigest() != about.get("geometry_sha256"):
+            raise InputError(f"{geometry} is not the geometry the folding analysis in {folder} used "
+                             "(its SHA-256 differs): run dolfdens folding on the run again")
+    _, cells = _csv_columns(paths[0])
+    ids = np.array([int(r[0]) for r in cells], dtype=int)
+    rows = np.array([int(r[1]) for r in cells], dtype=int)
+    centroids = np.array([[float(r[3]), float(r[4])] for r in cells])
+    collapse = np.array([_number(r[7]) for r in cells])
+    _, bands = _csv_columns(paths[1])
+    _, per_step = _csv_columns(paths[2])
+    strain = np.array([float(r[0]) for r in per_step])
+    row_strain = np.array([[float(v) for v in r[1:-1]] for r in per_step]).reshape(len(per_step), -1)
+    _, ratios = _csv_columns(paths[3])
+    ratio = np.array([[float(v) for v in r[1:]] for r in ratios]).reshape(len(ratios), -1)
+    n_rows = row_strain.shape[1]
+    return FoldingAnalysis(
+        strain=strain, ids=ids, ratio=ratio, initial_areas=np.array([float(r[5]) for r in cells]),
+        collapse_strain=collapse, order=np.array([int(r[8]) for r in cells], dtype=int), rows=rows,
+        files=np.array([int(r[2]) for r in cells], dtype=int), centroids=centroids,
+        row_y_um=np.array([centroids[rows == r, 1].mean() if np.any(rows == r) else np.nan for r in range(n_rows)]),
+        row_strain=row_strain, localisation=np.array([_number(r[-1]) for r in per_step]),
+        bands=[Band(row=int(b[1]), cells=tuple(int(c) for c in b[8].split()), row_cells=int(b[3]),
+                    position_y_um=float(b[4]), orientation_deg=_number(b[5]), formation_strain=float(b[6]),
+                    first_collapse_strain=float(b[7])) for b in bands],
+        settings=FoldingSettings.from_dict(about["settings"]), row_source=str(about["row_source"])), geometry

@@ -8,11 +8,13 @@ import csv
 import json
 import math
 import pathlib
+import shutil
 
 import numpy as np
 import pytest
 from mpi4py import MPI
 
+from dolfdens.cli import main
 from dolfdens.errors import InputError
 from dolfdens.studies import figures, folding
 from dolfdens.tissue.geometry import TissueGeometry, Tracheid
@@ -167,6 +169,9 @@ def test_run_folder_analytics_tables_and_collapse_map(tmp_path):
     assert float(cells[4]["initial_lumen_area_um2"]) == pytest.approx(geometry.tracheid(4).lumen_area, rel=1e-5)
     picture = figures.collapse_map(tmp_path / "run" / "collapse_map.png", analysis, geometry)
     assert picture.stat().st_size > 10_000
+    # the folding.json beside the tables has no geometry without one given: nothing to draw a map on
+    with pytest.raises(InputError, match="names no tissue geometry"):
+        figures.folding_figures(tmp_path / "run")
     summary = folding.summary_figures(analysis, (0.3,))
     assert summary["bands"] == 1 and summary["first_collapse_id"] == 5 and summary["collapsed_cells"] == 6
 
@@ -201,3 +206,40 @@ def test_real_p1_run_collapses_the_weak_row_first(tmp_path):
     # the weak row took most of the densification: its row strain is the largest by far
     final = analysis.row_strain[-1]
     assert np.argmax(final) == 1 and final[1] > 3 * max(final[0], final[2])
+
+
+def test_folding_figures_are_drawn_from_the_tables_and_again_from_a_copy(tmp_path):
+    """dolfdens folding writes the tables and draws both figures from them; the figures carry the
+    tables' hashes; a copy of the tables elsewhere (the geometry where folding.json says) draws the
+    same; a changed geometry or table is found."""
+    geometry = grid_geometry()
+    strain = np.linspace(0.0, 0.6, 25)
+    fake_run(tmp_path / "run", geometry, strain, synthetic_areas(geometry, strain, COLLAPSES), geometry.ids)
+    out = tmp_path / "analysis"
+    assert main(["folding", str(tmp_path / "run"), "--out", str(out)]) == 0
+    tables = [out / name for name in folding.TABLES]
+    digest = figures.tables_digest(tables)
+    assert {p.name for p in out.glob("*.png")} == {figures.COLLAPSE_MAP, figures.LOCALISATION}
+    assert all(figures.figure_tables(p) == digest for p in out.glob("*.png"))
+    # read back: the same analysis to the tables' six digits
+    analysis = folding.analyse_run(tmp_path / "run")
+    again, geometry_path = folding.read_tables(out)
+    assert geometry_path == (tmp_path / "run" / "mesh" / "grid.geometry.json").resolve()
+    assert list(again.ids) == list(analysis.ids) and list(again.order) == list(analysis.order)
+    np.testing.assert_allclose(again.collapse_strain, analysis.collapse_strain, rtol=1e-5)
+    np.testing.assert_allclose(again.localisation, analysis.localisation, rtol=1e-5)
+    np.testing.assert_allclose(again.row_y_um, analysis.row_y_um, rtol=1e-5)
+    assert [b.cells for b in again.bands] == [b.cells for b in analysis.bands]
+    assert again.settings == analysis.settings and again.row_source == analysis.row_source
+    # the tables copied into another folder next to the run: drawn again, same hashes
+    copy = tmp_path / "copy"
+    copy.mkdir()
+    for table in tables:
+        shutil.copy(table, copy)
+    assert main(["folding", "--from-tables", str(copy)]) == 0
+    assert all(figures.figure_tables(copy / name) == digest for name in (figures.COLLAPSE_MAP, figures.LOCALISATION))
+    # a geometry that changed since is refused
+    geometry.tracheids[0].wall_thickness += 0.1
+    geometry.save(tmp_path / "run" / "mesh" / "grid.geometry.json")
+    with pytest.raises(InputError, match="not the geometry the folding analysis"):
+        figures.folding_figures(copy)

@@ -13,7 +13,7 @@ from mpi4py import MPI
 
 from dolfdens.cli import main
 from dolfdens.errors import InputError
-from dolfdens.studies import figures, study_table, sweep
+from dolfdens.studies import figures, folding, ring_direct, study_table, sweep
 
 from tests.paths import REPO
 from tests.studies.conftest import base_tables
@@ -124,3 +124,33 @@ plots = false
     row = study_table.read_table(tmp_path / "o" / "study.csv")[0]
     assert row["folder"] == "moisture-12pct"
     assert main(["sweep", str(tmp_path / "s.toml"), *out, "--from-tables", "--table-only"]) == 2
+
+
+def published_foldings() -> list[pathlib.Path]:
+    return sorted(p.parent for p in PUBLISHED.glob("*/" + folding.TABLES[-1]))
+
+
+def published_ring_comparisons() -> list[pathlib.Path]:
+    return sorted(p.parent for p in PUBLISHED.glob("*/" + ring_direct.COMPARISON_TABLE))
+
+
+@pytest.mark.parametrize("folder", published_foldings(), ids=lambda p: p.name)
+def test_committed_folding_figures_belong_to_their_tables(folder, tmp_path):
+    """A published folding analysis (dolfdens folding RUN --out docs/studies/NAME): its figures carry
+    the hashes of its tables and are made again from them and the committed geometry they name."""
+    digest = figures.tables_digest([folder / name for name in folding.TABLES])
+    committed = pngs(folder)
+    assert committed == {figures.COLLAPSE_MAP, figures.LOCALISATION}
+    assert all(figures.figure_tables(folder / name) == digest for name in committed)
+    made = figures.folding_figures(folder, out=tmp_path)
+    assert {p.name for p in made} == committed and all(figures.figure_tables(p) == digest for p in made)
+
+
+@pytest.mark.parametrize("folder", published_ring_comparisons(), ids=lambda p: p.name)
+def test_committed_ring_comparison_belongs_to_its_tables(folder, tmp_path):
+    """A published ring comparison (dolfdens ring-profile --direct): ring_direct.png carries the
+    hashes of its two tables and is made again from them alone."""
+    digest = figures.tables_digest([folder / ring_direct.COMPARISON_TABLE, folder / ring_direct.CURVES_TABLE])
+    assert figures.figure_tables(folder / "ring_direct.png") == digest
+    made = figures.ring_direct_from_tables(folder, tmp_path / "ring_direct.png")
+    assert figures.figure_tables(made) == digest
