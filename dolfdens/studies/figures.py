@@ -9,6 +9,7 @@ temperature °C, lengths µm.
   by :func:`dolfdens.studies.metrics.interpolate_missing` and hatched.
 * :func:`p3_porosity` — porosity against temperature and against the mean cavity pressure per tissue.
 * :func:`stress_strain_overlay` — stress–strain curves of all runs, one panel per tissue.
+* :func:`tissue_curves` — stress–strain and porosity–strain of several tissues, each on one pair of axes.
 * :func:`collapse_map` — the undeformed section, lumens coloured by their collapse strain, numbered
   by collapse order, compaction bands drawn; :func:`localisation` — the per-row strains and the
   localisation index; :func:`folding_report` writes the folding tables of a run folder and both
@@ -27,6 +28,7 @@ differ between platforms; hashes do not).
 from __future__ import annotations
 
 import hashlib
+import itertools
 import math
 import pathlib
 
@@ -339,6 +341,45 @@ def stress_strain_overlay(path, rows: list[dict], curves: dict[str, dict], keys=
         ax.grid(alpha=0.3)
         if len(runs) <= 12:
             ax.legend(fontsize=7)
+    fig.suptitle(title)
+    return _save(fig, path, tables)
+
+
+def tissue_curves(path, rows: list[dict], curves: dict[str, dict], keys=(),
+                  title: str = "the tissues compared", tables: str | None = None) -> pathlib.Path:
+    """The runs of several tissues on one pair of axes each: σ_R(ε_R) and porosity φ(ε_R), colour by
+    tissue, line style by the other parameters (moisture, red, …); aborted runs end where they stopped.
+
+    ``curves`` are the runs' histories by name (:func:`dolfdens.studies.study_table.read_curves`),
+    the rows' ``tissue`` names their tissue; ``tables``: the hashes to keep in the PNG."""
+    runs = [(row, curves.get(row.get("name"), {})) for row in rows]
+    runs = [(row, h) for row, h in runs if len(h.get("strain", [])) >= 2]
+    if len({str(row.get("tissue")) for row, _ in runs}) < 2:
+        raise InputError("the tissues compared need runs of at least two tissues")
+    runs.sort(key=lambda item: _tissue_order(str(item[0].get("tissue"))))
+    labels = sorted({_label(row, keys) for row, _ in runs})
+    styles = dict(zip(labels, itertools.cycle(["-", "--", ":", "-."])))
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    for row, history in runs:
+        tissue = str(row.get("tissue"))
+        label = " ".join(part for part in (tissue, _label(row, keys)) if part)
+        if row.get("status") != "finished":
+            label += f" ({row.get('status')})"
+        style = dict(color=TISSUE_COLOURS.get(tissue, "k"), ls=styles[_label(row, keys)], lw=1.3)
+        if "stress_MPa" in history:
+            axes[0].plot(100 * history["strain"], history["stress_MPa"], label=label, **style)
+        if "porosity" in history:
+            axes[1].plot(100 * history["strain"], history["porosity"], label=label, **style)
+    axes[0].set_ylabel("engineering stress σ_R (MPa)")
+    # log: the tissues' stresses differ by orders of magnitude; the first increments (≈ 0) are left out
+    top = max((float(np.nanmax(h["stress_MPa"])) for _, h in runs if "stress_MPa" in h), default=1.0)
+    axes[0].set_yscale("log", nonpositive="mask")
+    axes[0].set_ylim(1e-3 * top, 2 * top)
+    axes[1].set_ylabel("porosity φ")
+    for ax in axes:
+        ax.set_xlabel("radial strain ε_R (%)")
+        ax.grid(alpha=0.3, which="both")
+    axes[1].legend(fontsize=7)
     fig.suptitle(title)
     return _save(fig, path, tables)
 
@@ -685,6 +726,9 @@ def table_figures(study, tables_folder: str | pathlib.Path | None = None,
     if protocol in ("P1", "P2", "mixed"):
         jobs.append(("stress_strain", lambda: stress_strain_overlay(out / "stress_strain.png", rows, curves, keys,
                                                                     f"{study.name}: stress–strain", tables=digest)))
+    if protocol in ("P1", "P2", "mixed") and len({str(r.get("tissue")) for r in rows}) > 1:
+        jobs.append(("tissue_curves", lambda: tissue_curves(out / "tissue_curves.png", rows, curves, keys,
+                                                            f"{study.name}: the tissues compared", tables=digest)))
     return _draw(jobs)
 
 

@@ -81,6 +81,39 @@ def test_study_figures_from_rows(tmp_path):
         figures.stress_strain_overlay(tmp_path / "s.png", rows, {}, ["material.moisture"])
 
 
+def test_the_tissues_compared_on_one_pair_of_axes(tmp_path):
+    """One line per run on each panel, coloured by tissue, styled by the other parameter; a study of
+    one tissue has nothing to compare."""
+    strain = np.linspace(0.0, 0.5, 11)
+    rows, curves = [], {}
+    for tissue, scale in (("EW", 1.0), ("TW", 3.0), ("LW", 10.0)):
+        for omega in (0.12, 0.24):
+            name = f"{tissue}_{omega}"
+            rows.append({"name": name, "tissue": tissue, "material.moisture": omega, "status": "finished"})
+            curves[name] = {"strain": strain, "stress_MPa": scale * (1 + 10 * strain), "porosity": 0.6 - strain}
+    keys = ["tissue.mesh", "material.moisture"]
+    path = figures.tissue_curves(tmp_path / "t.png", rows, curves, keys, tables="study.csv sha256:x")
+    assert figures.figure_tables(path) == "study.csv sha256:x"
+    fig_rows = [r for r in rows if r["tissue"] == "EW"]
+    with pytest.raises(figures.InputError, match="at least two tissues"):
+        figures.tissue_curves(tmp_path / "t.png", fig_rows, curves, keys)
+    # the lines drawn: six on each panel, colour by tissue, two line styles for the two moistures
+    import matplotlib.pyplot as plt
+    closed = []
+    original = plt.close
+    plt.close = lambda fig=None: closed.append(fig)
+    try:
+        figures.tissue_curves(tmp_path / "t.png", rows, curves, keys)
+    finally:
+        plt.close = original
+    stress, porosity = closed[-1].axes
+    assert len(stress.lines) == len(porosity.lines) == 6
+    assert {line.get_color() for line in stress.lines} == set(figures.TISSUE_COLOURS.values())
+    assert {line.get_linestyle() for line in porosity.lines} == {"-", "--"}
+    assert [line.get_label() for line in porosity.lines][:2] == ["EW ω 12%", "EW ω 24%"]
+    original(closed[-1])
+
+
 def test_work_lines_keep_tissues_apart():
     """A study over tissues and ω (p1_tissues) draws one line per tissue and red, not one zig-zag
     through all tissues at each ω."""
