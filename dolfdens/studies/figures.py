@@ -280,11 +280,14 @@ def _label(row: dict, keys, skip=("tissue.mesh", "tissue.geometry", "tissue.imag
 
 
 def p3_porosity(path, rows: list[dict], curves: dict[str, dict], keys=(), tables: str | None = None) -> pathlib.Path:
-    """Porosity against temperature (°C) and against the mean cavity pressure (MPa), per tissue.
+    """Porosity against temperature (°C) and against the mean cavity pressure (MPa), per tissue —
+    the fluid's pressure, and when the histories have it the same pressure scaled to a swollen
+    delignified scaffold (a third panel; docs/theory.md §6).
 
     ``curves`` are the runs' histories by name (:func:`dolfdens.studies.study_table.read_curves`),
     the rows' ``tissue`` names their tissue; ``tables``: the hashes to keep in the PNG."""
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    scaffold = any("cavity_pressure_scaffold_mean_MPa" in curves.get(row.get("name"), {}) for row in rows)
+    fig, axes = plt.subplots(1, 3 if scaffold else 2, figsize=(15 if scaffold else 10, 4))
     drawn = 0
     for row in rows:
         history = curves.get(row.get("name"), {})
@@ -297,12 +300,16 @@ def p3_porosity(path, rows: list[dict], curves: dict[str, dict], keys=(), tables
             label += f" [{row.get('status')}]"
         axes[0].plot(history["temperature_C"], history["porosity"], color=colour, label=label)
         axes[1].plot(history["cavity_pressure_mean_MPa"], history["porosity"], color=colour, label=label)
+        if scaffold and "cavity_pressure_scaffold_mean_MPa" in history:
+            axes[2].plot(history["cavity_pressure_scaffold_mean_MPa"], history["porosity"], color=colour, label=label)
         drawn += 1
     if not drawn:
         plt.close(fig)
         raise InputError("no P3 run with a temperature history to draw")
     axes[0].set_xlabel("temperature (°C)")
-    axes[1].set_xlabel("mean cavity pressure (MPa)")
+    axes[1].set_xlabel("mean cavity pressure, fluid (MPa)")
+    if scaffold:
+        axes[2].set_xlabel("mean cavity pressure, scaled to the delignified scaffold (MPa)")
     for ax in axes:
         ax.set_ylabel("porosity")
         ax.set_ylim(bottom=0)

@@ -31,7 +31,8 @@ STUDY_TABLE = "study.csv"
 #: The runs' curves in the study folder.
 STUDY_CURVES = "curves.csv"
 #: History columns the curves keep (those a run has), after the point's ``name``.
-CURVE_COLUMNS = ("strain", "stress_MPa", "porosity", "temperature_C", "cavity_pressure_mean_MPa")
+CURVE_COLUMNS = ("strain", "stress_MPa", "porosity", "temperature_C", "cavity_pressure_mean_MPa",
+                 "cavity_pressure_scaffold_mean_MPa")
 #: Parameters that name a file: written relative to the study folder, so a table does not carry
 #: the machine's paths.
 PATH_KEYS = ("tissue.mesh", "tissue.geometry", "tissue.image")

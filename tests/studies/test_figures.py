@@ -11,7 +11,7 @@ import pytest
 
 from dolfdens.cli import main
 from dolfdens.outputs import run_folder
-from dolfdens.studies import figures, runs
+from dolfdens.studies import figures, runs, study_table
 from dolfdens.tissue.geometry import TissueGeometry, Tracheid
 
 
@@ -160,9 +160,27 @@ def test_p2_map_and_p3_porosity_figures(tmp_path):
         fake_run(folder, tissue=tissue)
         with open(folder / "history.csv", "w", newline="") as handle:
             writer = csv.writer(handle)
-            writer.writerow(["time_s", "strain", "temperature_C", "cavity_pressure_mean_MPa", "porosity"])
+            writer.writerow(["time_s", "strain", "temperature_C", "cavity_pressure_mean_MPa",
+                             "cavity_pressure_scaffold_mean_MPa", "porosity"])
             for t in np.linspace(0, 1, 11):
-                writer.writerow([t, 0.1 * t, t_end * t, -3 * t_end * t * 1e-3, 0.6 - 0.3 * t])
+                writer.writerow([t, 0.1 * t, t_end * t, -3 * t_end * t * 1e-3, -3 * t_end * t * 1e-3 * 0.00545,
+                                 0.6 - 0.3 * t])
         p3.append({"name": tissue, "folder": str(folder), "status": "finished", "tissue": tissue})
     curves = {row["name"]: run_folder.run_history(row["folder"]) for row in p3}
     assert figures.p3_porosity(tmp_path / "p3.png", p3, curves).stat().st_size > 10_000
+    # the scaffold's scale is a third panel when the histories have it (curves.csv keeps the column)
+    assert "cavity_pressure_scaffold_mean_MPa" in study_table.CURVE_COLUMNS
+    import matplotlib.pyplot as plt
+    closed = []
+    original = plt.close
+    plt.close = lambda fig=None: closed.append(fig)
+    try:
+        figures.p3_porosity(tmp_path / "p3.png", p3, curves)
+        without = {name: {k: v for k, v in c.items() if "scaffold" not in k} for name, c in curves.items()}
+        figures.p3_porosity(tmp_path / "p3.png", p3, without)
+    finally:
+        plt.close = original
+    assert [len(fig.axes) for fig in closed] == [3, 2]
+    assert closed[0].axes[2].lines[1].get_xdata()[-1] == pytest.approx(-85 * 3e-3 * 0.00545)
+    for fig in closed:
+        original(fig)
