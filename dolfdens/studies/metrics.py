@@ -280,3 +280,47 @@ def interpolate_missing(x: np.ndarray, y: np.ndarray, values: np.ndarray, known:
         linear = np.full(missing.sum(), np.nan)
     filled[missing] = np.where(np.isfinite(linear), linear, nearest)
     return filled
+
+
+#: History columns :func:`history_difference` compares by default: the loading, the energies, the
+#: porosity and the contacts — what a run on another number of ranks must reproduce.
+COMPARED_COLUMNS = ("strain", "stress_MPa", "work_pJ", "kinetic_pJ", "internal_pJ", "contact_pJ", "porosity",
+                    "plate_gap_um")
+
+
+def history_difference(first: dict[str, np.ndarray], second: dict[str, np.ndarray], columns=COMPARED_COLUMNS,
+                       until: str | float = "collapse") -> tuple[int, dict[str, float]]:
+    """How far two runs' histories (the same run on different numbers of ranks, say) part, up to a
+    point: per column, max |a − b| over those output steps divided by the column's largest |a|
+    there (a relative difference that a column passing through zero does not blow up).
+
+    ``until`` is ``"collapse"`` — the first run's collapse (:func:`collapse_onset`: the first stress
+    peak it then drops from, the first snap-through), or the last common output step when it has
+    none — or a radial strain (fraction). Returns (number of output steps compared, differences).
+    Columns missing from either history are skipped.
+    """
+    count = min(len(first.get("strain", [])), len(second.get("strain", [])))
+    if count == 0:
+        raise InputError("the histories have no common output step to compare")
+    strain = np.asarray(first["strain"][:count], dtype=float)
+    if until == "collapse":
+        index, _ = collapse_onset(strain, np.asarray(first["stress_MPa"][:count], dtype=float))
+        end = count if index < 0 else index + 1
+    else:
+        try:
+            target = float(until)
+        except (TypeError, ValueError):
+            raise InputError(f"compare until {until!r}: 'collapse' or a radial strain") from None
+        end = int(np.searchsorted(strain, target, side="right"))
+    if end == 0:
+        raise InputError(f"no output step before {until!r} to compare")
+    differences = {}
+    for column in columns:
+        if column not in first or column not in second:
+            continue
+        a = np.asarray(first[column][:end], dtype=float)
+        b = np.asarray(second[column][:end], dtype=float)
+        scale = float(np.max(np.abs(a)))
+        gap = float(np.max(np.abs(a - b)))
+        differences[column] = gap / scale if scale > 0 else gap
+    return end, differences

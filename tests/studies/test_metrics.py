@@ -176,3 +176,25 @@ def test_p2_reference_is_the_mean_of_the_points_without_vibration():
     assert interpolated[0, 0] and not interpolated[1, 1]
     with pytest.raises(InputError, match="no P1 reference"):
         figures.p2_increase_grid([rows[2]], None, 0.3)
+
+
+def test_history_difference_compares_up_to_the_first_snap_through():
+    """Two histories equal to 1e-12 until the stress peak at output 30 and parting after it: the
+    comparison until the collapse sees the 1e-12, until the end it sees the parting."""
+    strain = np.linspace(0.0, 0.2, 81)
+    stress = np.where(strain < 0.075, 100 * strain, 7.5 - 40 * (strain - 0.075))  # peak at output 30
+    first = {"strain": strain, "stress_MPa": stress, "work_pJ": np.cumsum(stress), "porosity": 0.6 - strain}
+    second = {k: v.copy() for k, v in first.items()}
+    second["work_pJ"] = second["work_pJ"] * (1 + 1e-12)
+    second["stress_MPa"][40:] += 0.5  # after the snap-through
+    steps, difference = metrics.history_difference(first, second)
+    assert steps == 31
+    assert difference["work_pJ"] == pytest.approx(1e-12, rel=1e-3)
+    assert difference["stress_MPa"] == 0.0 and difference["porosity"] == 0.0
+    assert "kinetic_pJ" not in difference  # columns the histories lack are skipped
+    steps, difference = metrics.history_difference(first, second, until=1.0)
+    assert steps == 81 and difference["stress_MPa"] == pytest.approx(0.5 / 7.5)
+    steps, _ = metrics.history_difference(first, second, until=0.05)
+    assert steps == 21
+    with pytest.raises(InputError, match="'collapse' or a radial strain"):
+        metrics.history_difference(first, second, until="snap")
