@@ -28,10 +28,9 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from mpi4py import MPI
 
+    from dolfdens.errors import InputError
     from dolfdens.log import get_logger
     from dolfdens.studies import figures, folding
-
-    from dolfdens.errors import InputError
 
     logger = get_logger("folding")
     if MPI.COMM_WORLD.rank != 0:

@@ -642,10 +642,10 @@ def ring_direct(path, rows: list[dict], curve_rows: list[dict], title: str = "gr
         slabs = [r for r in rows if r["pressure_MPa"] == pressure and r["kind"] == "slab"]
         zones = [r for r in rows if r["pressure_MPa"] == pressure and r["kind"] == "zone"]
         ring = next(r for r in rows if r["pressure_MPa"] == pressure and r["kind"] == "ring")
-        for kind, ls, label in ((slabs, "-", f"direct, P = {pressure:g} MPa: ε = {ring['direct_strain']:.1%}"),
-                                (zones, "--", f"model: ε = {ring['model_strain']:.1%}")):
+        for kind, value, ls in ((slabs, "direct_strain", "-"), (zones, "model_strain", "--")):
             x = np.column_stack([[r["start_um"] for r in kind], [r["end_um"] for r in kind]]).ravel()
-            value = "direct_strain" if ls == "-" else "model_strain"
+            label = (f"direct, P = {pressure:g} MPa: ε = {ring[value]:.1%}" if kind is slabs
+                     else f"model: ε = {ring[value]:.1%}")
             axes[0].plot(x, np.repeat([100 * r[value] for r in kind], 2), color=colour, ls=ls, label=label)
         axes[1].plot([100 * ring["direct_strain"], 100 * ring["model_strain"]], [pressure, pressure], "o",
                      color=colour, ms=4)
