@@ -157,3 +157,35 @@ def dense_array(matrix) -> np.ndarray:
     array = np.array(dense.getDenseArray(), copy=True)
     dense.destroy()
     return array
+
+
+def dense_damped_critical(K: np.ndarray, C: np.ndarray | None, m: np.ndarray, mass_damping: float = 0.0,
+                          extra_omega2: float = 0.0) -> float:
+    """The critical increment (s) of the central-difference scheme with the damping at v_{n−½}, from
+    dense matrices: the root of λ_max(M⁻¹(Δt²K/4 + ΔtC/2)) + Δt²ω²_extra/4 + Δtα/2 = 1 (the scheme
+    is stable while M − Δt²K/4 − Δt(C + αM)/2 is positive definite; the tests check this against the
+    spectral radius of the scheme's amplification matrix)."""
+    from scipy.optimize import brentq
+
+    scale = 1.0 / np.sqrt(np.outer(m, m))
+    K_hat = K * scale
+    C_hat = np.zeros_like(K_hat) if C is None else C * scale
+
+    def excess(dt):
+        return (np.linalg.eigvalsh(0.25 * dt * dt * K_hat + 0.5 * dt * C_hat)[-1]
+                + 0.25 * dt * dt * extra_omega2 + 0.5 * dt * mass_damping - 1.0)
+
+    undamped = 2.0 / np.sqrt(np.linalg.eigvalsh(K_hat)[-1] + extra_omega2)
+    return brentq(excess, 1e-6 * undamped, undamped * (1 + 1e-9), xtol=1e-14 * undamped, rtol=1e-14)
+
+
+def amplification_radius(K: np.ndarray, C: np.ndarray | None, m: np.ndarray, dt: float,
+                         mass_damping: float = 0.0) -> float:
+    """Spectral radius of the solver's step on (u_n, v_{n−½}) for M ü + (C + αM) u̇ + K u = 0:
+    v_{n+½} = v_{n−½} − Δt M⁻¹(K u_n + (C + αM) v_{n−½}), u_{n+1} = u_n + Δt v_{n+½}."""
+    n = len(m)
+    damping = (np.zeros((n, n)) if C is None else C / m[:, None]) + mass_damping * np.eye(n)
+    stiffness = K / m[:, None]
+    velocity = np.hstack([-dt * stiffness, np.eye(n) - dt * damping])
+    position = np.hstack([np.eye(n), np.zeros((n, n))]) + dt * velocity
+    return float(np.abs(np.linalg.eigvals(np.vstack([position, velocity]))).max())

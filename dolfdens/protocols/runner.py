@@ -447,6 +447,8 @@ class Run:
                                              "native" if solver.increment.tangents.native is not None else "numpy")},
             "steps": solver.step, "time_s": solver.time, "time_increment_s": solver.dt,
             "time_increment_estimate": {k: v for k, v in (solver.estimate or {}).items() if not isinstance(v, dict)},
+            # cells whose bulk viscosity was lowered for their shape (docs/mechanics.md)
+            "bulk_viscosity_limited_cells": solver.damping.limited_cells,
             "mass": solver.scaled_mass.report(), "mass_scaling_factor": self.config.numerics.mass_scaling,
             # went back to a good state with a cut increment: how often in all, and where in this process
             "retries": {"count": solver.retry_count, "since_start_or_resume": solver.retries},

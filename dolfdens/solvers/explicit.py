@@ -192,7 +192,8 @@ class ExplicitSolver:
         density, physical = initial_density(body.density, areas, settings.mass_scaling_factor,
                                             settings.target_time_increment, self._reference_element_omega2)
         self.scaled_mass = ScaledMass(V, density, physical, areas)
-        self.damping = damping(body, settings.mass_damping, settings.bulk_viscosity, density, areas)
+        self.damping = damping(body, settings.mass_damping, settings.bulk_viscosity, density, areas,
+                               self._cell_node_positions(False))
         self.forces = wall_forces(settings.force_kernel, body, self.u, self.v, self.force, self.cell_nodes,
                                   self.reference_positions, self.damping)
         #: the compiled central-difference update (None: numpy does it, to the same bits)

@@ -16,7 +16,9 @@ path also owns what depends on the law: the strain-energy form, the cells that c
 barrier, and the tangent stiffness for the stable increment.
 
 Damping (docs/mechanics.md, "Central-difference stepper"): mass-proportional f = −α M v and a linear bulk viscosity
-f = −∫ η div v div w dX with η = b₁ ρ c_d L_e (as ABAQUS/Explicit's linear bulk viscosity).
+f = −∫ η div v div w dX with η = b₁ ρ c_d L_e (as ABAQUS/Explicit's linear bulk viscosity), lowered in
+badly shaped cells so that none is damped more than twice as strongly, relative to its critical
+damping, as a regular cell.
 
 Units: µm, s, MPa, µN, kg, pJ (per µm of depth).
 """
@@ -59,11 +61,14 @@ class Damping:
     matrix
         C_bv of the bulk viscosity, f = −C_bv v, assembled on the displacement space (None when
         off): the ``ufl`` path applies it, the stable increment bounds its effect with it.
+    limited_cells
+        How many cells (over all ranks) had η lowered for their shape (:func:`limit_damping_ratios`).
     """
 
     mass_damping: float = 0.0
     viscosity: np.ndarray | None = None
     matrix: PETSc.Mat | None = None
+    limited_cells: int = 0
 
     @property
     def active(self) -> bool:
@@ -78,14 +83,90 @@ def bulk_viscosity_coefficient(b1: float, stiffness: np.ndarray, density: np.nda
     return b1 * density * speed * length
 
 
+#: The largest damping ratio the bulk viscosity may give an element's stiffest mode, as a multiple
+#: of the ratio it gives a regular (equilateral) element of the same area and stiffness.
+MAX_DAMPING_RATIO_FACTOR = 2.0
+
+
+def equilateral_nodes(areas: np.ndarray) -> np.ndarray:
+    """(n, 6, 2) P2 node positions (µm) of equilateral triangles of the given areas (µm²)."""
+    side = np.sqrt(4.0 * np.asarray(areas, dtype=float) / np.sqrt(3.0))
+    vertices = np.array([[0.0, 0.0], [1.0, 0.0], [0.5, 0.5 * np.sqrt(3.0)]])
+    # DOLFINx P2 order: the vertices, then the midpoint of the edge opposite each vertex
+    nodes = np.vstack([vertices, 0.5 * (vertices[[1, 0, 0]] + vertices[[2, 2, 1]])])
+    return nodes[None] * side[:, None, None]
+
+
+def element_damping_ratios(node_positions: np.ndarray, stiffness: np.ndarray, viscosity: np.ndarray,
+                           element_mass: np.ndarray, quadrature_degree: int = 2) -> np.ndarray:
+    """ξ_e = λ_max(M_e⁻¹C_e) / (2 √λ_max(M_e⁻¹K_e)) of every element alone: the damping ratio that the
+    bulk viscosity η (µN·s/µm²) gives its stiffest mode (the one that sets its stable increment).
+
+    ``node_positions`` (n, 6, 2) µm, ``stiffness`` (n, 3, 3) Voigt MPa, ``element_mass`` ρ_e A_e (kg).
+    It does not depend on the density: η ∝ ρ c_d ∝ √ρ, λ(M⁻¹C) ∝ 1/√ρ and ω ∝ 1/√ρ.
+    """
+    from dolfdens.solvers import stable
+
+    divergence = np.zeros((len(viscosity), 3, 3))
+    divergence[:, :2, :2] = np.asarray(viscosity)[:, None, None]  # η div u div w as a "stiffness"
+    gamma = stable.element_omega2(node_positions, divergence, element_mass, quadrature_degree)
+    omega2 = stable.element_omega2(node_positions, stiffness, element_mass, quadrature_degree)
+    return gamma / (2.0 * np.sqrt(omega2))
+
+
+def limit_damping_ratios(viscosity: np.ndarray, node_positions: np.ndarray, stiffness: np.ndarray,
+                         element_mass: np.ndarray, areas: np.ndarray, factor: float = MAX_DAMPING_RATIO_FACTOR,
+                         quadrature_degree: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """Lower η where a cell's shape makes its bulk viscosity much stronger than a regular cell's.
+
+    b₁ sets the damping of a cell's stiffest mode relative to critical. On the P2 triangles of the
+    tissue meshes that ratio ξ_e is 0.21 for an equilateral cell and 1.1–1.7 times that for almost
+    every cell; a badly shaped one (a flat, cap-like triangle) can reach several times it, and the
+    stable increment of the whole model falls by √(1 + ξ²) − ξ of its stiffest, most damped mode —
+    one such cell of the growth-ring section (ξ_e = 1.84, 8.8 times the regular value) cut its
+    increment to 0.36 of the undamped one. Where ξ_e is above ``factor`` times the ξ of an
+    equilateral cell of the same area and stiffness, η is scaled down to make it exactly that
+    (docs/mechanics.md, "Central-difference stepper"); every other cell keeps its η to the bit.
+
+    Parameters
+    ----------
+    viscosity
+        η per cell (µN·s/µm²).
+    node_positions, stiffness, element_mass, areas
+        (n, 6, 2) µm, (n, 3, 3) Voigt MPa, ρ_e A_e (kg), A_e (µm²) of the same cells.
+
+    Returns
+    -------
+    (η, limited)
+        The new η and a boolean mask of the cells whose η was lowered.
+    """
+    viscosity = np.asarray(viscosity, dtype=float)
+    ratio = element_damping_ratios(node_positions, stiffness, viscosity, element_mass, quadrature_degree)
+    regular = element_damping_ratios(equilateral_nodes(areas), stiffness, viscosity, element_mass, quadrature_degree)
+    limit = factor * regular
+    limited = ratio > limit
+    return np.where(limited, viscosity * limit / np.where(limited, ratio, 1.0), viscosity), limited
+
+
 def damping(body: Body, mass_damping: float, bulk_viscosity: float, density: np.ndarray,
-            areas: np.ndarray) -> Damping:
+            areas: np.ndarray, node_positions: np.ndarray | None = None) -> Damping:
     """The :class:`Damping` of a body: α (1/s), b₁ (0: off), the scaled density per local cell
-    (kg/µm³) and the cell areas (µm²)."""
+    (kg/µm³), the cell areas (µm²) and the cells' (n, 6, 2) reference node positions (µm; given,
+    η is limited in badly shaped cells, :func:`limit_damping_ratios`)."""
     if not bulk_viscosity > 0:
         return Damping(mass_damping)
     mesh = body.mesh
-    eta = bulk_viscosity_coefficient(bulk_viscosity, materials.stiffness_values(body.stiffness), density, areas)
+    stiffness = materials.stiffness_values(body.stiffness)
+    eta = bulk_viscosity_coefficient(bulk_viscosity, stiffness, density, areas)
+    limited_cells = 0
+    if node_positions is not None:
+        eta, limited = limit_damping_ratios(eta, node_positions, stiffness, density * areas, areas,
+                                            quadrature_degree=body.model.quadrature_degree)
+        owned = mesh.topology.index_map(mesh.topology.dim).size_local
+        limited_cells = mesh.comm.allreduce(int(limited[:owned].sum()), op=MPI.SUM)
+        if limited_cells:
+            logger.info(f"bulk viscosity lowered in {limited_cells} badly shaped cell(s), to "
+                        f"{MAX_DAMPING_RATIO_FACTOR:g}× the damping ratio of a regular cell")
     Q = _compat.function_space(mesh, "DG", 0)
     coefficient = dolfinx.fem.Function(Q)
     coefficient.x.array[:] = eta
@@ -93,7 +174,7 @@ def damping(body: Body, mass_damping: float, bulk_viscosity: float, density: np.
     dx = materials.measure(mesh, body.model)
     C = dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(coefficient * ufl.div(du) * ufl.div(w) * dx))
     C.assemble()
-    return Damping(mass_damping, eta, C)
+    return Damping(mass_damping, eta, C, limited_cells)
 
 
 class WallForces:

@@ -20,7 +20,8 @@ from dolfdens.solvers.element_tangent import ElementTangents, relative_change
 from dolfdens.solvers.explicit import ExplicitSettings, ExplicitSolver
 from dolfdens.solvers.problem import Body
 
-from tests.mechanics_util import RHO_TEST, curved_square, dense_array, orthotropic_wall_stiffness, rectangle
+from tests.mechanics_util import (RHO_TEST, curved_square, dense_array, dense_damped_critical,
+                                  orthotropic_wall_stiffness, rectangle)
 
 #: The walls' stiffness range of the micromechanics table: dry and wet, intact and delignified,
 #: thin and thick walls (MPa).
@@ -246,12 +247,11 @@ def crushed_patch(law: str, comm=MPI.COMM_SELF):
 
 
 def dense_critical(solver) -> float:
-    """2/ω_max of M⁻¹K with K the tangent at the current state, dense (s), lowered by the damping as
-    the solver lowers it."""
+    """The critical increment (s) at the current state from dense matrices: the current tangent K,
+    the bulk viscosity's C and the mass damping (:func:`tests.mechanics_util.dense_damped_critical`)."""
     K = dense_array(solver.forces.tangent(deformed=True))
     m = solver.scaled_mass.m[: solver.n_owned]
-    omega2 = np.linalg.eigvalsh(K / np.sqrt(np.outer(m, m)))[-1]
-    return 2.0 / np.sqrt(omega2) * solver.estimate["damping_factor"]
+    return dense_damped_critical(K, dense_array(solver.damping.matrix), m, solver.damping.mass_damping)
 
 
 @pytest.mark.parametrize("law", ["hencky", "svk"])
