@@ -33,7 +33,7 @@ fit the key is refused. Defaults reproduce the study's set-up (docs/running.md):
     temperature_end = "15 C"      # P3 only (the study: 15 EW, 35 TW, 85 LW)
 
     [numerics]
-    step_time = "1 s"             # or "auto": 3 lowest periods of the section (docs/running.md)
+    step_time = "auto"            # 3 lowest periods of the section (docs/running.md), or a time
     mass_scaling = 1e12           # fixed factor on the whole model
     target_time_increment = ...   # optional: scale only elements below it
     safety = 0.9
@@ -160,8 +160,9 @@ class ProtocolConfig:
 class NumericsConfig:
     """Step time (s), mass scaling, increment control, damping, contact penalty, output intervals."""
 
-    #: s, or "auto": a multiple of the section's lowest natural period (dolfdens.protocols.step_time)
-    step_time_s: float | str = 1.0
+    #: s, or "auto" (the default): a multiple of the section's lowest natural period
+    #: (dolfdens.protocols.step_time), so that a run of any section size is quasi-static
+    step_time_s: float | str = "auto"
     mass_scaling: float = 1e12
     target_time_increment_s: float | None = None
     time_increment_s: float | None = None

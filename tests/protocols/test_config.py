@@ -21,7 +21,7 @@ def config(**tables):
 
 def test_defaults_reproduce_the_study_set_up():
     c = config()
-    assert c.numerics.step_time_s == 1.0 and c.numerics.mass_scaling == 1e12 and c.numerics.outputs == 1000
+    assert c.numerics.step_time_s == "auto" and c.numerics.mass_scaling == 1e12 and c.numerics.outputs == 1000
     assert c.protocol.name == "P1" and c.protocol.strain == 0.5
     assert c.material.density_kg_m3 == 1500.0
 

@@ -93,7 +93,7 @@ def test_study_files_are_refused_naming_the_key(tiny_mesh, tmp_path, change, mes
 STUDY_FILES = [
     ("p1_moisture_red", 30, "P1"), ("p2_frequency_amplitude", 16, "P2"), ("p3_tissues", 3, "P3"),
     ("p1_ew_small", 6, "P1"), ("p1_tissues_small", 3, "P1"), ("step_time_auto_small", 3, "P1"),
-    ("step_time_auto", 3, "P1"), ("laws_small", 6, "P1"),
+    ("laws_small", 6, "P1"),
     ("p1_corners_ew_small", 4, "P1"), ("p1_corners_tw_small", 4, "P1"), ("p1_corners_lw_small", 4, "P1"),
     ("p2_map_small", 10, "P2"), ("p1_moisture_red_small", 12, "P1"),
     ("p1_corners_ew", 4, "P1"), ("p1_tissues", 6, "P1"), ("p1_scatter_small", 3, "P1")]
@@ -133,16 +133,16 @@ def test_the_study_files_of_the_spec_table_are_valid(name, runs, protocol):
     if name == "p1_tissues":
         assert {(c.tissue.mesh.name, c.material.moisture, c.material.red) for c in configs} == {
             (t, m, 1.0) for t in ("ew", "tw", "lw") for m in (0.12, 0.24)}
+        assert {c.numerics.step_time_s for c in configs} == {"auto"}  # each section's own
     if name.startswith("p1_corners_") and name.endswith("_small"):
         tissue = name.split("_")[2]
         assert {(c.material.moisture, c.material.red, c.tissue.mesh.name) for c in configs} == {
             (m, r, f"{tissue}_small") for m in (0.0, 0.3) for r in (0.2, 1.0)}
-    if name.startswith("step_time_auto"):
+    if name == "step_time_auto_small":
         from dolfdens.protocols.config import AUTO
 
-        suffix = "_small" if name.endswith("_small") else ""
         assert {c.numerics.step_time_s for c in configs} == {AUTO}
-        assert [c.tissue.mesh.name for c in configs] == [f"{t}{suffix}" for t in ("ew", "tw", "lw")]
+        assert [c.tissue.mesh.name for c in configs] == [f"{t}_small" for t in ("ew", "tw", "lw")]
     if name == "laws_small":  # the two wall laws on each small section, the demos' material
         assert sorted((c.material.law, c.tissue.mesh.name) for c in configs) == sorted(
             (law, f"{t}_small") for law in ("svk", "hencky") for t in ("ew", "tw", "lw"))
