@@ -628,6 +628,11 @@ def ring_profile(path, profiles, title: str = "growth-ring densification") -> pa
     return _save(fig, path)
 
 
+def ring_strain_label(strain: float) -> str:
+    """"ε = 1.2%" for a ring strain (fraction), or what a NaN means: the pressure was not reached."""
+    return f"ε = {strain:.1%}" if np.isfinite(strain) else "pressure not reached"
+
+
 def ring_direct(path, rows: list[dict], curve_rows: list[dict], title: str = "growth ring: series model and direct run",
                 tables: str | None = None) -> pathlib.Path:
     """The series model against a direct ring run (:mod:`dolfdens.studies.ring_direct`), from the
@@ -644,8 +649,8 @@ def ring_direct(path, rows: list[dict], curve_rows: list[dict], title: str = "gr
         ring = next(r for r in rows if r["pressure_MPa"] == pressure and r["kind"] == "ring")
         for kind, value, ls in ((slabs, "direct_strain", "-"), (zones, "model_strain", "--")):
             x = np.column_stack([[r["start_um"] for r in kind], [r["end_um"] for r in kind]]).ravel()
-            label = (f"direct, P = {pressure:g} MPa: ε = {ring[value]:.1%}" if kind is slabs
-                     else f"model: ε = {ring[value]:.1%}")
+            label = (f"direct, P = {pressure:g} MPa: {ring_strain_label(ring[value])}" if kind is slabs
+                     else f"model: {ring_strain_label(ring[value])}")
             axes[0].plot(x, np.repeat([100 * r[value] for r in kind], 2), color=colour, ls=ls, label=label)
         axes[1].plot([100 * ring["direct_strain"], 100 * ring["model_strain"]], [pressure, pressure], "o",
                      color=colour, ms=4)

@@ -225,6 +225,10 @@ def test_pressures_beyond_the_run_are_nan(tmp_path):
     curves = {name: linear_curve(name, modulus) for name, modulus in MODULI.items()}
     rows, _, _ = ring_direct.direct_comparison(tmp_path / "run", curves, [5.0], band_um=BAND)
     assert all(np.isnan(r["direct_strain"]) and np.isnan(r["time_s"]) for r in rows)
+    from dolfdens.studies.figures import ring_strain_label
+
+    assert ring_strain_label(rows[0]["direct_strain"]) == "pressure not reached"  # the legend, not "nan%"
+    assert ring_strain_label(0.0123) == "ε = 1.2%"
 
 
 def test_a_direct_run_needs_its_frames(tmp_path):
