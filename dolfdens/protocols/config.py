@@ -3,7 +3,8 @@
 A run file has five tables; every key is optional except the tissue. Values that are physical
 quantities can be plain numbers, in the unit the key names (``step_time = 1.0`` is seconds), or
 strings with a unit (``"2 s"``, ``"500 ms"``, ``"1500 kg/m3"``, ``"24%"``); a unit that does not
-fit the key is refused. Defaults reproduce the study's set-up (docs/running.md)::
+fit the key is refused. Defaults reproduce the study's set-up (docs/running.md), except the step
+time, which is chosen from the section (the study's was 1 s)::
 
     [tissue]
     mesh = "meshes/ew"            # a tissue mesh (stem) — or:

@@ -12,7 +12,7 @@ from dolfdens import _compat, p2_element
 from dolfdens.model import materials
 from dolfdens.solvers import stable
 from dolfdens.solvers.explicit import ExplicitSettings, ExplicitSolver
-from dolfdens.solvers.internal_force import (MAX_DAMPING_RATIO_FACTOR, bulk_viscosity_coefficient,
+from dolfdens.solvers.internal_force import (MAX_DAMPING_RATIO_FACTOR, bulk_viscosity_coefficient, damping,
                                               element_damping_ratios, equilateral_nodes, limit_damping_ratios)
 from dolfdens.solvers.problem import Body
 
@@ -118,8 +118,6 @@ def test_the_increment_with_the_bulk_viscosity_is_below_the_damped_critical_one(
     assert solver.dt <= settings.safety * critical
     assert solver.dt >= 0.8 * settings.safety * critical
     # the same block with the cap's η as the formula gives it: a lower critical increment
-    from dolfdens.solvers.internal_force import damping
-
     unlimited = damping(body, settings.mass_damping, settings.bulk_viscosity, solver.scaled_mass.density,
                         solver.scaled_mass.areas)
     assert unlimited.limited_cells == 0 and unlimited.viscosity[solver.damping.viscosity < unlimited.viscosity].size == 1
