@@ -133,7 +133,7 @@ def test_the_study_files_of_the_spec_table_are_valid(name, runs, protocol):
     if name == "p1_tissues":
         assert {(c.tissue.mesh.name, c.material.moisture, c.material.red) for c in configs} == {
             (t, m, 1.0) for t in ("ew", "tw", "lw") for m in (0.12, 0.24)}
-        assert {c.numerics.step_time_s for c in configs} == {"auto"}  # each section's own
+        assert {c.numerics.step_time_s for c in configs} == {3.0}  # the demos' numerics
     if name.startswith("p1_corners_") and name.endswith("_small"):
         tissue = name.split("_")[2]
         assert {(c.material.moisture, c.material.red, c.tissue.mesh.name) for c in configs} == {
