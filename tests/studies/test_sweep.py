@@ -92,7 +92,7 @@ def test_study_files_are_refused_naming_the_key(tiny_mesh, tmp_path, change, mes
 
 STUDY_FILES = [
     ("p1_moisture_red", 30, "P1"), ("p2_frequency_amplitude", 16, "P2"), ("p3_tissues", 3, "P3"),
-    ("p1_ew_small", 6, "P1"), ("p1_tissues_small", 3, "P1"), ("step_time_auto_small", 3, "P1"),
+    ("p1_ew_small", 6, "P1"), ("p1_tissues_small", 3, "P1"), ("step_time_auto_small", 3, "P1"), ("step_time_auto", 3, "P1"),
     ("laws_small", 6, "P1"),
     ("p1_corners_ew_small", 4, "P1"), ("p1_corners_tw_small", 4, "P1"), ("p1_corners_lw_small", 4, "P1"),
     ("p2_map_small", 10, "P2"), ("p1_moisture_red_small", 12, "P1"),
@@ -138,11 +138,12 @@ def test_the_study_files_of_the_spec_table_are_valid(name, runs, protocol):
         tissue = name.split("_")[2]
         assert {(c.material.moisture, c.material.red, c.tissue.mesh.name) for c in configs} == {
             (m, r, f"{tissue}_small") for m in (0.0, 0.3) for r in (0.2, 1.0)}
-    if name == "step_time_auto_small":
+    if name.startswith("step_time_auto"):
         from dolfdens.protocols.config import AUTO
 
         assert {c.numerics.step_time_s for c in configs} == {AUTO}
-        assert [c.tissue.mesh.name for c in configs] == [f"{t}_small" for t in ("ew", "tw", "lw")]
+        suffix = "_small" if name.endswith("_small") else ""
+        assert [c.tissue.mesh.name for c in configs] == [f"{t}{suffix}" for t in ("ew", "tw", "lw")]
     if name == "laws_small":  # the two wall laws on each small section, the demos' material
         assert sorted((c.material.law, c.tissue.mesh.name) for c in configs) == sorted(
             (law, f"{t}_small") for law in ("svk", "hencky") for t in ("ew", "tw", "lw"))
