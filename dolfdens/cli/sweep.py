@@ -31,7 +31,9 @@ def register(subparsers) -> None:
                              "in the study folder (--out), e.g. a published copy without its runs")
     parser.add_argument("--publish", type=pathlib.Path, metavar="DIR",
                         help="after the sweep (or with --table-only), copy study.csv and curves.csv to DIR and draw "
-                             "the figures there from the copies (results to commit, without the run folders)")
+                             "the figures there from the copies (results to commit, without the run folders); "
+                             "DIR/runs/ keeps each run's record as soon as it ends, and a sweep started again "
+                             "puts the recorded runs back into study folders that lost them")
     parser.add_argument("--no-figures", action="store_true", help="write study.csv and curves.csv only")
     parser.add_argument("--dry-run", action="store_true", help="validate the study and list its points")
     parser.add_argument("--stop-after-runs", type=int, default=None, help=argparse.SUPPRESS)
@@ -68,13 +70,17 @@ def run(args: argparse.Namespace) -> int:
                 logger.info(f"figure {path}")
         return 0
     if args.table_only:
+        if args.publish is not None and comm.rank == 0:
+            from dolfdens.studies import records
+
+            records.restore_records(study, args.publish)
         rows, table = sweep.write_results(study, comm, not args.no_figures)
         if comm.rank == 0:
             logger.info(f"{table} ({len(rows)} runs)")
         _publish(study, args.publish, comm, logger)
         return 0
     result = sweep.run_sweep(study, comm, args.ranks_per_run, args.retry_aborted, not args.no_figures,
-                             args.stop_after_runs, args.stop_after_outputs)
+                             args.stop_after_runs, args.stop_after_outputs, records=args.publish)
     counts = comm.bcast(study_table.status_counts(result.rows) if comm.rank == 0 else None, root=0)
     logger.info(f"study {study.name}: " + ", ".join(f"{n} {s}" for s, n in counts.items() if n) +
                 f"; table {study.out / study_table.STUDY_TABLE}")

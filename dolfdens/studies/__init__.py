@@ -8,6 +8,7 @@ Modules, each importing only those listed before it (and the layers below :mod:`
 :mod:`~dolfdens.studies.ring` (tissues in series under a uniform pressure),
 :mod:`~dolfdens.studies.study_table` (one row per run folder, study.csv),
 :mod:`~dolfdens.studies.figures` (matplotlib, headless),
+:mod:`~dolfdens.studies.records` (a run's record in a published study, put back for a lost folder),
 :mod:`~dolfdens.studies.sweep` (study files, grid expansion, scheduling, resume).
 The run folders themselves are read through :mod:`dolfdens.outputs.run_folder`.
 """

@@ -64,6 +64,7 @@ from dolfdens.log import get_logger
 from dolfdens.outputs import run_folder
 from dolfdens.protocols import config as run_config
 from dolfdens.protocols.config import RunConfig
+from dolfdens.studies import records as study_records
 from dolfdens.studies import study_table
 from dolfdens.studies.folding import FoldingSettings
 
@@ -469,7 +470,7 @@ class PointQueue:
 
 def run_sweep(study: Study, comm: MPI.Comm = MPI.COMM_WORLD, ranks_per_run: int = 1, retry_aborted: bool = False,
               figures: bool = True, stop_after_runs: int | None = None,
-              stop_after_outputs: int | None = None) -> SweepResult:
+              stop_after_outputs: int | None = None, records: pathlib.Path | None = None) -> SweepResult:
     """Run the study's pending points on groups of ``ranks_per_run`` ranks of ``comm`` (collective).
 
     Parameters
@@ -488,6 +489,10 @@ def run_sweep(study: Study, comm: MPI.Comm = MPI.COMM_WORLD, ranks_per_run: int 
         Each group stops after this many runs (an interruption on purpose; the sweep resumes).
     stop_after_outputs
         Each run stops after this many output steps, with a checkpoint (see ``runner.run``).
+    records
+        A published copy of the study (:func:`publish`): before planning, the runs it records are
+        put back into the folders that hold nothing yet (:mod:`dolfdens.studies.records`), and each
+        run that finishes or aborts is recorded there at once.
     """
     from dolfdens.protocols.runner import InterruptFlag
 
@@ -501,6 +506,11 @@ def run_sweep(study: Study, comm: MPI.Comm = MPI.COMM_WORLD, ranks_per_run: int 
     decided = None
     if comm.rank == 0:
         try:
+            if records is not None:
+                restored = study_records.restore_records(study, records)
+                if restored:
+                    _log_line(study, f"{len(restored)} runs put back from the records in {records}: "
+                                     + ", ".join(restored))
             pending, skipped, statuses = plan(study, retry_aborted)
             write_plan(study)
             _log_line(study, f"sweep of {len(study.points)} runs on {comm.size} ranks ({n_groups} groups of "
@@ -537,6 +547,9 @@ def run_sweep(study: Study, comm: MPI.Comm = MPI.COMM_WORLD, ranks_per_run: int 
             ran.append(point.name)
             if group.rank == 0:
                 _log_line(study, f"group {color}: {point.name} {status} in {wall:.1f} s" + (f" — {reason}" if reason else ""))
+                if records is not None:  # at once: a run finished is kept even if the sweep is lost later
+                    study_records.save_record(study.folder(point), point.config,
+                                              pathlib.Path(records) / study_records.RECORDS / point.name)
             logger.info(f"[group {color}] {point.name}: {status}" + (f" ({reason})" if reason and status != "finished" else ""))
             if status == run_folder.INTERRUPTED:
                 break
@@ -590,7 +603,9 @@ def write_results(study: Study, comm: MPI.Comm = MPI.COMM_WORLD,
 def publish(study: Study, destination: str | pathlib.Path) -> list[pathlib.Path]:
     """Copy the study's tables (``study.csv``, ``curves.csv``) to ``destination`` and draw its
     figures there from the copies: the results without the run folders, e.g. to commit beside the
-    documentation. Returns the files written."""
+    documentation; and keep the record of every finished or aborted run in ``destination/runs/``
+    (:mod:`dolfdens.studies.records`), from which a sweep can put the runs back. Returns the files
+    written."""
     import shutil
 
     from dolfdens.studies import figures as study_figures
@@ -603,4 +618,5 @@ def publish(study: Study, destination: str | pathlib.Path) -> list[pathlib.Path]
         if not source.is_file():
             raise InputError(f"{source} is missing: run the sweep (or --table-only) before publishing its results")
         written.append(pathlib.Path(shutil.copyfile(source, destination / name)))
+    written += study_records.save_records(study, destination)
     return written + study_figures.table_figures(study, destination)

@@ -53,7 +53,11 @@ def test_a_sweep_draws_its_figures_from_its_tables_and_publishes_them(tiny_mesh,
     # published: the tables copied and the figures drawn from the copies; the runs are not needed
     published = tmp_path / "published"
     written = sweep.publish(study, published)
-    assert {p.name for p in written} == {"study.csv", "curves.csv", "work_vs_moisture.png", "stress_strain.png"}
+    assert {p.relative_to(published).as_posix() for p in written if p.parent == published} == {
+        "study.csv", "curves.csv", "work_vs_moisture.png", "stress_strain.png"}
+    # and the record of each run (dolfdens.studies.records), with nothing else
+    assert {p.relative_to(published).parts[:2] for p in written if p.parent != published} == {
+        ("runs", point.name) for point in study.points}
     shutil.rmtree(study.out)
     made = figures.table_figures(study, published, tmp_path / "again")
     assert {p.name for p in made} == pngs(published)

@@ -226,6 +226,59 @@ def test_sweep_resumes_skips_finished_and_records_aborted_runs(tiny_mesh, tmp_pa
     assert fourth.ran == ["time_increment-3e-4s", "mesh-broken"]
 
 
+def test_a_published_study_puts_back_the_runs_its_folder_lost(tiny_mesh, tmp_path):
+    """The records of a published study (dolfdens.studies.records) stand in for lost run folders:
+    the sweep started again redoes nothing and writes the same table; a record of another
+    configuration or of other tissue files is not taken."""
+    from dolfdens.studies import records
+
+    mesh = tmp_path / "mesh" / tiny_mesh.name  # a copy, to change its files below
+    mesh.parent.mkdir()
+    for path in tiny_mesh.parent.glob(tiny_mesh.name + ".*"):
+        shutil.copyfile(path, mesh.parent / path.name)
+    data = {"study": {"strains": [0.01]}, "base": base_tables(mesh, strain=0.01, step_time="0.05 s"),
+            "grid": {"material.red": [0.5, 1.0]}}
+    study = sweep.study_from_dict(data, tmp_path, "s", out=tmp_path / "study")
+    published = tmp_path / "published"
+    first = sweep.run_sweep(study, MPI.COMM_SELF, figures=False, records=published)
+    assert first.ran == ["red-0.5", "red-1"]
+    # each run was recorded as it ended, without its fields and checkpoints
+    for name in first.ran:
+        kept = {p.name for p in (published / records.RECORDS / name).iterdir()}
+        assert kept == {"config.toml", "summary.json", "history.csv", "lumens.csv", "record.json"}
+    before = read_table(study.out / "study.csv")
+    shutil.rmtree(study.out)  # the study folder is lost
+    second = sweep.run_sweep(study, MPI.COMM_SELF, figures=False, records=published)
+    assert second.ran == [] and second.skipped == ["red-0.5", "red-1"]
+    after = read_table(study.out / "study.csv")
+    assert len(after) == len(before) == 2
+    for a, b in zip(before, after):
+        assert a.keys() == b.keys()
+        for key in a:
+            if isinstance(a[key], float) and np.isnan(a[key]):
+                assert np.isnan(b[key]), key
+            else:
+                assert a[key] == b[key], key
+    assert not np.isnan(after[0]["collapsed_cells"])  # the folding analytics found the tissue again
+    summary = json.loads((study.folder(study.points[1]) / "summary.json").read_text())
+    assert summary["restored_from"] == str((published / records.RECORDS / "red-1").resolve())
+    # a folder that holds a run is never overwritten by a record
+    assert records.restore_record(published / records.RECORDS / "red-1", study.points[1].config,
+                                  study.folder(study.points[1])) is False
+    # another configuration: the record is not taken, the point runs again
+    shutil.rmtree(study.out)
+    data["base"]["numerics"]["outputs"] = 12
+    changed = sweep.study_from_dict(data, tmp_path, "s", out=tmp_path / "study")
+    assert records.restore_records(changed, published) == []
+    assert "outputs = 10, the study now asks for 12" in records.record_mismatch(
+        published / records.RECORDS / "red-1", changed.points[1].config)
+    # the same configuration on a mesh whose files changed since: not taken either
+    geometry = mesh.with_name(mesh.name + ".geometry.json")
+    geometry.write_text(geometry.read_text() + "\n")
+    assert "SHA-256" in records.record_mismatch(published / records.RECORDS / "red-1", study.points[1].config)
+    assert records.restore_records(study, published) == []
+
+
 def test_a_run_folder_of_another_configuration_is_not_reused(tiny_mesh, tmp_path):
     data = {"base": base_tables(tiny_mesh, strain=0.01, step_time="0.05 s"), "grid": {"material.red": [1.0]}}
     study = sweep.study_from_dict(data, tmp_path, "s", out=tmp_path / "study")

@@ -1,0 +1,165 @@
+"""A run's record in a published study: the small files of a finished (or aborted) run, kept beside
+the study's tables so that the run need not be done again when its folder is lost (a purged scratch
+disk, another machine), and put back into the study folder before a sweep plans its runs.
+
+A record is ``DIR/runs/NAME/`` of a published study ``DIR`` (``dolfdens sweep --publish DIR``):
+the run's ``config.toml``, ``summary.json``, ``history.csv`` and ``lumens.csv`` (and the geometry of a
+mesh the run made itself), without its fields and checkpoints, and ``record.json``: the point's
+configuration and the SHA-256 of the tissue files it ran on. That is what the study's table and
+its folding analytics read (:mod:`dolfdens.studies.study_table`), so a restored run counts as the
+run itself there; its fields (pictures, snapshots, ``fields.xdmf``) are not kept.
+
+A record is put back only for a point whose folder holds nothing yet (no summary, no checkpoint),
+and only when it was made from the same configuration — every key, the tissue files compared by
+their content (so a record made in another checkout of the repository is taken, and one made on a
+mesh since regenerated is not). The functions take the study's points and plain paths, and are
+called on one rank.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import pathlib
+import shutil
+from typing import Any
+
+from dolfdens.log import get_logger
+from dolfdens.meshing.load import mesh_files
+from dolfdens.outputs import run_folder
+from dolfdens.protocols.config import RunConfig, to_toml
+
+logger = get_logger("sweep")
+
+#: The folder of a published study that holds its runs' records.
+RECORDS = "runs"
+#: What a record was made from (JSON): the configuration and the tissue files' SHA-256.
+RECORD_ABOUT = "record.json"
+#: The run folder's files a record keeps (those the run has).
+RECORD_FILES = (run_folder.CONFIG, run_folder.SUMMARY, run_folder.HISTORY, run_folder.LUMENS)
+#: Tissue keys that name files: compared by the files' content, not their path.
+_TISSUE_FILES = ("mesh", "geometry", "image")
+
+
+def tissue_files(config: RunConfig) -> list[pathlib.Path]:
+    """The files the run's tissue is read from: a mesh's data file and its geometry (the
+    ``.xdmf``'s ``.h5``, else the ``.msh``), a geometry file, or an image."""
+    tissue = config.tissue
+    if tissue.mesh is not None:
+        files = mesh_files(tissue.mesh)
+        data = files["h5"] if files["xdmf"].is_file() else files["msh"]
+        return [data, files["geometry"]]
+    return [pathlib.Path(p) for p in (tissue.geometry, tissue.image) if p is not None]
+
+
+def tissue_sha256(config: RunConfig) -> str | None:
+    """SHA-256 over the contents of :func:`tissue_files`, in order; None when one is missing."""
+    digest = hashlib.sha256()
+    for path in tissue_files(config):
+        if not path.is_file():
+            return None
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def comparable(config: RunConfig) -> dict[str, Any]:
+    """The configuration as plain JSON data without the tissue's file paths (compared by content)."""
+    data = json.loads(json.dumps(config.to_dict(), default=str))
+    for key in _TISSUE_FILES:
+        data["tissue"].pop(key, None)
+    return data
+
+
+def save_record(folder: str | pathlib.Path, config: RunConfig, destination: str | pathlib.Path) -> list[pathlib.Path]:
+    """Copy the record of the run in ``folder`` (made from ``config``) to ``destination``.
+
+    Returns the files written; nothing for a run that has not finished or aborted (an interrupted
+    run is resumed from its own folder, which a record cannot replace)."""
+    folder, destination = pathlib.Path(folder), pathlib.Path(destination)
+    status, _ = run_folder.run_status(folder)
+    if status not in (run_folder.FINISHED, run_folder.ABORTED):
+        return []
+    shutil.rmtree(destination, ignore_errors=True)
+    destination.mkdir(parents=True)
+    files = run_folder.RunFolder(folder)
+    written = [pathlib.Path(shutil.copyfile(folder / name, destination / name))
+               for name in RECORD_FILES if (folder / name).is_file()]
+    made_mesh = files.mesh_stem.with_name(files.mesh_stem.name + ".geometry.json")
+    if made_mesh.is_file():  # a run from a geometry or an image meshed it in its folder
+        target = destination / made_mesh.relative_to(folder)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        written.append(pathlib.Path(shutil.copyfile(made_mesh, target)))
+    about = {"status": status, "configuration": comparable(config), "tissue_sha256": tissue_sha256(config)}
+    (destination / RECORD_ABOUT).write_text(json.dumps(about, indent=1))
+    return written + [destination / RECORD_ABOUT]
+
+
+def record_mismatch(record: str | pathlib.Path, config: RunConfig) -> str | None:
+    """Why the record in ``record`` is not a run of ``config`` (None when it is)."""
+    record = pathlib.Path(record)
+    try:
+        about = json.loads((record / RECORD_ABOUT).read_text())
+    except (OSError, ValueError):
+        return f"{record / RECORD_ABOUT} is missing or unreadable"
+    if about.get("status") not in (run_folder.FINISHED, run_folder.ABORTED):
+        return f"it records a run that is {about.get('status')!r}"
+    wanted = comparable(config)
+    stored = about.get("configuration", {})
+    for table in wanted:
+        for key in wanted[table]:
+            if stored.get(table, {}).get(key) != wanted[table][key]:
+                return (f"it was made with [{table}] {key} = {stored.get(table, {}).get(key)!r}, "
+                        f"the study now asks for {wanted[table][key]!r}")
+    sha = tissue_sha256(config)
+    if sha is None or sha != about.get("tissue_sha256"):
+        return "it was made on other tissue files (their SHA-256 differs)"
+    return None
+
+
+def restore_record(record: str | pathlib.Path, config: RunConfig, folder: str | pathlib.Path) -> bool:
+    """Put the record in ``record`` back as the run folder ``folder`` of ``config``, if it holds a
+    run of that configuration and the folder holds nothing yet. Returns whether it did.
+
+    The folder gets the record's tables, a ``config.toml`` of ``config`` (this checkout's paths), and
+    a ``summary.json`` whose mesh path is this checkout's, so that the run's tissue is found again."""
+    record, folder = pathlib.Path(record), pathlib.Path(folder)
+    if not (record / run_folder.SUMMARY).is_file() or run_folder.run_status(folder)[0] != run_folder.PENDING:
+        return False
+    why = record_mismatch(record, config)
+    if why is not None:
+        logger.warning(f"{record}: not put back as {folder}: {why}")
+        return False
+    folder.mkdir(parents=True, exist_ok=True)
+    for name in RECORD_FILES:
+        if name != run_folder.CONFIG and (record / name).is_file():
+            shutil.copyfile(record / name, folder / name)
+    files = run_folder.RunFolder(folder)
+    made = record / run_folder.MESH_STEM.with_name(run_folder.MESH_STEM.name + ".geometry.json")
+    if made.is_file():
+        files.mesh_stem.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(made, files.mesh_stem.with_name(files.mesh_stem.name + ".geometry.json"))
+        mesh_path = files.mesh_stem
+    else:
+        mesh_path = pathlib.Path(config.tissue.mesh).resolve()
+    files.config.write_text(to_toml(config))
+    summary = run_folder.read_summary(files.summary) or {}
+    summary.setdefault("mesh", {})["path"] = str(mesh_path)
+    summary["restored_from"] = str(record.resolve())
+    run_folder.write_summary(files.summary, summary)
+    return True
+
+
+def save_records(study, destination: str | pathlib.Path) -> list[pathlib.Path]:
+    """:func:`save_record` of every finished or aborted point of ``study`` into ``destination/runs/``."""
+    written = []
+    for point in study.points:
+        written += save_record(study.folder(point), point.config, pathlib.Path(destination) / RECORDS / point.name)
+    return written
+
+
+def restore_records(study, source: str | pathlib.Path) -> list[str]:
+    """:func:`restore_record` for every point of ``study`` from ``source/runs/``; the names put back."""
+    records = pathlib.Path(source) / RECORDS
+    if not records.is_dir():
+        return []
+    return [point.name for point in study.points
+            if restore_record(records / point.name, point.config, study.folder(point))]
