@@ -53,6 +53,14 @@ def run(args: argparse.Namespace) -> int:
     study = sweep.load_study(args.study, args.out)
     if args.dry_run:
         pending, skipped, statuses = sweep.plan(study, args.retry_aborted)
+        if args.publish is not None:  # what a sweep would put back (without doing it)
+            from dolfdens.studies import records
+
+            for point in pending:
+                record = args.publish / records.RECORDS / point.name
+                if statuses[point.name] == "pending" and (record / records.RECORD_ABOUT).is_file() \
+                        and records.record_mismatch(record, point.config) is None:
+                    statuses[point.name] = "recorded"
         logger.info(f"study {study.name}: {len(study.points)} runs into {study.out}/ "
                     f"({len(pending)} to run, {len(skipped)} kept)")
         for point in study.points:

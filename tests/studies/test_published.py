@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import pathlib
+import re
 import shutil
 
 import pytest
@@ -128,6 +129,17 @@ plots = false
     row = study_table.read_table(tmp_path / "o" / "study.csv")[0]
     assert row["folder"] == "moisture-12pct"
     assert main(["sweep", str(tmp_path / "s.toml"), *out, "--from-tables", "--table-only"]) == 2
+    # published with its run's record; the study folder lost: a dry run shows the run as recorded,
+    # and --table-only --publish puts it back before writing the table
+    assert main(["sweep", str(tmp_path / "s.toml"), *out, "--table-only", "--publish", "pub"]) == 0
+    shutil.rmtree(tmp_path / "o")
+    capsys.readouterr()
+    assert main(["sweep", str(tmp_path / "s.toml"), *out, "--dry-run", "--publish", "pub"]) == 0
+    assert re.search(r"moisture-12pct\s+recorded", capsys.readouterr().out)
+    assert not (tmp_path / "o" / "moisture-12pct").exists()  # a dry run changes nothing
+    assert main(["sweep", str(tmp_path / "s.toml"), *out, "--table-only", "--publish", "pub"]) == 0
+    again = study_table.read_table(tmp_path / "o" / "study.csv")[0]
+    assert again["status"] == "finished" and again["work_pJ@0.01"] == row["work_pJ@0.01"]
 
 
 def published_foldings() -> list[pathlib.Path]:
