@@ -10,9 +10,10 @@ densification stiffening (Gibson & Ashby, *Cellular Solids*, 2nd ed., §5.3). Fr
 curve, after removing dynamic ripple with a running median:
 
 1. **Collapse** ε_c, σ_c: the first local stress maximum that the stress then falls below by more
-   than ``drop`` (default 2 %) of it — the first cells buckling. Without such a peak: the first strain,
-   after the stiffest part of the curve, where the tangent modulus falls below ``knee`` (default
-   10 %) of its maximum (a knee, as when walls yield gradually).
+   than ``drop`` (default 2 %) of it — the first cells buckling. Without such a peak: the first strain
+   where the tangent modulus falls below ``knee`` (default 10 %) of its largest value up to that
+   strain (a knee, as when walls yield gradually); the densification that follows may be stiffer
+   than the elastic rise, and a curve that never softens that much has no collapse.
 2. **Plateau start** ε_y: after a collapse peak, the bottom of the drop that follows it (the lowest
    stress before the curve rises again by ``drop`` of the peak stress), so that the overshoot of the peak is not counted in the plateau;
    after a knee, the knee itself.
@@ -140,11 +141,13 @@ def collapse_onset(strain: np.ndarray, stress: np.ndarray, drop: float = 0.02, k
         elif stress[peak] > 0 and stress[k] < (1.0 - drop) * stress[peak]:
             return peak, "peak"
     tangent = np.gradient(stress, strain)
-    stiffest = int(np.argmax(tangent))
-    soft = np.nonzero(tangent[stiffest:] < knee * tangent[stiffest])[0]
-    if tangent[stiffest] <= 0 or len(soft) == 0:
+    # against the stiffest tangent so far, not over the whole curve: the densification at the end
+    # can be stiffer than the elastic rise, and the knee lies before it
+    stiffest_so_far = np.maximum.accumulate(tangent)
+    soft = np.nonzero((stiffest_so_far > 0) & (tangent < knee * stiffest_so_far))[0]
+    if len(soft) == 0:
         return -1, ""
-    return stiffest + int(soft[0]), "knee"
+    return int(soft[0]), "knee"
 
 
 def _trough_after(stress: np.ndarray, peak: int, drop: float) -> int:

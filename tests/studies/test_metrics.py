@@ -64,6 +64,21 @@ def test_plateau_of_an_ideal_cellular_curve_matches_the_closed_form():
     assert found.stress == pytest.approx(expected, rel=2e-3)
 
 
+def test_the_knee_is_found_before_a_densification_stiffer_than_the_elastic_rise():
+    """σ = 1 + 200 (ε − 0.4)² beyond 0.4: at 0.6 its tangent (80 MPa) is four times the elastic one
+    (20 MPa), and the knee at 0.05 is still the collapse; a curve that only softens to 40 % of its
+    first slope before it densifies (a latewood section's) has no collapse at all."""
+    eps, sigma = cellular_curve(k=200.0)
+    index, kind = metrics.collapse_onset(eps, sigma)
+    assert kind == "knee" and eps[index] == pytest.approx(0.05, abs=1.5e-3)
+    found = metrics.plateau(eps, sigma, smoothing=1)
+    assert found.found and found.collapse_strain == pytest.approx(0.05, abs=1.5e-3)
+    softening = np.where(eps < 0.1, 20 * eps, 2 + 8 * (eps - 0.1)) + np.where(eps > 0.3, 400 * (eps - 0.3) ** 2, 0)
+    assert metrics.collapse_onset(eps, softening) == (-1, "")
+    assert not metrics.plateau(eps, softening, smoothing=1).found
+    assert np.isnan(metrics.plateau(eps, softening, smoothing=1).collapse_strain)
+
+
 def test_a_collapse_peak_is_reported_and_left_out_of_the_plateau():
     """Peak of 1.3 MPa at 0.05 falling to 1 MPa at 0.06: collapse at the peak, plateau from the bottom of
     the drop (0.06), so the 30 % overshoot does not spoil the ±25 % band."""
