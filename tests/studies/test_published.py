@@ -170,3 +170,35 @@ def test_committed_ring_comparison_belongs_to_its_tables(folder, tmp_path):
     assert figures.figure_tables(folder / "ring_direct.png") == digest
     made = figures.ring_direct_from_tables(folder, tmp_path / "ring_direct.png")
     assert figures.figure_tables(made) == digest
+
+
+def test_the_plateau_columns_are_recomputed_from_the_curves(tmp_path):
+    """tools/refresh_study_metrics.py on a copy of a published study: its tables as committed are what
+    the current definitions give (nothing changes, byte for byte); a collapse cell edited by hand is
+    put back to the value dolfdens.studies.metrics.plateau takes from the run's curve."""
+    import importlib.util
+
+    from dolfdens.studies import metrics
+
+    spec = importlib.util.spec_from_file_location("refresh", REPO / "tools" / "refresh_study_metrics.py")
+    refresh = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(refresh)
+    copy = tmp_path / "p1_corners_lw_small"
+    shutil.copytree(PUBLISHED / "p1_corners_lw_small", copy)
+    study_file = REPO / "demos" / "studies" / "p1_corners_lw_small.toml"
+    committed = (copy / "study.csv").read_bytes()
+    assert refresh.refresh(study_file, copy) == []
+    assert (copy / "study.csv").read_bytes() == committed
+    rows = (copy / "study.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    cells = rows[1].split(",")
+    column = header.index("collapse_strain")
+    cells[column] = "0.5"
+    (copy / "study.csv").write_text("\n".join([rows[0], ",".join(cells), *rows[2:]]) + "\n")
+    name = cells[0]
+    assert refresh.refresh(study_file, copy) == [name]
+    curve = study_table.read_curves(copy / "curves.csv")[name]
+    expected = metrics.plateau(curve["strain"], curve["stress_MPa"]).collapse_strain
+    assert study_table.read_table(copy / "study.csv")[0]["collapse_strain"] == expected != 0.5
+    digest = figures.tables_digest([copy / "study.csv", copy / "curves.csv"])
+    assert all(figures.figure_tables(png) == digest for png in copy.glob("*.png"))  # drawn again
