@@ -57,9 +57,7 @@ def run(args: argparse.Namespace) -> int:
             from dolfdens.studies import records
 
             for point in pending:
-                record = args.publish / records.RECORDS / point.name
-                if statuses[point.name] == "pending" and (record / records.RECORD_ABOUT).is_file() \
-                        and records.record_mismatch(record, point.config) is None:
+                if records.restorable(args.publish / records.RECORDS / point.name, point.config, study.folder(point)):
                     statuses[point.name] = "recorded"
         logger.info(f"study {study.name}: {len(study.points)} runs into {study.out}/ "
                     f"({len(pending)} to run, {len(skipped)} kept)")

@@ -83,7 +83,7 @@ def save_record(folder: str | pathlib.Path, config: RunConfig, destination: str 
     files = run_folder.RunFolder(folder)
     written = [pathlib.Path(shutil.copyfile(folder / name, destination / name))
                for name in RECORD_FILES if (folder / name).is_file()]
-    made_mesh = files.mesh_stem.with_name(files.mesh_stem.name + ".geometry.json")
+    made_mesh = mesh_files(files.mesh_stem)["geometry"]
     if made_mesh.is_file():  # a run from a geometry or an image meshed it in its folder
         target = destination / made_mesh.relative_to(folder)
         target.parent.mkdir(parents=True, exist_ok=True)
@@ -115,6 +115,18 @@ def record_mismatch(record: str | pathlib.Path, config: RunConfig) -> str | None
     return None
 
 
+def restorable(record: str | pathlib.Path, config: RunConfig, folder: str | pathlib.Path, warn: bool = False) -> bool:
+    """Whether :func:`restore_record` would put ``record`` back as ``folder``: the folder holds
+    nothing yet and the record is a run of ``config`` (with ``warn``, say why not when it is not)."""
+    record, folder = pathlib.Path(record), pathlib.Path(folder)
+    if not (record / run_folder.SUMMARY).is_file() or run_folder.run_status(folder)[0] != run_folder.PENDING:
+        return False
+    why = record_mismatch(record, config)
+    if why is not None and warn:
+        logger.warning(f"{record}: not put back as {folder}: {why}")
+    return why is None
+
+
 def restore_record(record: str | pathlib.Path, config: RunConfig, folder: str | pathlib.Path) -> bool:
     """Put the record in ``record`` back as the run folder ``folder`` of ``config``, if it holds a
     run of that configuration and the folder holds nothing yet. Returns whether it did.
@@ -122,21 +134,17 @@ def restore_record(record: str | pathlib.Path, config: RunConfig, folder: str | 
     The folder gets the record's tables, a ``config.toml`` of ``config`` (this checkout's paths), and
     a ``summary.json`` whose mesh path is this checkout's, so that the run's tissue is found again."""
     record, folder = pathlib.Path(record), pathlib.Path(folder)
-    if not (record / run_folder.SUMMARY).is_file() or run_folder.run_status(folder)[0] != run_folder.PENDING:
-        return False
-    why = record_mismatch(record, config)
-    if why is not None:
-        logger.warning(f"{record}: not put back as {folder}: {why}")
+    if not restorable(record, config, folder, warn=True):
         return False
     folder.mkdir(parents=True, exist_ok=True)
     for name in RECORD_FILES:
         if name != run_folder.CONFIG and (record / name).is_file():
             shutil.copyfile(record / name, folder / name)
     files = run_folder.RunFolder(folder)
-    made = record / run_folder.MESH_STEM.with_name(run_folder.MESH_STEM.name + ".geometry.json")
+    made = mesh_files(record / run_folder.MESH_STEM)["geometry"]
     if made.is_file():
         files.mesh_stem.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(made, files.mesh_stem.with_name(files.mesh_stem.name + ".geometry.json"))
+        shutil.copyfile(made, mesh_files(files.mesh_stem)["geometry"])
         mesh_path = files.mesh_stem
     else:
         mesh_path = pathlib.Path(config.tissue.mesh).resolve()
