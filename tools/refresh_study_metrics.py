@@ -35,11 +35,7 @@ def refresh(study_file: pathlib.Path, folder: pathlib.Path) -> list[str]:
         curve = curves.get(row["name"])
         if curve is None or "stress_MPa" not in curve or not np.any(curve["stress_MPa"] != 0):
             continue
-        found = metrics.plateau(curve["strain"], curve["stress_MPa"])
-        new = dict(collapse_strain=found.collapse_strain, collapse_stress_MPa=found.collapse_stress,
-                   plateau_stress_MPa=found.stress, plateau_start_strain=found.start,
-                   plateau_end_strain=found.end,
-                   densified=float(found.densified) if found.collapse_kind else float("nan"))
+        new = metrics.plateau_columns(metrics.plateau(curve["strain"], curve["stress_MPa"]))
         text = {k: "" if math.isnan(v) else str(v) for k, v in new.items()}  # as study_table.write_table
         if any(row.get(k, "") != v for k, v in text.items()):
             changed.append(row["name"])

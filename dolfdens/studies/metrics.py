@@ -218,6 +218,13 @@ def plateau(strain: np.ndarray, stress: np.ndarray, drop: float = 0.02, knee: fl
                    densified=densified, spread=spread, **common)
 
 
+def plateau_columns(found: Plateau) -> dict[str, float]:
+    """A :class:`Plateau` as the study table's columns (strains as fractions, stresses in MPa)."""
+    return dict(collapse_strain=found.collapse_strain, collapse_stress_MPa=found.collapse_stress,
+                plateau_stress_MPa=found.stress, plateau_start_strain=found.start, plateau_end_strain=found.end,
+                densified=float(found.densified) if found.collapse_kind else float("nan"))
+
+
 def run_metrics(history: dict[str, np.ndarray], strains, section_area_um2: float | None = None) -> dict[str, float]:
     """The study-table figures of one run from its history columns.
 
@@ -238,10 +245,7 @@ def run_metrics(history: dict[str, np.ndarray], strains, section_area_um2: float
         out[f"stress_MPa@{key}"] = (value_at_strain(strain, history["stress_MPa"], s) if has_plates
                                     else float("nan"))
         out[f"porosity@{key}"] = value_at_strain(strain, history["porosity"], s) if "porosity" in history else float("nan")
-    found = plateau(strain, history["stress_MPa"]) if has_plates else NO_PLATEAU
-    out.update(collapse_strain=found.collapse_strain, collapse_stress_MPa=found.collapse_stress,
-               plateau_stress_MPa=found.stress, plateau_start_strain=found.start, plateau_end_strain=found.end,
-               densified=float(found.densified) if found.collapse_kind else float("nan"))
+    out.update(plateau_columns(plateau(strain, history["stress_MPa"]) if has_plates else NO_PLATEAU))
     last = {k: float(np.asarray(v, dtype=float)[-1]) if len(v) else float("nan") for k, v in history.items()}
     out.update(final_strain=last.get("strain", float("nan")), final_stress_MPa=last.get("stress_MPa", float("nan")),
                final_porosity=last.get("porosity", float("nan")), final_work_pJ=last.get("work_pJ", float("nan")))
