@@ -30,8 +30,14 @@ inverted, and as a last resort the curved edges of the few elements left are mad
 (moving a mid-side node by the sagitta of its edge, hundredths of a µm). Valid is not enough for
 the explicit step: an element whose Jacobian nearly vanishes at a corner folds there under small
 displacements, so the same repair applies to every element whose scaled Jacobian
-(:func:`scaled_jacobians`) is below :data:`MIN_SCALED_JACOBIAN`. The Jacobian of every element is
-checked (:func:`count_inverted`) and the mesh refused if one is inverted.
+(:func:`scaled_jacobians`) is below :data:`MIN_SCALED_JACOBIAN`. Nor is a valid Jacobian enough:
+gmsh can put the mid-side node of a short edge at a spline's end far off the curve (in a grown
+growth-ring section, 8 µm from the middle of a 0.3 µm edge), which makes a valid element whose
+edge loops into the lumen — it overlaps the lumen, inflates the contact search radius of the whole
+surface and stiffens the stable increment. So the same repair applies to every element with an
+edge whose mid-side node lies farther than :data:`MAX_EDGE_BULGE` chords from the chord's middle
+(:func:`edge_bulges`). The Jacobian of every element is checked (:func:`count_inverted`) and the
+mesh refused if one is inverted.
 
 Checks before meshing (:func:`check_geometry`): :meth:`TissueGeometry.check` (simple, nested,
 non-overlapping curves, naming the tracheid), and that no wall is thinner than half an element
@@ -76,6 +82,11 @@ GMSH_TRIANGLE6 = 9
 #: vanishes at a corner (a strongly curved CML sliver) folds there under a displacement its
 #: neighbours carry with ease, and aborts a densification long before the tissue is crushed.
 MIN_SCALED_JACOBIAN = 0.3
+#: Largest distance of a mid-side node from the middle of its edge's chord, in chords. A circular
+#: arc bulges tan(θ/4)/2 chords for a turning θ: 0.5 is a half circle, far beyond the ≤ 45° an
+#: element edge turns at the mesher's tight bends (0.1 chord); the grown tissue meshes stay below
+#: 0.42, while a misplaced mid-side node sits tens of chords away.
+MAX_EDGE_BULGE = 0.5
 
 
 @dataclasses.dataclass
@@ -625,6 +636,19 @@ def scaled_jacobians(x: np.ndarray) -> np.ndarray:
     return np.where(straight != 0, scaled, 0.0)
 
 
+def edge_bulges(x: np.ndarray) -> np.ndarray:
+    """The largest distance of a mid-side node from the middle of its edge's chord, over the
+    chord's length, of each 6-node triangle ``x`` (cells, 6, 2; DOLFINx order), (cells,): 0 for a
+    straight-sided element, tan(θ/4)/2 for an edge that is a circular arc turning through θ."""
+    bulge = np.zeros(len(x))
+    for mid, (i, j) in ((3, (1, 2)), (4, (0, 2)), (5, (0, 1))):
+        chord = np.linalg.norm(x[:, j] - x[:, i], axis=1)
+        offset = np.linalg.norm(x[:, mid] - 0.5 * (x[:, i] + x[:, j]), axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bulge = np.maximum(bulge, np.where(chord > 0, offset / chord, np.inf))
+    return bulge
+
+
 def count_inverted(x: np.ndarray) -> int:
     """How many 6-node triangles ``x`` (cells, 6, 2; DOLFINx order) have a Jacobian that changes
     sign or vanishes: the determinant at the corners, mid-side nodes and centroid must all have
@@ -642,26 +666,30 @@ def inverted_cells(mesh) -> int:
 
 def distorted_cells(mesh) -> tuple[int, float]:
     """Local cells of a 6-node triangle dolfinx mesh whose scaled Jacobian is below
-    :data:`MIN_SCALED_JACOBIAN`, and the smallest scaled Jacobian (1 for no cells)."""
-    scaled = scaled_jacobians(mesh.geometry.x[:, :2][_compat.geometry_dofmap(mesh)])
-    return int(np.count_nonzero(scaled < MIN_SCALED_JACOBIAN)), float(scaled.min()) if len(scaled) else 1.0
+    :data:`MIN_SCALED_JACOBIAN` or whose edges bulge more than :data:`MAX_EDGE_BULGE`
+    (:func:`edge_bulges`), and the smallest scaled Jacobian (1 for no cells)."""
+    x = mesh.geometry.x[:, :2][_compat.geometry_dofmap(mesh)]
+    scaled = scaled_jacobians(x)
+    bad = (scaled < MIN_SCALED_JACOBIAN) | (edge_bulges(x) > MAX_EDGE_BULGE)
+    return int(np.count_nonzero(bad)), float(scaled.min()) if len(scaled) else 1.0
 
 
 def _gmsh_triangles(gmsh) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """All 6-node triangles of the current gmsh model: node tags (cells, 6) in DOLFINx order,
-    node coordinates by tag, and which cells are inverted or distorted (scaled Jacobian below
-    :data:`MIN_SCALED_JACOBIAN`)."""
+    node coordinates by tag, and which cells are inverted, distorted (scaled Jacobian below
+    :data:`MIN_SCALED_JACOBIAN`) or have an edge bulging more than :data:`MAX_EDGE_BULGE`."""
     node_tags, coords, _ = gmsh.model.mesh.getNodes()
     x = np.zeros((int(node_tags.max()) + 1, 2))
     x[node_tags.astype(np.int64)] = coords.reshape(-1, 3)[:, :2]
     _, nodes = gmsh.model.mesh.getElementsByType(GMSH_TRIANGLE6)
     cells = nodes.astype(np.int64).reshape(-1, 6)[:, GMSH_TO_DOLFINX_TRIANGLE6]
-    return cells, x, scaled_jacobians(x[cells]) < MIN_SCALED_JACOBIAN
+    return cells, x, (scaled_jacobians(x[cells]) < MIN_SCALED_JACOBIAN) | (edge_bulges(x[cells]) > MAX_EDGE_BULGE)
 
 
 def _untangle(gmsh, optimise: bool = True) -> int:
-    """Make every curved 6-node triangle valid and not distorted (scaled Jacobian at least
-    :data:`MIN_SCALED_JACOBIAN`); returns how many remain below it (0 on success).
+    """Make every curved 6-node triangle valid, not distorted (scaled Jacobian at least
+    :data:`MIN_SCALED_JACOBIAN`) and without a bulging edge (:data:`MAX_EDGE_BULGE`); returns how
+    many remain bad (0 on success).
 
     First gmsh's high-order optimisers (those of gmsh 4.8 raise when they miss their quality
     target even when they did untangle every element, so their errors are caught and the
@@ -833,8 +861,9 @@ def mesh_tissue(geometry: TissueGeometry, size_um: float | None = None, cml_size
                     _copy_periodic_nodes(gmsh, entities["periodic_pairs"])
                     left = int(_gmsh_triangles(gmsh)[2].sum())
                 if left:
-                    raise InputError(f"{left} curved 6-node triangles stay inverted or distorted (scaled Jacobian "
-                                     f"below {MIN_SCALED_JACOBIAN}) at element size {size:.3g} µm "
+                    raise InputError(f"{left} curved 6-node triangles stay inverted, distorted (scaled Jacobian "
+                                     f"below {MIN_SCALED_JACOBIAN}) or bulging (a mid-side node more than "
+                                     f"{MAX_EDGE_BULGE} chords off its edge's middle) at element size {size:.3g} µm "
                                      f"(CML {cml_size:.3g} µm); choose smaller sizes")
                 x, walls = _wall_elements(gmsh, entities["walls"])
                 across = elements_across_walls(geometry, x, walls)

@@ -118,14 +118,15 @@ def cell_values(mesh, cell_tags, default: int = 0) -> np.ndarray:
 def _warn_if_distorted(mesh, mesh_file: pathlib.Path, comm: MPI.Comm) -> None:
     """Warn (rank 0) when curved elements are close to folding at a node (a mesh made before the
     mesher repaired them, or by another mesher)."""
-    from dolfdens.meshing.gmsh_tissue import MIN_SCALED_JACOBIAN, distorted_cells
+    from dolfdens.meshing.gmsh_tissue import MAX_EDGE_BULGE, MIN_SCALED_JACOBIAN, distorted_cells
 
     count, smallest = distorted_cells(mesh)
     count, smallest = comm.allreduce(count, op=MPI.SUM), comm.allreduce(smallest, op=MPI.MIN)
     if count and comm.rank == 0:
         get_logger("mesh").warning(
             f"{mesh_file}: {count} curved elements have a scaled Jacobian below {MIN_SCALED_JACOBIAN} "
-            f"(smallest {smallest:.3g}); such an element can fold at a corner under compression. "
+            f"(smallest {smallest:.3g}) or an edge whose mid-side node is more than {MAX_EDGE_BULGE} chords "
+            "off its middle; such an element can fold at a corner under compression or overlap a lumen. "
             "Meshing the geometry again with `dolfdens mesh` repairs them.")
 
 

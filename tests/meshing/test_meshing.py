@@ -16,8 +16,9 @@ from mpi4py import MPI
 import dolfinx.fem
 from dolfdens import _compat
 from dolfdens.errors import InputError
+from dolfdens.meshing import gmsh_tissue
 from dolfdens.meshing import tags as tagging
-from dolfdens.meshing.gmsh_tissue import (MIN_SCALED_JACOBIAN, count_inverted, distorted_cells, mesh_tissue,
+from dolfdens.meshing.gmsh_tissue import (MAX_EDGE_BULGE, MIN_SCALED_JACOBIAN, count_inverted, distorted_cells, mesh_tissue,
                                           scaled_jacobians)
 from dolfdens.meshing.load import load_tissue_mesh
 from dolfdens.meshing.orientation import orientation_function, wall_orientation
@@ -151,6 +152,45 @@ def test_count_inverted_on_hand_made_triangles():
     bent = straight.copy()
     bent[0, 5] = [0.5, 0.6]  # mid-node of edge (0,1) pushed past the centre: folds the element
     assert count_inverted(bent) == 1
+
+
+@pytest.mark.parametrize("turning", [0.0, np.pi / 4, np.pi / 2, np.pi])
+def test_edge_bulge_of_a_circular_arc(turning):
+    """An edge whose mid-side node lies on a circular arc through its ends turning through θ
+    bulges by its sagitta: tan(θ/4)/2 chords (0.5 for a half circle)."""
+    cell = np.array([[[0, 0], [1, 0], [0, 1], [0.5, 0.5], [0, 0.5], [0.5, 0]]], dtype=float)
+    cell[0, 5, 1] = -0.5 * np.tan(turning / 4)  # edge (0, 1) of chord 1 bowed outwards
+    np.testing.assert_allclose(gmsh_tissue.edge_bulges(cell), [0.5 * np.tan(turning / 4)], rtol=1e-12)
+
+
+def test_a_misplaced_mid_side_node_is_caught_though_the_element_is_valid():
+    """A 6-node triangle of the first grown growth-ring mesh: gmsh put the mid-side node of a
+    0.31 µm lumen edge 8 µm off it. Its Jacobian is positive everywhere (the scaled-Jacobian check
+    passes it), but the edge loops into the lumen; the bulge check refuses it."""
+    cell = np.array([[[84.9, 733.14], [84.87, 732.83], [86.94, 733.58], [85.62, 733.11], [85.67, 733.3],
+                      [76.91, 730.66]]])
+    assert count_inverted(cell) == 0 and scaled_jacobians(cell)[0] > MIN_SCALED_JACOBIAN
+    assert gmsh_tissue.edge_bulges(cell)[0] > 20 * MAX_EDGE_BULGE
+
+
+def test_the_mesher_straightens_a_bulging_edge():
+    """_untangle moves a mid-side node pushed far off its edge back to the chord's middle."""
+    with _compat.gmsh_session() as gmsh:
+        gmsh.model.add("bulge")
+        gmsh.model.occ.addRectangle(0, 0, 0, 4, 4)
+        gmsh.model.occ.synchronize()
+        gmsh.option.setNumber("Mesh.MeshSizeMax", 1.0)
+        gmsh.model.mesh.generate(2)
+        gmsh.model.mesh.setOrder(2)
+        cells, x, bad = gmsh_tissue._gmsh_triangles(gmsh)
+        assert not bad.any()
+        mid = int(cells[0, 5])  # the mid-side node of edge (0, 1) of some element
+        gmsh.model.mesh.setNode(mid, [float(x[mid, 0]) + 3.0, float(x[mid, 1]) + 3.0, 0.0], [])
+        assert gmsh_tissue._gmsh_triangles(gmsh)[2].sum() >= 1
+        assert gmsh_tissue._untangle(gmsh, optimise=False) == 0
+        cells, x, bad = gmsh_tissue._gmsh_triangles(gmsh)
+        assert gmsh_tissue.edge_bulges(x[cells]).max() <= MAX_EDGE_BULGE
+        gmsh.model.remove()
 
 
 @pytest.mark.parametrize("shift", [0.0, 0.1, 0.2, 0.24])
