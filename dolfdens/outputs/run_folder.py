@@ -28,6 +28,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import os
 import pathlib
 import shutil
 
@@ -301,6 +302,13 @@ def read_lumens(path: str | pathlib.Path) -> tuple[np.ndarray, np.ndarray, np.nd
 
 
 # ---------------------------------------------------------------------------- summary and status
+def path_from(folder: str | pathlib.Path, path: str | pathlib.Path) -> str:
+    """``path`` relative to the run folder ``folder`` (with ``..`` where needed), POSIX style: what
+    a summary records beside the absolute path, so that a run folder moved together with the files
+    it names still finds them."""
+    return pathlib.Path(os.path.relpath(pathlib.Path(path).resolve(), pathlib.Path(folder).resolve())).as_posix()
+
+
 def _json_value(value):
     """What JSON has no type for: a number (a NumPy scalar) as a float, anything else as text."""
     try:

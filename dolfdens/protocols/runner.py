@@ -432,7 +432,9 @@ class Run:
         summary = {
             "status": status, "reason": reason,
             "inputs": self.config.to_dict(), "versions": stack_versions(comm),
-            "mesh": {"path": str(dens.tissue.path), "cells": n_cells, "nodes": n_nodes,
+            # and from the run folder: a study moved with its checkout still finds its tissue
+            "mesh": {"path": str(dens.tissue.path), "path_from_run": run_folder.path_from(self.out, dens.tissue.path),
+                     "cells": n_cells, "nodes": n_nodes,
                      "tracheids": int(len(dens.tissue.tracheid_ids)), "width_um": dens.tissue.width,
                      "height_um": dens.tissue.height, "section_area_um2": dens.tissue.section_area,
                      "initial_porosity": dens.porosity(dens.initial_lumen_areas)},

@@ -150,7 +150,7 @@ def restore_record(record: str | pathlib.Path, config: RunConfig, folder: str | 
         mesh_path = pathlib.Path(config.tissue.mesh).resolve()
     files.config.write_text(to_toml(config))
     summary = run_folder.read_summary(files.summary) or {}
-    summary.setdefault("mesh", {})["path"] = str(mesh_path)
+    summary.setdefault("mesh", {}).update(path=str(mesh_path), path_from_run=run_folder.path_from(folder, mesh_path))
     summary["restored_from"] = str(record.resolve())
     run_folder.write_summary(files.summary, summary)
     return True

@@ -25,8 +25,9 @@ def run_geometry_path(folder: str | pathlib.Path) -> pathlib.Path:
     Returns
     -------
     pathlib.Path
-        From the mesh path in its ``summary.json``; without one, from its ``config.toml`` (the
-        ``[tissue] mesh``, or the mesh the run made from a geometry or an image).
+        From the mesh path in its ``summary.json`` — where it was made, else the same path
+        relative to the run folder (a folder moved with its checkout) —; without one, from its
+        ``config.toml`` (the ``[tissue] mesh``, or the mesh the run made from a geometry or an image).
 
     Raises
     ------
@@ -38,22 +39,28 @@ def run_geometry_path(folder: str | pathlib.Path) -> pathlib.Path:
     files = run_folder.RunFolder(folder)
     summary = run_folder.read_summary(files.summary)
     try:
-        stem = summary["mesh"]["path"]
+        stems = [summary["mesh"]["path"]]
+        if summary["mesh"].get("path_from_run"):  # the same file, for a run folder moved with its checkout
+            stems.append(files.path / summary["mesh"]["path_from_run"])
     except (KeyError, TypeError):  # no summary (None), or one without the mesh
-        stem = None
+        stems = []
         if files.config.is_file():
             tissue = load_config(files.config).tissue
-            stem = str(tissue.mesh) if tissue.mesh is not None else str(files.mesh_stem)
-    if stem is None:
+            stems = [str(tissue.mesh) if tissue.mesh is not None else str(files.mesh_stem)]
+    if not stems:
         raise FileNotFoundError(f"{files.path}: neither summary.json nor config.toml says which mesh the run used")
-    stem = pathlib.Path(stem)
+    paths = [_geometry_of(pathlib.Path(stem)) for stem in stems]
+    for path in paths:
+        if path.is_file():
+            return path
+    raise FileNotFoundError(f"the geometry of the run in {files.path} is missing: {' or '.join(map(str, paths))}")
+
+
+def _geometry_of(stem: pathlib.Path) -> pathlib.Path:
     for suffix in (".xdmf", ".msh", ".h5"):
         if stem.name.endswith(suffix):
             stem = stem.with_suffix("")
-    path = stem.with_name(stem.name + GEOMETRY_SUFFIX)
-    if not path.is_file():
-        raise FileNotFoundError(f"the geometry of the run in {files.path} is missing: {path}")
-    return path
+    return stem.with_name(stem.name + GEOMETRY_SUFFIX)
 
 
 def run_tissue(folder: str | pathlib.Path) -> str:

@@ -53,6 +53,7 @@ def test_p1_run_folder_has_every_output(short_p1_run):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "finished" and summary["steps"] > 0 and summary["versions"]["dolfinx"]
     assert summary["mesh"]["tracheids"] == 4
+    assert (out / summary["mesh"]["path_from_run"]).resolve() == pathlib.Path(summary["mesh"]["path"]).resolve()
     assert summary["retries"] == {"count": 0, "since_start_or_resume": []}  # a run that never went back
     for name in ("fields.xdmf", "fields.h5", "stress_strain.png", "porosity.png", "energies.png",
                  "lumens.csv", "config.toml", "snapshot_strain_02.0.png", "snapshot_strain_04.0.png"):
