@@ -7,7 +7,7 @@ import pathlib
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
-        "folding", help="folding-pattern analytics of a run: collapse strains and order, compaction bands",
+        "folding", help="folding-pattern analytics of a run: collapse strains (or temperatures) and order, compaction bands",
         description="From a run folder's lumens.csv and its tissue geometry: each lumen's area ratio over the "
                     "strain and the strain at which it collapses (ratio below --threshold), the order of the "
                     "collapses, compaction bands (rows in which --fraction of the cells collapse within a strain "
@@ -16,7 +16,12 @@ def register(subparsers) -> None:
                     "folding_localisation.png into the run folder (or --out).")
     parser.add_argument("runs", nargs="*", type=pathlib.Path, help="run folder(s)")
     parser.add_argument("--threshold", type=float, default=0.3, help="lumen area ratio of a collapse (default 0.3)")
-    parser.add_argument("--window", type=float, default=0.05, help="strain window of a band (default 0.05)")
+    parser.add_argument("--window", type=float, default=None,
+                        help="window of a band: strain (default 0.05), or °C with --against temperature (default "
+                             "a tenth of the run's temperature range)")
+    parser.add_argument("--against", choices=("strain", "temperature"), default="strain",
+                        help="measure the collapses against the radial strain (default) or, for a P3 run, the "
+                             "temperature")
     parser.add_argument("--fraction", type=float, default=0.5, help="share of a row's cells in a band (default 0.5)")
     parser.add_argument("--out", type=pathlib.Path, help="folder for the tables and the map (default: the run folder)")
     parser.add_argument("--from-tables", type=pathlib.Path, default=None, metavar="DIR",
@@ -43,18 +48,20 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if not args.runs:
         raise InputError("give at least one run folder (or --from-tables DIR)")
-    settings = folding.FoldingSettings(args.threshold, args.window, args.fraction)
     for folder in args.runs:
+        window = args.window if args.window is not None else folding.default_window(folder, args.against)
+        settings = folding.FoldingSettings(args.threshold, window, args.fraction)
         out = args.out / folder.name if args.out and len(args.runs) > 1 else (args.out or folder)
-        analysis, path = figures.folding_report(folder, settings, out)
+        analysis, path = figures.folding_report(folder, settings, out, against=args.against)
         done = folding.summary_figures(analysis)
+        at = figures.measure_value
         logger.info(f"{folder}: {done['collapsed_cells']}/{len(analysis.ids)} lumens collapsed (ratio < "
-                    f"{settings.threshold:g}), first at ε = {done['first_collapse_strain']:.3f} (tracheid "
+                    f"{settings.threshold:g}), first at {at(analysis.measure, done['first_collapse_strain'])} (tracheid "
                     f"{done['first_collapse_id']}); rows {analysis.n_rows} ({analysis.row_source}); "
                     f"localisation index up to {done['localisation_max']:.3g}")
         for k, band in enumerate(analysis.bands):
             logger.info(f"  band {k + 1}: row {band.row} at y = {band.position_y_um:.1f} µm, {len(band.cells)}/"
-                        f"{band.row_cells} cells, formed at ε = {band.formation_strain:.3f}, orientation "
+                        f"{band.row_cells} cells, formed at {at(analysis.measure, band.formation_strain)}, orientation "
                         f"{band.orientation_deg:.1f}° from T")
         logger.info(f"  {out}/folding_tracheids.csv, folding_bands.csv, folding_rows.csv, folding_ratios.csv, "
                     f"folding.json, {path.name}, {figures.LOCALISATION}")

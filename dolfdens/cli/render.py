@@ -13,11 +13,14 @@ def register(subparsers) -> None:
         description="Read RUN_DIR/fields.xdmf with pyvista (VTK's XDMF reader, off-screen: no display needed) and "
                     "draw the deformed 6-node cells coloured by a field, the lumens and the outline drawn as "
                     "lines: one PNG with a panel per strain (the stored frame nearest to each; its strain is "
-                    "written), and with --movie an animated GIF with one frame per stored frame. Needs pyvista "
+                    "written) or, for a P3 run, per temperature, and with --movie an animated GIF with one frame per stored frame. Needs pyvista "
                     "(tools/setup.sh installs it into the project's venv).")
     parser.add_argument("run_dir", type=pathlib.Path, metavar="RUN_DIR", help="a run folder with fields.xdmf")
-    parser.add_argument("--strains", nargs="+", default=["0.1", "0.3", "0.5"],
-                        help="radial strains of the stills (0.3 or 30%%; default 0.1 0.3 0.5)")
+    which = parser.add_mutually_exclusive_group()
+    which.add_argument("--strains", nargs="+", default=None,
+                       help="radial strains of the stills (0.3 or 30%%; default 0.1 0.3 0.5)")
+    which.add_argument("--temperatures", nargs="+", default=None,
+                       help="instead of strains, for a P3 run: the temperatures of the stills (°C: 15 or \"15 C\")")
     parser.add_argument("--field", choices=sorted(FIELDS), default="horizontal_displacement",
                         help="colour by the horizontal displacement (µm), the in-plane von Mises stress (MPa) "
                              "or the tracheid (default horizontal_displacement)")
@@ -43,16 +46,33 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--out {args.out}: the stills are written as a PNG; give a name ending in .png")
     if not 100 <= args.width <= 4000:
         raise InputError(f"--width {args.width}: give 100–4000 pixels")
-    strains = [units.parse_fraction(s, "--strains") for s in args.strains]
+    temperatures = None
+    if args.temperatures is not None:
+        from dolfdens.protocols.config import parse_quantity
+
+        temperatures = [parse_quantity(float(t) if _is_number(t) else t, "--temperatures", "temperature")
+                        for t in args.temperatures]
+        strains = []
+    else:
+        strains = [units.parse_fraction(s, "--strains") for s in (args.strains or ["0.1", "0.3", "0.5"])]
     for strain in strains:
         if not 0.0 <= strain < 1.0:
             raise InputError(f"--strains: {strain:g} is not a radial strain; give fractions in [0, 1) (0.3 or 30%)")
     if MPI.COMM_WORLD.rank != 0:
         return 0
     logger = get_logger("render")
-    path = render.render_stills(args.run_dir, strains, field=args.field, out=args.out, panel_width=args.width)
+    path = render.render_stills(args.run_dir, strains, field=args.field, out=args.out, panel_width=args.width,
+                                temperatures=temperatures)
     logger.info(f"{path}")
     if args.movie is not None:
         path, frames = render.render_movie(args.run_dir, args.movie, field=args.field)
         logger.info(f"{path} ({frames} frames)")
     return 0
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True

@@ -89,11 +89,13 @@ def _pyvista():
 
 @dataclasses.dataclass
 class Frames:
-    """The frames of a run's ``fields.xdmf``: times (s) and radial strains (from the history)."""
+    """The frames of a run's ``fields.xdmf``: times (s), radial strains and temperatures (°C; P3,
+    NaN otherwise), both from the history."""
 
     reader: object
     times: np.ndarray
     strains: np.ndarray
+    temperatures: np.ndarray
 
     def mesh(self, index: int):
         """The deformed section of frame ``index`` (a pyvista UnstructuredGrid, µm)."""
@@ -107,11 +109,19 @@ class Frames:
             return len(self.times) - 1
         return int(np.nanargmin(np.abs(self.strains - strain)))
 
+    def nearest_temperature(self, temperature: float) -> int:
+        """The frame whose temperature is nearest to ``temperature`` (°C); the first such frame when
+        the temperature holds at its end value. Raises InputError for a run without temperatures."""
+        if not np.isfinite(self.temperatures).any():
+            raise InputError("the run's history has no temperature (only P3 runs have one): choose stills by strain")
+        return int(np.nanargmin(np.abs(self.temperatures - temperature)))
+
 
 def read_frames(folder: str | pathlib.Path) -> Frames:
     """Open a run folder's ``fields.xdmf`` with pyvista's XDMF reader.
 
-    Frame strains are interpolated (linearly in time) from ``history.csv``; NaN without one.
+    Frame strains and temperatures are interpolated (linearly in time) from ``history.csv``; NaN
+    without one (temperatures: without its ``temperature_C`` column).
     """
     files = run_folder.RunFolder(folder)
     if not files.fields.is_file() or not files.fields_data.is_file():
@@ -123,11 +133,14 @@ def read_frames(folder: str | pathlib.Path) -> Frames:
     if len(times) == 0:
         raise InputError(f"{files.fields} holds no frames")
     history = run_folder.run_history(folder)
+    nothing = np.full(len(times), np.nan)
     if len(history.get("time_s", [])) >= 2:
         strains = np.interp(times, history["time_s"], history["strain"])
+        temperatures = np.interp(times, history["time_s"], history["temperature_C"]) \
+            if "temperature_C" in history else nothing
     else:
-        strains = np.full(len(times), np.nan)
-    return Frames(reader, times, strains)
+        strains = temperatures = nothing
+    return Frames(reader, times, strains, temperatures)
 
 
 def _field(name: str) -> Field:
@@ -163,8 +176,10 @@ def _limits(meshes, field: Field) -> tuple[float, float]:
 def _frame_title(frames: Frames, index: int) -> str:
     strain = frames.strains[index]
     time = frames.times[index]
-    # VTK's own font has no Greek letters
-    return f"radial strain {strain:.1%}  (t = {time:.3g} s)" if np.isfinite(strain) else f"t = {time:.3g} s"
+    temperature = frames.temperatures[index]
+    # VTK's own font has no Greek letters, nor a degree sign
+    title = f"radial strain {strain:.1%}  (t = {time:.3g} s)" if np.isfinite(strain) else f"t = {time:.3g} s"
+    return f"T = {temperature:.1f} C, {title}" if np.isfinite(temperature) else title
 
 
 def _surface(mesh, subdivision: int):
@@ -267,10 +282,12 @@ def _panel_size(bounds, width: int) -> tuple[int, int]:
     return width, int(round(width * ratio * 1.2 + 60))
 
 
-def render_stills(folder: str | pathlib.Path, strains, field: str = "horizontal_displacement",
-                  out: str | pathlib.Path | None = None, panel_width: int = 560) -> pathlib.Path:
+def render_stills(folder: str | pathlib.Path, strains=(), field: str = "horizontal_displacement",
+                  out: str | pathlib.Path | None = None, panel_width: int = 560,
+                  temperatures=None) -> pathlib.Path:
     """The deformed section at each of ``strains`` (fractions; the stored frame nearest to each, its
-    actual strain written above it) side by side in one PNG, on one colour scale and one frame.
+    actual strain written above it) — or, for a P3 run, at each of ``temperatures`` (°C) — side by
+    side in one PNG, on one colour scale and one frame.
 
     Parameters
     ----------
@@ -284,14 +301,18 @@ def render_stills(folder: str | pathlib.Path, strains, field: str = "horizontal_
         The PNG to write (default: ``render_<field>.png`` in the run folder).
     panel_width
         Width of one panel in pixels.
+    temperatures
+        Instead of ``strains``: temperatures (°C) of a P3 run's stills.
     """
     pv = _pyvista()
     spec = _field(field)
     strains = [float(s) for s in strains]
-    if not strains:
-        raise InputError("render_stills needs at least one strain")
+    temperatures = None if temperatures is None else [float(t) for t in temperatures]
+    if (temperatures is None and not strains) or (temperatures is not None and (strains or not temperatures)):
+        raise InputError("render_stills needs at least one strain, or else at least one temperature")
     frames = read_frames(folder)
-    indices = [frames.nearest(s) for s in strains]
+    indices = [frames.nearest(s) for s in strains] if temperatures is None else \
+        [frames.nearest_temperature(t) for t in temperatures]
     meshes = [frames.mesh(k) for k in indices]
     limits = _limits(meshes, spec)
     bounds = _union_bounds(meshes)

@@ -408,7 +408,8 @@ def collapse_map(path, analysis, geometry, title: str = "collapse map", tables: 
     collapse = analysis.collapse_strain
     finite = np.isfinite(collapse)
     top = float(np.nanmax(analysis.strain)) if len(analysis.strain) else 1.0
-    norm = plt.Normalize(0.0, max(top, 1e-9))
+    bottom = 0.0 if analysis.measure.percent or not len(analysis.strain) else float(np.nanmin(analysis.strain))
+    norm = plt.Normalize(bottom, max(top, bottom + 1e-9))
     cmap = plt.get_cmap("plasma")
     colours = [cmap(norm(c)) if np.isfinite(c) else (1, 1, 1, 1) for c in collapse]
     ax.add_collection(PolyCollection([t.lumen for t in tracheids], facecolors=colours, edgecolors="k", linewidths=0.3))
@@ -422,7 +423,8 @@ def collapse_map(path, analysis, geometry, title: str = "collapse map", tables: 
             slope, intercept = np.polyfit(xy[:, 0], xy[:, 1], 1)
             x = np.array([xy[:, 0].min(), xy[:, 0].max()])
             ax.plot(x, intercept + slope * x, "-", color="cyan", lw=2.5, alpha=0.8)
-        ax.annotate(f"band {n + 1}: ε = {band.formation_strain:.1%}", (xy[:, 0].max(), xy[:, 1].mean()),
+        ax.annotate(f"band {n + 1}: {measure_value(analysis.measure, band.formation_strain)}",
+                    (xy[:, 0].max(), xy[:, 1].mean()),
                     xytext=(4, 0), textcoords="offset points", fontsize=7, color="darkcyan", va="center")
     ax.set_aspect("equal")
     (x0, y0), (x1, y1) = geometry.bounding_box
@@ -436,7 +438,7 @@ def collapse_map(path, analysis, geometry, title: str = "collapse map", tables: 
                  f"{analysis.settings.threshold:.0%}), {len(analysis.bands)} band(s)\n"
                  "numbers: order of collapse; white: never collapsed", fontsize=9)
     mappable = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
-    fig.colorbar(mappable, ax=ax, label="collapse strain ε_R", shrink=0.8)
+    fig.colorbar(mappable, ax=ax, label=f"collapse {analysis.measure.label}", shrink=0.8)
     return _save(fig, path, tables)
 
 
@@ -445,22 +447,25 @@ def localisation(path, analysis, title: str = "localisation", tables: str | None
     localisation index (their coefficient of variation), from a folding analysis; bands' formation
     strains marked. ``tables``: the hashes to keep in the PNG."""
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 6.5), sharex=True)
+    scale = 100.0 if analysis.measure.percent else 1.0
+    x = scale * analysis.strain
     heights = analysis.row_y_um
     finite = np.isfinite(heights)
     norm = plt.Normalize(np.nanmin(heights) if finite.any() else 0.0, np.nanmax(heights) if finite.any() else 1.0)
     cmap = plt.get_cmap("viridis")
     for r in range(analysis.n_rows):
-        top.plot(100 * analysis.strain, 100 * analysis.row_strain[:, r], color=cmap(norm(heights[r])), lw=1)
-    top.plot(100 * analysis.strain, 100 * analysis.strain, "k:", lw=1, label="the section's strain")
+        top.plot(x, 100 * analysis.row_strain[:, r], color=cmap(norm(heights[r])), lw=1)
+    if analysis.measure.name == "strain":
+        top.plot(x, 100 * analysis.strain, "k:", lw=1, label="the section's strain")
+        top.legend(fontsize=7)
     top.set_ylabel("row strain (%)")
-    top.legend(fontsize=7)
-    bottom.plot(100 * analysis.strain, analysis.localisation, "k-")
+    bottom.plot(x, analysis.localisation, "k-")
     for n, band in enumerate(analysis.bands):
         for ax in (top, bottom):
-            ax.axvline(100 * band.formation_strain, color="darkcyan", lw=0.8, alpha=0.6)
-        bottom.annotate(f"band {n + 1}", (100 * band.formation_strain, 0.98), xycoords=("data", "axes fraction"),
+            ax.axvline(scale * band.formation_strain, color="darkcyan", lw=0.8, alpha=0.6)
+        bottom.annotate(f"band {n + 1}", (scale * band.formation_strain, 0.98), xycoords=("data", "axes fraction"),
                         rotation=90, va="top", ha="right", fontsize=7, color="darkcyan")
-    bottom.set_xlabel("radial strain ε_R (%)")
+    bottom.set_xlabel(f"{analysis.measure.label}" + (" (%)" if analysis.measure.percent else ""))
     bottom.set_ylabel("localisation index")
     for ax in (top, bottom):
         ax.grid(alpha=0.3)
@@ -471,6 +476,11 @@ def localisation(path, analysis, title: str = "localisation", tables: str | None
     fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap=cmap), ax=[top, bottom], label="row height, undeformed (µm)",
                  shrink=0.9)
     return _save(fig, path, tables, layout=False)
+
+
+def measure_value(measure, value: float) -> str:
+    """"ε = 12.3%" for a strain, "T = 41.5 °C" for a temperature."""
+    return f"ε = {value:.1%}" if measure.percent else f"T = {value:.1f} °C"
 
 
 #: The localisation figure a study (or ``dolfdens folding``) draws beside the collapse map.
@@ -494,8 +504,8 @@ def folding_figures(folder: str | pathlib.Path, title: str | None = None,
 
 
 def folding_report(folder: str | pathlib.Path, settings: folding.FoldingSettings = folding.FoldingSettings(),
-                   out: str | pathlib.Path | None = None,
-                   title: str | None = None) -> tuple[folding.FoldingAnalysis, pathlib.Path]:
+                   out: str | pathlib.Path | None = None, title: str | None = None,
+                   against: str = "strain") -> tuple[folding.FoldingAnalysis, pathlib.Path]:
     """The folding analytics of a run folder, written out.
 
     Parameters
@@ -510,6 +520,8 @@ def folding_report(folder: str | pathlib.Path, settings: folding.FoldingSettings
         :func:`folding_figures`); default the run folder.
     title
         Of the collapse map; default the run folder's name.
+    against
+        ``"strain"`` (default) or, for a P3 run, ``"temperature"``: what the collapses are measured against.
 
     Returns
     -------
@@ -520,7 +532,7 @@ def folding_report(folder: str | pathlib.Path, settings: folding.FoldingSettings
     """
     folder = pathlib.Path(folder)
     out = folder if out is None else pathlib.Path(out)
-    analysis = folding.analyse_run(folder, settings)
+    analysis = folding.analyse_run(folder, settings, against)
     folding.write_tables(analysis, out, run_geometry_path(folder))
     picture = folding_figures(out, folder.name if title is None else title)[0]
     return analysis, picture

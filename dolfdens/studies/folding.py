@@ -19,6 +19,11 @@ Definitions (also in docs/studies.md)
   that collapse within the window; its *position* the mean y of their centroids (µm, undeformed); its
   *orientation* the angle of the least-squares line y(x) through them, degrees from the tangential
   axis T (0° = a band across the loading direction).
+* **Against temperature** (P3, ``measure="temperature"``): the same, with the temperature (°C) of
+  each output step in place of the radial strain — a self-densifying section need not shorten
+  monotonically (a latewood section's height shrinks 6.6 % and then recovers to 2.8 % while its
+  lumens go on closing), while its temperature ramps steadily. Collapse and band formation are then
+  temperatures, and the band window is in °C.
 * **Per-row strain** ε_row(ε) = (lumen area the row has lost) / (initial area inside its cells'
   outer perimeters): the radial strain the row would have if all of its lost lumen area were lost
   height at constant width. The **localisation index** L(ε) is the coefficient of variation
@@ -42,6 +47,28 @@ from dolfdens.outputs import run_folder
 from dolfdens.studies.metrics import value_at_strain
 from dolfdens.studies.runs import run_geometry_path
 from dolfdens.tissue.geometry import TissueGeometry
+
+
+@dataclasses.dataclass(frozen=True)
+class Measure:
+    """What the collapses are measured against: a history column, its label, and its unit."""
+
+    name: str
+    column: str     # in history.csv / the tables' header
+    label: str
+    percent: bool   # shown in %: a fraction
+
+
+#: The loading measures of an analysis: the radial strain (default), or the temperature of a P3 run.
+MEASURES = {"strain": Measure("strain", "strain", "radial strain ε_R", True),
+            "temperature": Measure("temperature", "temperature_C", "temperature (°C)", False)}
+
+
+def measure(name: str) -> Measure:
+    """The :data:`MEASURES` entry ``name``; InputError naming the choices otherwise."""
+    if name not in MEASURES:
+        raise InputError(f"folding against {name!r}: choose one of {', '.join(MEASURES)}")
+    return MEASURES[name]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,9 +116,13 @@ class Band:
 
 @dataclasses.dataclass
 class FoldingAnalysis:
-    """Everything :func:`analyse` finds; arrays per tracheid follow ``ids``, per row follow ``row_y_um``."""
+    """Everything :func:`analyse` finds; arrays per tracheid follow ``ids``, per row follow ``row_y_um``.
 
-    strain: np.ndarray           # (n_t,) radial strain of each output step
+    ``strain``, ``collapse_strain`` and the bands' strains hold the loading ``measure``: the radial
+    strain (a fraction), or for an analysis against temperature the temperature (°C).
+    """
+
+    strain: np.ndarray           # (n_t,) radial strain (or the measure) of each output step
     ids: np.ndarray              # (n,) tracheid ids
     ratio: np.ndarray            # (n_t, n) lumen area ratio
     initial_areas: np.ndarray    # (n,) initial lumen areas, µm²
@@ -106,6 +137,7 @@ class FoldingAnalysis:
     bands: list[Band]
     settings: FoldingSettings
     row_source: str              # "attributes" or "clustered"
+    measure: Measure = MEASURES["strain"]
 
     @property
     def n_rows(self) -> int:
@@ -230,9 +262,10 @@ def localisation_index(row_strain: np.ndarray) -> np.ndarray:
 
 
 def analyse(strain: np.ndarray, areas: np.ndarray, ids: np.ndarray, geometry: TissueGeometry,
-            settings: FoldingSettings = FoldingSettings()) -> FoldingAnalysis:
+            settings: FoldingSettings = FoldingSettings(), against: str = "strain") -> FoldingAnalysis:
     """Collapse analytics of lumen areas ``areas`` (n_t, n; µm²) of tracheids ``ids`` against the
-    radial strain ``strain`` (n_t,), with the undeformed ``geometry`` (module docstring)."""
+    radial strain ``strain`` (n_t,) — or, with ``against="temperature"``, against the temperatures
+    (°C) given as ``strain`` —, with the undeformed ``geometry`` (module docstring)."""
     strain = np.asarray(strain, dtype=float)
     areas = np.asarray(areas, dtype=float)
     ids = np.asarray(ids, dtype=int)
@@ -253,14 +286,39 @@ def analyse(strain: np.ndarray, areas: np.ndarray, ids: np.ndarray, geometry: Ti
                            order=collapse_order(collapse), rows=rows, files=files, centroids=centroids,
                            row_y_um=row_y, row_strain=per_row, localisation=localisation_index(per_row),
                            bands=find_bands(collapse, rows, centroids, ids, settings), settings=settings,
-                           row_source=source)
+                           row_source=source, measure=measure(against))
 
 
 # ---------------------------------------------------------------------------- run folders
-def analyse_run(folder: str | pathlib.Path, settings: FoldingSettings = FoldingSettings()) -> FoldingAnalysis:
-    """:func:`analyse` of a run folder (its ``lumens.csv`` and its mesh's geometry)."""
-    _, strain, areas, ids = run_folder.read_lumens(run_folder.RunFolder(folder).lumens)
-    return analyse(strain, areas, ids, TissueGeometry.load(run_geometry_path(folder)), settings)
+def analyse_run(folder: str | pathlib.Path, settings: FoldingSettings = FoldingSettings(),
+                against: str = "strain") -> FoldingAnalysis:
+    """:func:`analyse` of a run folder (its ``lumens.csv`` and its mesh's geometry), against the
+    radial strain or, for a P3 run, ``against="temperature"`` (its history's, at the lumens' times)."""
+    times, strain, areas, ids = run_folder.read_lumens(run_folder.RunFolder(folder).lumens)
+    if measure(against).name == "temperature":
+        history = run_folder.run_history(folder)
+        if "temperature_C" not in history or len(history["time_s"]) < 2:
+            raise InputError(f"{folder}: its history has no temperature (only P3 runs have one); analyse it "
+                             "against the strain")
+        strain = np.interp(times, history["time_s"], history["temperature_C"])
+    return analyse(strain, areas, ids, TissueGeometry.load(run_geometry_path(folder)), settings, against)
+
+
+#: The band window of an analysis against temperature, as a share of the run's temperature range
+#: (the strain window's 0.05 is a tenth of a crush to 50 %).
+TEMPERATURE_WINDOW_SHARE = 0.1
+
+
+def default_window(folder: str | pathlib.Path, against: str = "strain") -> float:
+    """The band window of :class:`FoldingSettings` by default: 0.05 of strain, or against temperature
+    :data:`TEMPERATURE_WINDOW_SHARE` of the run's temperature range (°C)."""
+    if measure(against).name == "strain":
+        return FoldingSettings().window
+    temperature = run_folder.run_history(folder).get("temperature_C")
+    if temperature is None or len(temperature) < 2:
+        raise InputError(f"{folder}: its history has no temperature (only P3 runs have one); analyse it "
+                         "against the strain")
+    return TEMPERATURE_WINDOW_SHARE * float(np.ptp(temperature))
 
 
 def summary_figures(analysis: FoldingAnalysis, strains=()) -> dict[str, float]:
@@ -295,7 +353,9 @@ def write_tables(analysis: FoldingAnalysis, out: str | pathlib.Path,
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / name for name in TABLES]
     about = {"format": "dolfdens-folding", "version": 1, "settings": dataclasses.asdict(analysis.settings),
-             "row_source": analysis.row_source, "geometry": None, "geometry_sha256": None}
+             "row_source": analysis.row_source, "measure": analysis.measure.name, "geometry": None,
+             "geometry_sha256": None}
+    column = analysis.measure.column
     if geometry_path is not None:
         geometry_path = pathlib.Path(geometry_path)
         about["geometry"] = os.path.relpath(geometry_path.resolve(), out.resolve())
@@ -305,7 +365,7 @@ def write_tables(analysis: FoldingAnalysis, out: str | pathlib.Path,
     with open(paths[0], "w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(["tracheid", "row", "file", "centroid_x_um", "centroid_y_um", "initial_lumen_area_um2",
-                         "final_area_ratio", "collapse_strain", "collapse_order", "band"])
+                         "final_area_ratio", f"collapse_{column}", "collapse_order", "band"])
         for k, tracheid in enumerate(analysis.ids):
             c = analysis.collapse_strain[k]
             writer.writerow([int(tracheid), int(analysis.rows[k]), int(analysis.files[k]),
@@ -315,7 +375,7 @@ def write_tables(analysis: FoldingAnalysis, out: str | pathlib.Path,
     with open(paths[1], "w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(["band", "row", "cells", "row_cells", "position_y_um", "orientation_deg",
-                         "formation_strain", "first_collapse_strain", "tracheids"])
+                         f"formation_{column}", f"first_collapse_{column}", "tracheids"])
         for k, band in enumerate(analysis.bands):
             writer.writerow([k + 1, band.row, len(band.cells), band.row_cells, f"{band.position_y_um:.6g}",
                              "" if not np.isfinite(band.orientation_deg) else f"{band.orientation_deg:.4g}",
@@ -323,13 +383,13 @@ def write_tables(analysis: FoldingAnalysis, out: str | pathlib.Path,
                              " ".join(map(str, band.cells))])
     with open(paths[2], "w", newline="") as handle:
         writer = csv.writer(handle)
-        writer.writerow(["strain"] + [f"row_{r}_strain" for r in range(analysis.n_rows)] + ["localisation_index"])
+        writer.writerow([column] + [f"row_{r}_strain" for r in range(analysis.n_rows)] + ["localisation_index"])
         for t in range(len(analysis.strain)):
             writer.writerow([f"{analysis.strain[t]:.6g}"] + [f"{v:.6g}" for v in analysis.row_strain[t]]
                             + ["" if not np.isfinite(analysis.localisation[t]) else f"{analysis.localisation[t]:.6g}"])
     with open(paths[3], "w", newline="") as handle:
         writer = csv.writer(handle)
-        writer.writerow(["strain"] + [f"lumen_{i}_ratio" for i in analysis.ids])
+        writer.writerow([column] + [f"lumen_{i}_ratio" for i in analysis.ids])
         for t in range(len(analysis.strain)):
             writer.writerow([f"{analysis.strain[t]:.6g}"] + [f"{v:.6g}" for v in analysis.ratio[t]])
     return paths
@@ -393,4 +453,5 @@ def read_tables(folder: str | pathlib.Path) -> tuple[FoldingAnalysis, pathlib.Pa
         bands=[Band(row=int(b[1]), cells=tuple(int(c) for c in b[8].split()), row_cells=int(b[3]),
                     position_y_um=float(b[4]), orientation_deg=_number(b[5]), formation_strain=float(b[6]),
                     first_collapse_strain=float(b[7])) for b in bands],
-        settings=FoldingSettings.from_dict(about["settings"]), row_source=str(about["row_source"])), geometry
+        settings=FoldingSettings.from_dict(about["settings"]), row_source=str(about["row_source"]),
+        measure=measure(about.get("measure", "strain"))), geometry

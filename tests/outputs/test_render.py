@@ -155,3 +155,31 @@ def test_render_refuses_bad_input_naming_it(short_p1_run, tmp_path):
         render.read_frames(tmp_path)
     with pytest.raises(InputError, match="choose one of horizontal_displacement, stress, tracheid"):
         render._field("pressure")
+
+
+@needs_pyvista
+def test_render_picks_the_stills_of_a_p3_run_by_temperature(short_p1_run, tmp_path):
+    """A P3 run's stills are chosen by temperature (its history's temperature_C); a run without one
+    is refused naming the reason, and strains and temperatures together are refused."""
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(short_p1_run, run)
+    files = run_folder.RunFolder(run)
+    plain = dolfdens_render(str(run), "--temperatures", "10")
+    assert plain.returncode == 2 and "no temperature" in plain.stderr
+    rows = run_folder.read_history_rows(files.history)
+    end = float(rows[-1]["time_s"])
+    for row in rows:  # a temperature ramp of 50 °C over the run
+        row["temperature_C"] = 50.0 * float(row["time_s"]) / end
+    run_folder.write_history(files.history, rows)
+    stills = tmp_path / "stills.png"
+    result = dolfdens_render(str(run), "--temperatures", "0", "50 C", "--width", "300", "--out", str(stills))
+    assert result.returncode == 0, result.stderr[-2000:]
+    image = np.asarray(Image.open(stills).convert("RGB")).astype(float)
+    assert image.shape[1] == 2 * 300 and image.std() > 20
+    # the first still is the undeformed section, the second the compressed one (4 % strain)
+    first, second = drawn_box(image, (0, 300)), drawn_box(image, (300, 600))
+    assert second[3] - second[2] < first[3] - first[2]
+    both = dolfdens_render(str(run), "--temperatures", "10", "--strains", "0.1")
+    assert both.returncode == 2 and "not allowed with" in both.stderr

@@ -243,3 +243,47 @@ def test_folding_figures_are_drawn_from_the_tables_and_again_from_a_copy(tmp_pat
     geometry.save(tmp_path / "run" / "mesh" / "grid.geometry.json")
     with pytest.raises(InputError, match="not the geometry the folding analysis"):
         figures.folding_figures(copy)
+
+
+def test_a_p3_run_is_analysed_against_its_temperature(tmp_path):
+    """A self-densifying section's height need not shrink monotonically while its lumens close (on
+    the P3 latewood section it recovers from 6.6 to 2.8 %), its temperature ramps steadily. Lumen
+    areas made to cross the 0.3 ratio at known temperatures, linearly in T, with a strain that rises
+    and falls: against temperature the collapse temperatures are exact, the band window is a tenth
+    of the temperature range (4 °C), and the tables, folding.json and figures say °C."""
+    geometry = grid_geometry()
+    steps = np.arange(25)
+    temperature = 40.0 * steps / 24
+    strain = 0.1 * np.sin(np.pi * steps / 24)
+    at = {5: 8.0, 4: 9.0, 6: 10.0, 2: 25.0, 8: 30.0, 7: 38.0}
+    fake_run(tmp_path / "run", geometry, strain, synthetic_areas(geometry, temperature, at), geometry.ids)
+    with pytest.raises(InputError, match="no temperature"):
+        folding.analyse_run(tmp_path / "run", against="temperature")
+    with open(tmp_path / "run" / "history.csv", "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["step", "time_s", "strain", "temperature_C"])
+        for k in steps:
+            writer.writerow([k, 0.1 * k, strain[k], temperature[k]])
+    assert folding.default_window(tmp_path / "run", "temperature") == pytest.approx(4.0)
+    settings = folding.FoldingSettings(window=folding.default_window(tmp_path / "run", "temperature"))
+    analysis = folding.analyse_run(tmp_path / "run", settings, against="temperature")
+    ids = list(analysis.ids)
+    for tracheid, collapse in at.items():
+        assert analysis.collapse_strain[ids.index(tracheid)] == pytest.approx(collapse, abs=1e-9)
+    assert [analysis.order[ids.index(t)] for t in (5, 4, 6, 2, 8, 7)] == [1, 2, 3, 4, 5, 6]
+    assert len(analysis.bands) == 1 and analysis.bands[0].row == 1
+    assert analysis.bands[0].formation_strain == pytest.approx(9.0, abs=1e-9)
+    # against the strain the same run misorders the late collapses (the strain is falling then)
+    by_strain = folding.analyse_run(tmp_path / "run")
+    assert by_strain.order[ids.index(7)] < by_strain.order[ids.index(8)]
+    out = tmp_path / "analysis"
+    assert main(["folding", str(tmp_path / "run"), "--against", "temperature", "--out", str(out)]) == 0
+    with open(out / "folding_tracheids.csv") as handle:
+        assert "collapse_temperature_C" in next(csv.reader(handle))
+    assert json.loads((out / "folding.json").read_text())["measure"] == "temperature"
+    again, _ = folding.read_tables(out)
+    assert again.measure.name == "temperature"
+    np.testing.assert_allclose(again.collapse_strain, analysis.collapse_strain, rtol=1e-5)
+    assert {p.name for p in out.glob("*.png")} == {figures.COLLAPSE_MAP, figures.LOCALISATION}
+    with pytest.raises(InputError, match="choose one of strain, temperature"):
+        folding.analyse_run(tmp_path / "run", against="pressure")
