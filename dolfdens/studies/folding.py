@@ -21,7 +21,7 @@ Definitions (also in docs/studies.md)
   axis T (0° = a band across the loading direction).
 * **Against temperature** (P3, ``measure="temperature"``): the same, with the temperature (°C) of
   each output step in place of the radial strain — a self-densifying section need not shorten
-  monotonically (a latewood section's height shrinks 6.6 % and then recovers to 2.8 % while its
+  monotonically (a latewood section's height shrinks 6.9 % and then recovers to 2.8 % while its
   lumens go on closing), while its temperature ramps steadily. Collapse and band formation are then
   temperatures, and the band window is in °C.
 * **Per-row strain** ε_row(ε) = (lumen area the row has lost) / (initial area inside its cells'

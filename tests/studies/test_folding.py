@@ -247,7 +247,7 @@ def test_folding_figures_are_drawn_from_the_tables_and_again_from_a_copy(tmp_pat
 
 def test_a_p3_run_is_analysed_against_its_temperature(tmp_path):
     """A self-densifying section's height need not shrink monotonically while its lumens close (on
-    the P3 latewood section it recovers from 6.6 to 2.8 %), its temperature ramps steadily. Lumen
+    the P3 latewood section it recovers from 6.9 to 2.8 %), its temperature ramps steadily. Lumen
     areas made to cross the 0.3 ratio at known temperatures, linearly in T, with a strain that rises
     and falls: against temperature the collapse temperatures are exact, the band window is a tenth
     of the temperature range (4 °C), and the tables, folding.json and figures say °C."""
