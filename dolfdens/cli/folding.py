@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
         done = folding.summary_figures(analysis)
         at = figures.measure_value
         logger.info(f"{folder}: {done['collapsed_cells']}/{len(analysis.ids)} lumens collapsed (ratio < "
-                    f"{settings.threshold:g}), first at {at(analysis.measure, done['first_collapse_strain'])} (tracheid "
+                    f"{settings.threshold:g}), first at {at(analysis.measure, done[f'first_collapse_{analysis.measure.column}'])} (tracheid "
                     f"{done['first_collapse_id']}); rows {analysis.n_rows} ({analysis.row_source}); "
                     f"localisation index up to {done['localisation_max']:.3g}")
         for k, band in enumerate(analysis.bands):

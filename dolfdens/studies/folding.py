@@ -322,19 +322,23 @@ def default_window(folder: str | pathlib.Path, against: str = "strain") -> float
 
 
 def summary_figures(analysis: FoldingAnalysis, strains=()) -> dict[str, float]:
-    """The columns the study table takes from the analytics."""
+    """The columns the study table takes from the analytics: ``first_collapse_strain`` and
+    ``first_band_strain`` — ``first_collapse_temperature_C`` and ``first_band_temperature_C`` for an
+    analysis against temperature, which has no ``localisation@S`` at the radial strains ``strains``."""
     done = np.isfinite(analysis.collapse_strain)
     first = int(np.nanargmin(analysis.collapse_strain)) if done.any() else -1
+    column = analysis.measure.column
     out = {"collapsed_cells": int(done.sum()), "collapsed_fraction": float(done.mean()),
-           "first_collapse_strain": float(analysis.collapse_strain[first]) if first >= 0 else float("nan"),
+           f"first_collapse_{column}": float(analysis.collapse_strain[first]) if first >= 0 else float("nan"),
            "first_collapse_id": int(analysis.ids[first]) if first >= 0 else -1,
            "bands": len(analysis.bands),
-           "first_band_strain": analysis.bands[0].formation_strain if analysis.bands else float("nan"),
+           f"first_band_{column}": analysis.bands[0].formation_strain if analysis.bands else float("nan"),
            "first_band_y_um": analysis.bands[0].position_y_um if analysis.bands else float("nan"),
            "localisation_max": float(np.nanmax(analysis.localisation)) if np.isfinite(analysis.localisation).any()
            else float("nan")}
-    for s in strains:
-        out[f"localisation@{s:g}"] = value_at_strain(analysis.strain, analysis.localisation, s)
+    if analysis.measure.name == "strain":
+        for s in strains:
+            out[f"localisation@{s:g}"] = value_at_strain(analysis.strain, analysis.localisation, s)
     return out
 
 

@@ -50,7 +50,8 @@ def run_folder_row(folder: str | pathlib.Path, strains, folding_settings: dict |
     folding_settings
         :class:`~dolfdens.studies.folding.FoldingSettings` as a dict (the study's
         ``[study.folding]``); the analytics run when the folder has ``lumens.csv`` and its summary
-        names the mesh.
+        names the mesh — against the temperature for a P3 run, whose band window then defaults to a
+        tenth of its temperature range.
     """
     folder = pathlib.Path(folder)
     files = run_folder.RunFolder(folder)
@@ -65,8 +66,13 @@ def run_folder_row(folder: str | pathlib.Path, strains, folding_settings: dict |
     if history and len(history.get("strain", [])):
         row.update(metrics.run_metrics(history, strains, mesh.get("section_area_um2")))
     if files.lumens.is_file() and mesh.get("path"):
+        # a P3 run (its history has a temperature) is analysed against its temperature: its height
+        # need not shrink monotonically (docs/studies.md, "Folding-pattern analytics")
+        against = "temperature" if "temperature_C" in history else "strain"
         try:
-            analysis = folding.analyse_run(folder, folding.FoldingSettings.from_dict(folding_settings or {}))
+            settings = dict(folding_settings or {})
+            settings.setdefault("window", folding.default_window(folder, against))
+            analysis = folding.analyse_run(folder, folding.FoldingSettings.from_dict(settings), against)
         except (InputError, FileNotFoundError, KeyError, ValueError) as error:
             logger.warning(f"{folder}: no folding analytics ({error})")
         else:

@@ -287,3 +287,12 @@ def test_a_p3_run_is_analysed_against_its_temperature(tmp_path):
     assert {p.name for p in out.glob("*.png")} == {figures.COLLAPSE_MAP, figures.LOCALISATION}
     with pytest.raises(InputError, match="choose one of strain, temperature"):
         folding.analyse_run(tmp_path / "run", against="pressure")
+    # a study's table takes the P3 run's folding figures against its temperature
+    from dolfdens.studies import study_table
+
+    figures_row = folding.summary_figures(analysis, (0.3,))
+    assert figures_row["first_collapse_temperature_C"] == pytest.approx(8.0, abs=1e-9)
+    assert figures_row["first_band_temperature_C"] == pytest.approx(9.0, abs=1e-9)
+    assert "first_collapse_strain" not in figures_row and "localisation@0.3" not in figures_row
+    row = study_table.run_folder_row(tmp_path / "run", (0.3,))
+    assert row["first_collapse_temperature_C"] == pytest.approx(8.0, abs=1e-9) and row["bands"] == 1
