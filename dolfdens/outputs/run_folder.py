@@ -10,7 +10,8 @@ A run writes everything into one folder (docs/running.md, "What a run writes")::
     summary.json       inputs, versions, mesh figures, steps, increment, mass scaling, wall time,
                        how the run ended (and how to resume it)
     checkpoint/        the state at the last checkpoint (``dolfdens run --resume DIR``); the run
-                       loop's own state is ``checkpoint/run.json``
+                       loop's own state is ``checkpoint/run.json``. Written as
+                       ``checkpoint.partial/`` and swapped in whole (:func:`commit_checkpoint`)
     checkpoint_failed/ the last good state of a run that aborted
     mesh/tissue.*      the mesh a run made from a geometry or an image
 
@@ -52,6 +53,11 @@ FIELDS_DATA = str(pathlib.PurePath(FIELDS).with_suffix(".h5"))
 CHECKPOINT = "checkpoint"
 #: The run loop's state inside :data:`CHECKPOINT` (output index, snapshots done, energy integrals).
 CHECKPOINT_STATE = "run.json"
+#: A checkpoint being written: it replaces :data:`CHECKPOINT` whole once complete (its run.json is
+#: written last), so that a run killed while writing keeps its previous checkpoint.
+CHECKPOINT_PARTIAL = "checkpoint.partial"
+#: The previous checkpoint during that swap.
+CHECKPOINT_OLD = "checkpoint.old"
 #: The last good state of a run that aborted.
 CHECKPOINT_FAILED = "checkpoint_failed"
 #: Stem of the mesh a run made from a geometry or an image (relative to the run folder).
@@ -108,6 +114,8 @@ class RunFolder:
     fields_data = _inside(FIELDS_DATA)
     checkpoint = _inside(CHECKPOINT)
     checkpoint_state = _inside(CHECKPOINT, CHECKPOINT_STATE)
+    checkpoint_partial = _inside(CHECKPOINT_PARTIAL)
+    checkpoint_old = _inside(CHECKPOINT_OLD)
     checkpoint_failed = _inside(CHECKPOINT_FAILED)
     mesh_stem = _inside(MESH_STEM)
 
@@ -340,8 +348,37 @@ def read_summary(path: str | pathlib.Path) -> dict | None:
 
 
 def resumable(folder: str | pathlib.Path) -> bool:
-    """Whether the run in ``folder`` can be resumed: it has a checkpoint of the run loop."""
-    return RunFolder(folder).checkpoint_state.is_file()
+    """Whether the run in ``folder`` can be resumed: it has a checkpoint of the run loop (or a
+    complete one that a kill left in the middle of its swap, :func:`recover_checkpoint`)."""
+    paths = RunFolder(folder)
+    return any((directory / CHECKPOINT_STATE).is_file()
+               for directory in (paths.checkpoint, paths.checkpoint_partial, paths.checkpoint_old))
+
+
+def commit_checkpoint(folder: str | pathlib.Path) -> None:
+    """Put the complete :data:`CHECKPOINT_PARTIAL` of ``folder`` in the place of its checkpoint (one
+    process): the old one is moved aside, the new one renamed into place, the old one removed."""
+    paths = RunFolder(folder)
+    shutil.rmtree(paths.checkpoint_old, ignore_errors=True)
+    if paths.checkpoint.exists():
+        os.replace(paths.checkpoint, paths.checkpoint_old)
+    os.replace(paths.checkpoint_partial, paths.checkpoint)
+    shutil.rmtree(paths.checkpoint_old, ignore_errors=True)
+
+
+def recover_checkpoint(folder: str | pathlib.Path) -> bool:
+    """Finish a checkpoint swap that a kill interrupted (one process): without a complete
+    checkpoint, a complete :data:`CHECKPOINT_PARTIAL` (its run.json is written last) takes its
+    place, or else the :data:`CHECKPOINT_OLD` moved aside. Returns whether there is a checkpoint."""
+    paths = RunFolder(folder)
+    if paths.checkpoint_state.is_file():
+        return True
+    for candidate in (paths.checkpoint_partial, paths.checkpoint_old):
+        if (candidate / CHECKPOINT_STATE).is_file():
+            shutil.rmtree(paths.checkpoint, ignore_errors=True)
+            os.replace(candidate, paths.checkpoint)
+            return True
+    return False
 
 
 def run_status(folder: str | pathlib.Path) -> tuple[str, str | None]:
@@ -364,8 +401,9 @@ def run_status(folder: str | pathlib.Path) -> tuple[str, str | None]:
     return PENDING, None
 
 
-def write_checkpoint_state(folder: str | pathlib.Path, state: dict) -> None:
-    """Write the run loop's state next to the solver's checkpoint (``checkpoint/run.json``).
+def write_checkpoint_state(folder: str | pathlib.Path, state: dict, directory: str | pathlib.Path | None = None) -> None:
+    """Write the run loop's state next to the solver's checkpoint (``checkpoint/run.json``), whole
+    or not at all (a temporary file renamed into place).
 
     Parameters
     ----------
@@ -373,8 +411,13 @@ def write_checkpoint_state(folder: str | pathlib.Path, state: dict) -> None:
         The run folder; its checkpoint folder must exist.
     state
         Plain data (output index, step, snapshots done, energy integrals in pJ·s …).
+    directory
+        The checkpoint folder to write into (default the run folder's :data:`CHECKPOINT`).
     """
-    RunFolder(folder).checkpoint_state.write_text(json.dumps(state))
+    path = (RunFolder(folder).checkpoint if directory is None else pathlib.Path(directory)) / CHECKPOINT_STATE
+    partial = path.with_name(path.name + ".partial")
+    partial.write_text(json.dumps(state))
+    os.replace(partial, path)
 
 
 def read_checkpoint_state(folder: str | pathlib.Path) -> dict:
@@ -390,7 +433,7 @@ def discard_stopped_state(folder: str | pathlib.Path) -> None:
     """
     paths = RunFolder(folder)
     paths.summary.unlink(missing_ok=True)
-    for stale in (paths.checkpoint, paths.checkpoint_failed):
+    for stale in (paths.checkpoint, paths.checkpoint_partial, paths.checkpoint_old, paths.checkpoint_failed):
         shutil.rmtree(stale, ignore_errors=True)
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import pathlib
+import shutil
 import subprocess
 import time as _time
 
@@ -310,13 +311,20 @@ class Run:
 
     # ---------------------------------------------------------------- checkpoints
     def save_checkpoint(self) -> None:
-        self.dens.solver.save_checkpoint(self.files.checkpoint)
+        """Write the checkpoint into ``checkpoint.partial`` and swap it in whole once complete: a run
+        killed while writing (a node lost, a job's time limit) keeps its previous checkpoint."""
+        partial = self.files.checkpoint_partial
+        if self.comm.rank == 0:
+            shutil.rmtree(partial, ignore_errors=True)
+        self.comm.barrier()
+        self.dens.solver.save_checkpoint(partial)
         self.recorder.write_tables()
         if self.comm.rank == 0:
             state = {"output_index": self.output_index, "step": self.dens.solver.step,
                      "wall_time_s": self.wall_time(),
                      "configuration": _model_configuration(self.config), **self.recorder.state()}
-            run_folder.write_checkpoint_state(self.out, state)
+            run_folder.write_checkpoint_state(self.out, state, partial)
+            run_folder.commit_checkpoint(self.out)
         self.comm.barrier()
 
     def load_checkpoint(self) -> None:
@@ -518,6 +526,9 @@ def resume(out: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,
            stop_after_outputs: int | None = None, label: str | None = None) -> RunResult:
     """Continue the run in ``out`` from its checkpoint (same number of ranks)."""
     files = run_folder.RunFolder(out)
+    if comm.rank == 0:  # a kill in the middle of a checkpoint's swap leaves it to finish
+        run_folder.recover_checkpoint(out)
+    comm.barrier()
     if not run_folder.resumable(out):
         raise FileNotFoundError(f"no checkpoint to resume in {str(files.path)!r} "
                                 f"({run_folder.CHECKPOINT}/{run_folder.CHECKPOINT_STATE} missing)")

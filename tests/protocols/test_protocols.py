@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import pathlib
 
 import numpy as np
@@ -128,6 +129,37 @@ def test_resumed_run_ends_with_the_same_history(short_p1_run, tmp_path):
     # the resumed run's wall time is that of both segments (the checkpoint kept the first's)
     summary = json.loads((tmp_path / "halves" / "summary.json").read_text())
     assert summary["wall_time_s"] == pytest.approx(kept + summary["wall_time_segment_s"], abs=1e-3)
+
+
+def test_a_run_killed_while_writing_its_checkpoint_resumes_from_a_whole_one(short_p1_run, tmp_path):
+    """A checkpoint is written beside the last one and swapped in whole: a run killed while writing
+    (a half-written checkpoint.partial, no run.json in it) resumes from its previous checkpoint,
+    and one killed between the two renames of the swap (only checkpoint.old left) from that — both
+    end with the history of the run that went straight through; a finished swap leaves neither."""
+    import shutil
+
+    from dolfdens.outputs import run_folder
+    from dolfdens.protocols.config import load_config
+
+    config = load_config(short_p1_run / "config.toml")
+    straight = run_folder.read_history_rows(short_p1_run / "history.csv")
+    stopped = runner.run(config, tmp_path / "stopped", MPI.COMM_SELF, stop_after_outputs=5)
+    files = run_folder.RunFolder(tmp_path / "stopped")
+    assert files.checkpoint_state.is_file()
+    assert not files.checkpoint_partial.exists() and not files.checkpoint_old.exists()
+    assert stopped.status == "interrupted"
+    writing = tmp_path / "killed_while_writing"
+    shutil.copytree(tmp_path / "stopped", writing)
+    partial = run_folder.RunFolder(writing).checkpoint_partial
+    partial.mkdir()
+    (partial / "rank0.h5").write_bytes(b"half an HDF5 file")
+    assert_resumes_to(writing, straight)
+    swapping = tmp_path / "killed_while_swapping"
+    shutil.copytree(tmp_path / "stopped", swapping)
+    moved = run_folder.RunFolder(swapping)
+    os.replace(moved.checkpoint, moved.checkpoint_old)
+    assert run_folder.resumable(swapping) and run_folder.run_status(swapping)[0] != run_folder.FINISHED
+    assert_resumes_to(swapping, straight)
 
 
 def test_a_resume_with_another_model_is_refused_naming_what_changed(tiny_ew, tmp_path):
