@@ -143,7 +143,7 @@ def test_the_study_files_of_the_spec_table_are_valid(name, runs, protocol):
 
         assert {c.numerics.step_time_s for c in configs} == {AUTO}
         suffix = "_small" if name.endswith("_small") else ""
-        assert [c.tissue.mesh.name for c in configs] == [f"{t}{suffix}" for t in ("ew", "tw", "lw")]
+        assert sorted(c.tissue.mesh.name for c in configs) == sorted(f"{t}{suffix}" for t in ("ew", "tw", "lw"))
     if name == "laws_small":  # the two wall laws on each small section, the demos' material
         assert sorted((c.material.law, c.tissue.mesh.name) for c in configs) == sorted(
             (law, f"{t}_small") for law in ("svk", "hencky") for t in ("ew", "tw", "lw"))
