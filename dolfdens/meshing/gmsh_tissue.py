@@ -606,6 +606,8 @@ def _locate(points: np.ndarray, corners: np.ndarray) -> np.ndarray:
 #: DOLFINx's node order of the 6-node triangle in gmsh's: v0 v1 v2, then the mid-side nodes of
 #: edges (1,2), (0,2), (0,1) (gmsh: (0,1), (1,2), (2,0)).
 GMSH_TO_DOLFINX_TRIANGLE6 = np.array([0, 1, 2, 4, 5, 3])
+#: (mid-side node, its edge's two corners) of the 6-node triangle in DOLFINx order.
+MID_SIDE_EDGES = ((3, (1, 2)), (4, (0, 2)), (5, (0, 1)))
 
 
 def p2_jacobians(x: np.ndarray) -> np.ndarray:
@@ -641,7 +643,7 @@ def edge_bulges(x: np.ndarray) -> np.ndarray:
     chord's length, of each 6-node triangle ``x`` (cells, 6, 2; DOLFINx order), (cells,): 0 for a
     straight-sided element, tan(θ/4)/2 for an edge that is a circular arc turning through θ."""
     bulge = np.zeros(len(x))
-    for mid, (i, j) in ((3, (1, 2)), (4, (0, 2)), (5, (0, 1))):
+    for mid, (i, j) in MID_SIDE_EDGES:
         chord = np.linalg.norm(x[:, j] - x[:, i], axis=1)
         offset = np.linalg.norm(x[:, mid] - 0.5 * (x[:, i] + x[:, j]), axis=1)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -710,9 +712,8 @@ def _untangle(gmsh, optimise: bool = True) -> int:
         cells, x, bad = _gmsh_triangles(gmsh)
         if not bad.any():
             return 0
-        # DOLFINx order: mid-side node 3 on edge (1, 2), 4 on (0, 2), 5 on (0, 1)
         for cell in cells[bad]:
-            for mid, (i, j) in ((3, (1, 2)), (4, (0, 2)), (5, (0, 1))):
+            for mid, (i, j) in MID_SIDE_EDGES:
                 middle = 0.5 * (x[cell[i]] + x[cell[j]])
                 parametric = gmsh.model.mesh.getNode(int(cell[mid]))[1]  # 2 values in 4.8, 4 in 4.13
                 gmsh.model.mesh.setNode(int(cell[mid]), [float(middle[0]), float(middle[1]), 0.0], list(parametric))

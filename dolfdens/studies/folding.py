@@ -296,11 +296,8 @@ def analyse_run(folder: str | pathlib.Path, settings: FoldingSettings = FoldingS
     radial strain or, for a P3 run, ``against="temperature"`` (its history's, at the lumens' times)."""
     times, strain, areas, ids = run_folder.read_lumens(run_folder.RunFolder(folder).lumens)
     if measure(against).name == "temperature":
-        history = run_folder.run_history(folder)
-        if "temperature_C" not in history or len(history["time_s"]) < 2:
-            raise InputError(f"{folder}: its history has no temperature (only P3 runs have one); analyse it "
-                             "against the strain")
-        strain = np.interp(times, history["time_s"], history["temperature_C"])
+        history_times, temperatures = _run_temperatures(folder)
+        strain = np.interp(times, history_times, temperatures)
     return analyse(strain, areas, ids, TissueGeometry.load(run_geometry_path(folder)), settings, against)
 
 
@@ -314,11 +311,16 @@ def default_window(folder: str | pathlib.Path, against: str = "strain") -> float
     :data:`TEMPERATURE_WINDOW_SHARE` of the run's temperature range (°C)."""
     if measure(against).name == "strain":
         return FoldingSettings().window
-    temperature = run_folder.run_history(folder).get("temperature_C")
-    if temperature is None or len(temperature) < 2:
+    return TEMPERATURE_WINDOW_SHARE * float(np.ptp(_run_temperatures(folder)[1]))
+
+
+def _run_temperatures(folder: str | pathlib.Path) -> tuple[np.ndarray, np.ndarray]:
+    """(times s, temperatures °C) of a run's history; InputError for a run without them (not P3)."""
+    history = run_folder.run_history(folder)
+    if "temperature_C" not in history or len(history["time_s"]) < 2:
         raise InputError(f"{folder}: its history has no temperature (only P3 runs have one); analyse it "
                          "against the strain")
-    return TEMPERATURE_WINDOW_SHARE * float(np.ptp(temperature))
+    return history["time_s"], history["temperature_C"]
 
 
 def summary_figures(analysis: FoldingAnalysis, strains=()) -> dict[str, float]:
