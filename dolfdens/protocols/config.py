@@ -187,6 +187,12 @@ class OutputConfig:
     plots: bool = True
 
 
+#: The tables that define a run's model and its time stepping — what its results depend on. The
+#: [output] table only chooses what is written besides (fields, snapshots, plots): a run may be
+#: resumed, and a study's run folder or record kept, under another one.
+MODEL_TABLES = ("tissue", "material", "protocol", "numerics")
+
+
 @dataclasses.dataclass(frozen=True)
 class RunConfig:
     tissue: TissueConfig

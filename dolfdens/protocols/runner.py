@@ -26,7 +26,7 @@ from dolfdens.model import materials
 from dolfdens.outputs import pictures, render, run_folder
 from dolfdens.outputs.xdmf import DeformedSeries
 from dolfdens.protocols import setup
-from dolfdens.protocols.config import RunConfig, load_config, reaches_strain, to_toml
+from dolfdens.protocols.config import MODEL_TABLES, RunConfig, load_config, reaches_strain, to_toml
 from dolfdens.solvers import checkpoint
 from dolfdens.solvers.explicit import StopRequested
 from dolfdens.versions import stack_versions
@@ -486,19 +486,15 @@ def run(config: RunConfig, out: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WO
     return Run(config, out, comm, label=label).execute(stop_after_outputs)
 
 
-#: The tables that define the model and its time stepping (the output table may change on a resume).
-_MODEL_TABLES = ("tissue", "material", "protocol", "numerics")
-
-
 def _model_configuration(config) -> dict:
     """The model's tables as JSON data, file paths absolute: the run folder's config.toml holds
     them absolute, and a run started with a relative path is resumed from that file."""
     data = config.to_dict()
-    for table in _MODEL_TABLES:
+    for table in MODEL_TABLES:
         for key, value in dataclasses.asdict(getattr(config, table)).items():
             if isinstance(value, pathlib.Path):
                 data[table][key] = str(value.resolve())
-    return json.loads(json.dumps({table: data[table] for table in _MODEL_TABLES}))
+    return json.loads(json.dumps({table: data[table] for table in MODEL_TABLES}))
 
 
 def _changed_keys(saved: dict | None, current: dict) -> list[str]:

@@ -10,23 +10,26 @@ its folding analytics read (:mod:`dolfdens.studies.study_table`), so a restored 
 run itself there; its fields (pictures, snapshots, ``fields.xdmf``) are not kept.
 
 A record is put back only for a point whose folder holds nothing yet (no summary, no checkpoint),
-and only when it was made from the same configuration — every key, the tissue files compared by
+and only when it was made from the same model — every key of the model's tables (not [output],
+which only chooses the fields and pictures written besides), the tissue files compared by
 their content (so a record made in another checkout of the repository is taken, and one made on a
 mesh since regenerated is not). The functions take the study's points and plain paths, and are
 called on one rank.
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import pathlib
 import shutil
 from typing import Any
 
+from dolfdens.errors import InputError
 from dolfdens.log import get_logger
 from dolfdens.meshing.load import mesh_files
 from dolfdens.outputs import run_folder
-from dolfdens.protocols.config import RunConfig, to_toml
+from dolfdens.protocols.config import MODEL_TABLES, RunConfig, load_config, to_toml
 
 logger = get_logger("sweep")
 
@@ -69,6 +72,16 @@ def comparable(config: RunConfig) -> dict[str, Any]:
     return data
 
 
+def _made_with(files: run_folder.RunFolder, config: RunConfig) -> RunConfig:
+    """``config`` with the [output] table the run in ``files`` was made with (a study keeps a run
+    made under other output settings), as its own config.toml says."""
+    try:
+        own = load_config(files.config)
+    except (OSError, InputError):
+        return config
+    return dataclasses.replace(config, output=own.output)
+
+
 def save_record(folder: str | pathlib.Path, config: RunConfig, destination: str | pathlib.Path) -> list[pathlib.Path]:
     """Copy the record of the run in ``folder`` (made from ``config``) to ``destination``.
 
@@ -88,7 +101,8 @@ def save_record(folder: str | pathlib.Path, config: RunConfig, destination: str 
         target = destination / made_mesh.relative_to(folder)
         target.parent.mkdir(parents=True, exist_ok=True)
         written.append(pathlib.Path(shutil.copyfile(made_mesh, target)))
-    about = {"status": status, "configuration": comparable(config), "tissue_sha256": tissue_sha256(config)}
+    about = {"status": status, "configuration": comparable(_made_with(files, config)),
+             "tissue_sha256": tissue_sha256(config)}
     (destination / RECORD_ABOUT).write_text(json.dumps(about, indent=1))
     return written + [destination / RECORD_ABOUT]
 
@@ -104,7 +118,7 @@ def record_mismatch(record: str | pathlib.Path, config: RunConfig) -> str | None
         return f"it records a run that is {about.get('status')!r}"
     wanted = comparable(config)
     stored = about.get("configuration", {})
-    for table in wanted:
+    for table in MODEL_TABLES:  # [output] only chooses what else the run wrote
         for key in wanted[table]:
             if stored.get(table, {}).get(key) != wanted[table][key]:
                 return (f"it was made with [{table}] {key} = {stored.get(table, {}).get(key)!r}, "

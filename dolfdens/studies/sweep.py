@@ -344,7 +344,11 @@ def _normalised(config: RunConfig) -> dict:
 
 
 def check_folder_config(point: StudyPoint, folder: pathlib.Path) -> None:
-    """Refuse to reuse a run folder that holds a run of another configuration (names the first key)."""
+    """Refuse to reuse a run folder that holds a run of another model (names the first key).
+
+    Only the model's tables count (:data:`~dolfdens.protocols.config.MODEL_TABLES`): a run made
+    with other [output] settings has the same results, only other fields and pictures beside them
+    (as a resumed run may), and hours of computing are not thrown away for a frame count."""
     stored = run_folder.RunFolder(folder).config
     if not stored.is_file():
         return
@@ -354,7 +358,7 @@ def check_folder_config(point: StudyPoint, folder: pathlib.Path) -> None:
         raise InputError(f"run folder {str(folder)!r}: its config.toml no longer reads as a run ({error}); "
                          "remove the folder to run the point again") from None
     new = _normalised(point.config)
-    for table in new:
+    for table in run_config.MODEL_TABLES:
         for key in new[table]:
             if old[table].get(key) != new[table][key]:
                 raise InputError(f"run folder {str(folder)!r} holds a run with [{table}] {key} = "

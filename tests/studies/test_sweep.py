@@ -289,6 +289,29 @@ def test_a_run_folder_of_another_configuration_is_not_reused(tiny_mesh, tmp_path
         sweep.run_sweep(changed, MPI.COMM_SELF, figures=False)
 
 
+def test_a_run_made_under_other_output_settings_is_kept(tiny_mesh, tmp_path):
+    """[output] does not change a run's results: a study whose frame count or snapshot strains
+    changed keeps its finished runs, and takes the records of runs made so; its record of a kept
+    run says the output settings the run was made with."""
+    from dolfdens.studies import records
+
+    data = {"base": base_tables(tiny_mesh, strain=0.01, step_time="0.05 s"), "grid": {"material.red": [1.0]}}
+    study = sweep.study_from_dict(data, tmp_path, "s", out=tmp_path / "study")
+    published = tmp_path / "published"
+    assert sweep.run_sweep(study, MPI.COMM_SELF, figures=False, records=published).ran == ["red-1"]
+    data["base"]["output"] = {"field_frames": 3, "snapshot_strains": [0.005], "plots": False}
+    changed = sweep.study_from_dict(data, tmp_path, "s", out=tmp_path / "study")
+    assert changed.points[0].config.output != study.points[0].config.output
+    again = sweep.run_sweep(changed, MPI.COMM_SELF, figures=False)
+    assert again.ran == [] and again.skipped == ["red-1"]
+    records.save_records(changed, tmp_path / "published_again")  # as a sweep's --publish does
+    about = json.loads((tmp_path / "published_again" / records.RECORDS / "red-1" / records.RECORD_ABOUT).read_text())
+    assert about["configuration"]["output"]["field_frames"] == study.points[0].config.output.field_frames
+    assert records.record_mismatch(published / records.RECORDS / "red-1", changed.points[0].config) is None
+    shutil.rmtree(changed.out)
+    assert records.restore_records(changed, published) == ["red-1"]
+
+
 # ---------------------------------------------------------------------------- MPI
 @pytest.mark.mpi(min_size=2)
 def test_two_groups_of_one_rank_give_the_serial_results(tiny_mesh, tmp_path_factory):
