@@ -20,6 +20,7 @@ from mpi4py import MPI
 
 from dolfdens.errors import InputError
 from dolfdens.protocols import runner
+from dolfdens.protocols.config import MODEL_TABLES
 from dolfdens.studies import sweep
 from dolfdens.studies.study_table import read_table
 
@@ -92,7 +93,7 @@ def test_study_files_are_refused_naming_the_key(tiny_mesh, tmp_path, change, mes
 
 STUDY_FILES = [
     ("p1_moisture_red", 30, "P1"), ("p2_frequency_amplitude", 16, "P2"), ("p3_tissues", 3, "P3"),
-    ("p1_ew_small", 6, "P1"), ("p1_tissues_small", 3, "P1"), ("step_time_auto_small", 3, "P1"), ("step_time_auto", 3, "P1"),
+    ("p1_ew_small", 6, "P1"), ("p1_tissues_small", 3, "P1"), ("step_time_auto_small", 3, "P1"), ("step_time_auto", 6, "P1"),
     ("laws_small", 6, "P1"),
     ("p1_corners_ew_small", 4, "P1"), ("p1_corners_tw_small", 4, "P1"), ("p1_corners_lw_small", 4, "P1"),
     ("p2_map_small", 10, "P2"), ("p1_moisture_red_small", 12, "P1"),
@@ -141,9 +142,18 @@ def test_the_study_files_of_the_spec_table_are_valid(name, runs, protocol):
     if name.startswith("step_time_auto"):
         from dolfdens.protocols.config import AUTO
 
-        assert {c.numerics.step_time_s for c in configs} == {AUTO}
         suffix = "_small" if name.endswith("_small") else ""
-        assert sorted(c.tissue.mesh.name for c in configs) == sorted(f"{t}{suffix}" for t in ("ew", "tw", "lw"))
+        # the study-size sections also at the demos' 3 s, the P1 tissue study's runs at 12 %
+        step_times = [AUTO] if suffix else [AUTO, 3.0]
+        assert sorted((str(c.numerics.step_time_s), c.tissue.mesh.name) for c in configs) == sorted(
+            (str(step), f"{t}{suffix}") for step in step_times for t in ("ew", "tw", "lw"))
+        if not suffix:
+            tissues = {p.config.tissue.mesh.name: p.config for p in sweep.load_study(
+                REPO / "demos" / "studies" / "p1_tissues.toml").points if p.config.material.moisture == 0.12}
+            for c in configs:
+                if c.numerics.step_time_s == 3.0:
+                    same = tissues[c.tissue.mesh.name]
+                    assert all(getattr(c, t) == getattr(same, t) for t in MODEL_TABLES)
     if name == "laws_small":  # the two wall laws on each small section, the demos' material
         assert sorted((c.material.law, c.tissue.mesh.name) for c in configs) == sorted(
             (law, f"{t}_small") for law in ("svk", "hencky") for t in ("ew", "tw", "lw"))
