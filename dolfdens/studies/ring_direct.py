@@ -53,6 +53,8 @@ DEFAULT_SLAB_UM = 30.0
 #: study's), side by side; its figure is drawn from them alone.
 COMPARISON_TABLE = "ring_direct.csv"
 CURVES_TABLE = "ring_direct_curves.csv"
+#: The cells of each zone of the ring beside those of the section each zone's curve came from.
+CELLS_TABLE = "ring_direct_cells.csv"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -134,6 +136,51 @@ def ring_zones(geometry: TissueGeometry) -> RingZones:
     composition = Composition(tuple(n for n, k in zip(morphometry.TISSUES, keep) if k), bounds[:-1][keep],
                               bounds[1:][keep])
     return RingZones(composition, geometry.ids, classes, disagreeing / len(tracheids))
+
+
+def cell_statistics(geometry: TissueGeometry, cells: np.ndarray | None = None) -> dict:
+    """What the series model takes for granted about a zone — that its cells are those of the
+    section its curve came from — in numbers: of the tracheids ``cells`` (a boolean mask over
+    ``geometry.tracheids``; all when None) the count, mean lumen area (µm²), mean wall thickness
+    (µm), their lumen fraction Σ lumen area / Σ outer area (the CML between them left out, so that a
+    band of a ring and a whole section are measured alike) and the median of Mork's index."""
+    tracheids = geometry.tracheids
+    chosen = np.ones(len(tracheids), dtype=bool) if cells is None else np.asarray(cells, dtype=bool)
+    picked = [t for t, keep in zip(tracheids, chosen) if keep]
+    if not picked:
+        nan = float("nan")
+        return {"tracheids": 0, "lumen_area_um2": nan, "wall_thickness_um": nan, "lumen_fraction": nan,
+                "mork_index": nan}
+    width = np.array([float(t.attributes.get("file_width_um", np.ptp(t.outer[:, 0]))) for t in picked])
+    lumen = np.array([t.lumen_area for t in picked])
+    wall = np.array([t.wall_thickness for t in picked])
+    return {"tracheids": len(picked), "lumen_area_um2": float(lumen.mean()), "wall_thickness_um": float(wall.mean()),
+            "lumen_fraction": float(lumen.sum() / sum(t.outer_area for t in picked)),
+            "mork_index": float(np.median(morphometry.mork_index(lumen, wall, width)))}
+
+
+def zone_cells(geometry: TissueGeometry, composition: Composition, curves: dict[str, TissueCurve]) -> list[dict]:
+    """Rows of :data:`CELLS_TABLE`: for each zone the :func:`cell_statistics` of the ring's tracheids
+    whose lumen centre lies in it (``source`` = ring), and of the section its tissue's curve was
+    run on (``source`` = curve; its geometry found through the run folder, and the row left out for
+    a curve read from a CSV file)."""
+    centre_y = np.array([t.centroid[1] for t in geometry.tracheids])
+    rows = []
+    for k, tissue in enumerate(composition.tissue):
+        start, end = composition.start_um[k], composition.end_um[k]
+        inside = (centre_y >= start) & ((centre_y < end) | (k == len(composition.tissue) - 1))
+        rows.append({"tissue": tissue, "source": "ring", "start_um": start, "end_um": end,
+                     **cell_statistics(geometry, inside)})
+        curve = curves.get(tissue)
+        path = pathlib.Path(curve.source) if curve is not None and curve.source else None
+        if path is not None and path.is_dir():
+            try:
+                section = TissueGeometry.load(run_geometry_path(path))
+            except (OSError, InputError, ValueError):
+                continue  # the curve's run folder no longer finds its tissue
+            rows.append({"tissue": tissue, "source": "curve", "start_um": float("nan"), "end_um": float("nan"),
+                         **cell_statistics(section)})
+    return rows
 
 
 def slab_levels(composition: Composition, slab_um: float = DEFAULT_SLAB_UM) -> tuple[np.ndarray, np.ndarray]:
@@ -281,15 +328,22 @@ def ring_curves(curves: dict[str, TissueCurve], composition: Composition, direct
 
 def direct_comparison(folder: str | pathlib.Path, curves: dict[str, TissueCurve], pressures,
                       composition: Composition | None = None, band_um: float = DEFAULT_BAND_UM,
-                      slab_um: float = DEFAULT_SLAB_UM) -> tuple[list[dict], list[dict], RingZones | None]:
+                      slab_um: float = DEFAULT_SLAB_UM) -> tuple[list[dict], list[dict], RingZones | None, list[dict]]:
     """The comparison of a direct ring run folder against the series model of ``curves``: the
-    tables' rows (:func:`compare`, :func:`ring_curves`) and the zones found in the run's geometry
-    (None when ``composition`` is given)."""
-    zones = None
+    tables' rows (:func:`compare`, :func:`ring_curves`), the zones found in the run's geometry
+    (None when ``composition`` is given) and the zones' cells beside the curves' (:func:`zone_cells`)."""
+    zones, geometry = None, None
     if composition is None:
-        zones = ring_zones(TissueGeometry.load(run_geometry_path(folder)))
+        geometry = TissueGeometry.load(run_geometry_path(folder))
+        zones = ring_zones(geometry)
         composition = zones.composition
+    else:  # zones given: the cells are compared only if the run's tissue is still found
+        try:
+            geometry = TissueGeometry.load(run_geometry_path(folder))
+        except (OSError, InputError):
+            geometry = None
     levels, slab_zone = slab_levels(composition, slab_um)
     direct = read_direct_run(folder, levels, band_um)
+    cells = zone_cells(geometry, composition, curves) if geometry is not None else []
     return (compare(curves, composition, direct, slab_zone, pressures), ring_curves(curves, composition, direct),
-            zones)
+            zones, cells)

@@ -196,7 +196,7 @@ def test_a_ring_that_acts_in_series_matches_the_model(tmp_path):
     write_direct_run(tmp_path / "run", geometry, MODULI)
     curves = {name: linear_curve(name, modulus) for name, modulus in MODULI.items()}
     pressures = [0.3, 1.0, 1.7]
-    rows, curve_rows, zones = ring_direct.direct_comparison(tmp_path / "run", curves, pressures, band_um=BAND)
+    rows, curve_rows, zones, _ = ring_direct.direct_comparison(tmp_path / "run", curves, pressures, band_um=BAND)
     assert zones.composition.tissue == ("EW", "TW", "LW")
     for row in rows:  # every zone, slab and the ring as a whole, at every pressure
         assert row["direct_strain"] == pytest.approx(row["model_strain"], abs=1e-12), row
@@ -212,7 +212,7 @@ def test_a_softer_zone_in_the_ring_shows_against_the_model(tmp_path):
     """The direct run's transition wood twice as soft as its curve: the comparison says so, zone by zone."""
     write_direct_run(tmp_path / "run", ring_geometry(RING), {**MODULI, "TW": 20.0})
     curves = {name: linear_curve(name, modulus) for name, modulus in MODULI.items()}
-    rows, _, _ = ring_direct.direct_comparison(tmp_path / "run", curves, [1.0], band_um=BAND)
+    rows, _, _, _ = ring_direct.direct_comparison(tmp_path / "run", curves, [1.0], band_um=BAND)
     zone = {r["tissue"]: r for r in rows if r["kind"] == "zone"}
     assert zone["TW"]["direct_strain"] == pytest.approx(2 * zone["TW"]["model_strain"], rel=1e-12)
     assert zone["EW"]["direct_strain"] == pytest.approx(zone["EW"]["model_strain"], abs=1e-12)
@@ -220,10 +220,39 @@ def test_a_softer_zone_in_the_ring_shows_against_the_model(tmp_path):
     assert ring["direct_strain"] > ring["model_strain"]
 
 
+def test_the_zones_cells_beside_the_sections_their_curves_came_from(tmp_path):
+    """Each zone's cells in numbers, and those of the section the zone's curve was run on (found
+    through that run's folder): the rectangles' lumen areas, walls and lumen fractions by hand."""
+    write_direct_run(tmp_path / "run", ring_geometry(RING), MODULI)
+    section = tmp_path / "ew_run"  # an EW curve run on a section of three EW cells in one file
+    section.mkdir()
+    ring_geometry([[0, 0, 0]]).save(str(section / "ew") + ".geometry.json")
+    (section / "summary.json").write_text(json.dumps({"mesh": {"path": str(section / "ew"), "initial_porosity": 0.5}}))
+    curves = {name: linear_curve(name, modulus) for name, modulus in MODULI.items()}
+    curves["EW"] = TissueCurve("EW", curves["EW"].strain, curves["EW"].stress, 0.5, source=str(section))
+    *_, cells = ring_direct.direct_comparison(tmp_path / "run", curves, [1.0], band_um=BAND)
+    assert [(r["tissue"], r["source"]) for r in cells] == [("EW", "ring"), ("EW", "curve"), ("TW", "ring"),
+                                                           ("LW", "ring")]
+    counts = {0: 4, 1: 2, 2: 8}  # the cells of each class in RING's two files
+    for row, c in zip([cells[0], cells[2], cells[3]], (0, 1, 2)):
+        wall, lumen_t, lumen_r = CELLS[c]
+        assert row["tracheids"] == counts[c]
+        assert row["lumen_area_um2"] == pytest.approx(lumen_t * lumen_r, rel=1e-12)
+        assert row["wall_thickness_um"] == pytest.approx(wall, rel=1e-12)
+        assert row["lumen_fraction"] == pytest.approx(lumen_t * lumen_r / (FILE_WIDTH * (lumen_r + 2 * wall)), rel=1e-12)
+        assert row["mork_index"] == pytest.approx(4 * wall / (lumen_t * lumen_r / (FILE_WIDTH - 2 * wall)), rel=1e-12)
+    assert cells[1]["tracheids"] == 3 and cells[1]["lumen_area_um2"] == pytest.approx(26.0 * 26.0, rel=1e-12)
+    # given zones and a run whose tissue is gone: the comparison stands, without the cells
+    composition = ring_direct.ring_zones(ring_geometry(RING)).composition
+    (tmp_path / "run" / "ring.geometry.json").unlink()
+    rows, _, zones, cells = ring_direct.direct_comparison(tmp_path / "run", curves, [1.0], composition, band_um=BAND)
+    assert zones is None and cells == [] and rows
+
+
 def test_pressures_beyond_the_run_are_nan(tmp_path):
     write_direct_run(tmp_path / "run", ring_geometry(RING), MODULI)
     curves = {name: linear_curve(name, modulus) for name, modulus in MODULI.items()}
-    rows, _, _ = ring_direct.direct_comparison(tmp_path / "run", curves, [5.0], band_um=BAND)
+    rows, _, _, _ = ring_direct.direct_comparison(tmp_path / "run", curves, [5.0], band_um=BAND)
     assert all(np.isnan(r["direct_strain"]) and np.isnan(r["time_s"]) for r in rows)
     from dolfdens.studies.figures import ring_strain_label
 
@@ -253,7 +282,10 @@ def test_the_comparison_on_the_command_line_and_its_figure_from_its_tables(tmp_p
                  "--pressure", "0.5,1,1.5", "--out", str(out)]) == 0
     folder = out.parent
     assert {p.name for p in folder.iterdir()} == {"ring.png", "ring.csv", "ring_direct.png", "ring_direct.csv",
-                                                 "ring_direct_curves.csv"}
+                                                 "ring_direct_curves.csv", "ring_direct_cells.csv"}
+    # curves read from CSV files have no section to compare cells with: the ring's zones alone
+    assert [(r["tissue"], r["source"]) for r in study_table.read_table(folder / "ring_direct_cells.csv")] == [
+        ("EW", "ring"), ("TW", "ring"), ("LW", "ring")]
     rows = study_table.read_table(folder / "ring_direct.csv")
     assert max(abs(r["direct_strain"] - r["model_strain"]) for r in rows) < 1e-12
     digest = figures.tables_digest([folder / "ring_direct.csv", folder / "ring_direct_curves.csv"])
