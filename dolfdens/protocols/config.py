@@ -34,7 +34,7 @@ time, which is chosen from the section (the study's was 1 s)::
     temperature_end = "15 C"      # P3 only (the study: 15 EW, 35 TW, 85 LW)
 
     [numerics]
-    step_time = "auto"            # 3 lowest periods of the section (docs/running.md), or a time
+    step_time = "auto"            # 3 lowest periods of the section (docs/running.md), "N periods", or a time
     mass_scaling = 1e12           # fixed factor on the whole model
     target_time_increment = ...   # optional: scale only elements below it
     safety = 0.9
@@ -162,7 +162,8 @@ class NumericsConfig:
     """Step time (s), mass scaling, increment control, damping, contact penalty, output intervals."""
 
     #: s, or "auto" (the default): a multiple of the section's lowest natural period
-    #: (dolfdens.protocols.step_time), so that a run of any section size is quasi-static
+    #: (dolfdens.protocols.step_time), so that a run of any section size is quasi-static; or
+    #: "N periods": N of them
     step_time_s: float | str = "auto"
     mass_scaling: float = 1e12
     target_time_increment_s: float | None = None
@@ -320,17 +321,34 @@ def _tie_friction(value, key):
     return coefficient
 
 
-#: The value of ``numerics.step_time`` that chooses it from the section's lowest period.
+#: The value of ``numerics.step_time`` that chooses it from the section's lowest period (three of
+#: them, :data:`dolfdens.protocols.step_time.LOWEST_PERIODS_PER_STEP`).
 AUTO = "auto"
+#: ``step_time = "N periods"``: N lowest natural periods of the section, for a step slower or faster
+#: than "auto" in the section's own time (a check of how far the results depend on it).
+_PERIODS = re.compile(r"^\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*periods?\s*$")
+
+
+def step_time_periods(value: float | str) -> float | None:
+    """The lowest periods per step a ``step_time`` setting asks for: N of ``"N periods"``, None for
+    ``"auto"`` (the default number) and for a time in seconds."""
+    match = _PERIODS.match(value) if isinstance(value, str) else None
+    return float(match.group(1)) if match else None
 
 
 def _step_time(value, key):
     if value == AUTO:
         return AUTO
+    periods = step_time_periods(value)
+    if periods is not None:
+        if not 0.0 < periods < float("inf"):
+            raise InputError(f"{key} = {value!r}: the number of lowest periods must be positive")
+        return f"{periods:g} periods"
     try:
         return _positive("time")(value, key)
     except InputError as error:
-        raise InputError(f"{error}; or \"{AUTO}\" for a multiple of the section's lowest natural period") from None
+        raise InputError(f"{error}; or \"{AUTO}\" (three lowest natural periods of the section) or "
+                         "\"N periods\" (N of them)") from None
 
 
 def _strain(value, key):

@@ -31,7 +31,7 @@ from dolfdens.model import materials
 from dolfdens.model.tissue import tissue_stiffness, wall_density
 from dolfdens.outputs import run_folder
 from dolfdens.protocols import step_time
-from dolfdens.protocols.config import AUTO, RunConfig
+from dolfdens.protocols.config import RunConfig, step_time_periods
 from dolfdens.solvers import amplitudes
 from dolfdens.solvers.explicit import ExplicitSettings, ExplicitSolver
 from dolfdens.solvers.problem import Body
@@ -55,7 +55,7 @@ class Densification:
     solver: ExplicitSolver
     lumen_ids: np.ndarray  # tracheid id of each lumen loop
     initial_lumen_areas: np.ndarray
-    #: how ``numerics.step_time = "auto"`` was resolved (None for a step time given in seconds);
+    #: how ``numerics.step_time = "auto"`` (or ``"N periods"``) was resolved (None for a step time in seconds);
     #: ``config`` holds the resolved step time either way
     step_time_choice: step_time.StepTimeChoice | None = None
 
@@ -147,11 +147,13 @@ def build(config: RunConfig, out: pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,
     plates: dict[str, RigidPlate] = {}
     cavities = None
     choice = None
-    if numerics.step_time_s == AUTO:
+    if isinstance(numerics.step_time_s, str):  # "auto" or "N periods": from the section's lowest period
+        periods = step_time_periods(numerics.step_time_s)
         box = tissue.bounding_box
         held = step_time.held_row_dofs(V, outer.owned_local_nodes, (box[0, 1], box[1, 1]),
                                        step_time.HELD_ROW_BAND * tissue.height)
-        choice = step_time.automatic_step_time(body, numerics.mass_scaling, held)
+        choice = step_time.automatic_step_time(body, numerics.mass_scaling, held,
+                                               step_time.LOWEST_PERIODS_PER_STEP if periods is None else periods)
         numerics = dataclasses.replace(numerics, step_time_s=choice.step_time_s)
         config = dataclasses.replace(config, numerics=numerics)
         logger.info(f"step time {choice.step_time_s:.4g} s: {choice.periods_per_step:g} × the lowest period "

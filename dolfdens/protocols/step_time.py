@@ -92,6 +92,7 @@ def lowest_period(body: Body, mass_scaling: float, held_dofs: np.ndarray, rtol: 
 
 def automatic_step_time(body: Body, mass_scaling: float, held_dofs: np.ndarray,
                         periods_per_step: float = LOWEST_PERIODS_PER_STEP) -> StepTimeChoice:
-    """The step time (s) of :data:`LOWEST_PERIODS_PER_STEP` lowest periods (:func:`lowest_period`)."""
+    """The step time (s) of ``periods_per_step`` lowest periods (:func:`lowest_period`; by default
+    :data:`LOWEST_PERIODS_PER_STEP`, what ``step_time = "auto"`` takes)."""
     period = lowest_period(body, mass_scaling, held_dofs)
     return StepTimeChoice(period, float(periods_per_step), float(periods_per_step * period))

@@ -5,6 +5,7 @@ References: the lowest mode of a wide layer held at its top and bottom is its sh
 (dimensional analysis of K φ = ω² M φ): T₁ ∝ √(mass) and T₁ ∝ size at a fixed shape and stiffness."""
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -15,7 +16,7 @@ from dolfdens import _compat
 from dolfdens.errors import InputError
 from dolfdens.model import materials
 from dolfdens.protocols import runner, step_time
-from dolfdens.protocols.config import config_from_dict, load_config, to_toml
+from dolfdens.protocols.config import config_from_dict, load_config, step_time_periods, to_toml
 from dolfdens.solvers.problem import Body
 
 from tests.mechanics_util import RHO_TEST, isotropic_stiffness, rectangle
@@ -70,9 +71,16 @@ def test_step_time_auto_is_read_written_and_checked():
     assert numerics("auto").numerics.step_time_s == "auto"
     assert 'step_time = "auto"' in to_toml(numerics("auto"))
     assert numerics("2 s").numerics.step_time_s == 2.0
-    for bad in ("fast", "-1 s", 0):
+    for bad in ("fast", "-1 s", 0, "periods", "-2 periods"):
         with pytest.raises(InputError, match="step_time.*auto"):
             numerics(bad)
+    # N lowest periods, written back in one spelling
+    assert numerics("6 periods").numerics.step_time_s == "6 periods"
+    assert numerics(" 1.5 period").numerics.step_time_s == "1.5 periods"
+    assert 'step_time = "6 periods"' in to_toml(numerics("6 periods"))
+    assert step_time_periods("6 periods") == 6.0 and step_time_periods("auto") is None and step_time_periods(3.0) is None
+    with pytest.raises(InputError, match="must be positive"):
+        numerics("0 periods")
 
 
 def test_a_run_with_step_time_auto_records_its_choice_and_resumes_with_it(tiny_ew, tmp_path):
@@ -98,3 +106,9 @@ def test_a_run_with_step_time_auto_records_its_choice_and_resumes_with_it(tiny_e
     assert 0.0 <= second.summary["time_s"] - 2 * chosen["step_time_s"] / 200 <= second.summary["time_increment_s"]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["step_time"]["lowest_period_s"] == chosen["lowest_period_s"]
+    # the same section at "6 periods": the same lowest period, twice the step time
+    slower = dataclasses.replace(config, numerics=dataclasses.replace(config.numerics, step_time_s="6 periods"))
+    six = runner.run(slower, tmp_path / "six", MPI.COMM_SELF, stop_after_outputs=1).summary["step_time"]
+    assert six["setting"] == "6 periods" and six["periods_per_step"] == 6.0
+    assert six["lowest_period_s"] == pytest.approx(chosen["lowest_period_s"], rel=1e-12)
+    assert six["step_time_s"] == pytest.approx(2.0 * chosen["step_time_s"], rel=1e-12)
