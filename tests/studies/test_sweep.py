@@ -93,7 +93,7 @@ def test_study_files_are_refused_naming_the_key(tiny_mesh, tmp_path, change, mes
 
 STUDY_FILES = [
     ("p1_moisture_red", 30, "P1"), ("p2_frequency_amplitude", 16, "P2"), ("p3_tissues", 3, "P3"),
-    ("p1_ew_small", 6, "P1"), ("p1_tissues_small", 3, "P1"), ("step_time_auto_small", 3, "P1"), ("step_time_auto", 6, "P1"),
+    ("p1_ew_small", 6, "P1"), ("p1_tissues_small", 3, "P1"), ("step_time_auto_small", 3, "P1"), ("step_time_auto", 6, "P1"), ("step_time_periods_small", 4, "P1"),
     ("laws_small", 6, "P1"),
     ("p1_corners_ew_small", 4, "P1"), ("p1_corners_tw_small", 4, "P1"), ("p1_corners_lw_small", 4, "P1"),
     ("p2_map_small", 10, "P2"), ("p1_moisture_red_small", 12, "P1"),
@@ -154,6 +154,11 @@ def test_the_study_files_of_the_spec_table_are_valid(name, runs, protocol):
                 if c.numerics.step_time_s == 3.0:
                     same = tissues[c.tissue.mesh.name]
                     assert all(getattr(c, t) == getattr(same, t) for t in MODEL_TABLES)
+    if name == "step_time_periods_small":  # one section, the P1 demo's model but for the step time
+        from dolfdens.protocols.config import AUTO
+
+        assert [c.numerics.step_time_s for c in configs] == ["12 periods", "6 periods", AUTO, "1.5 periods"]
+        assert {(c.tissue.mesh.name, c.material.moisture, c.material.red) for c in configs} == {("ew_small", 0.12, 1.0)}
     if name == "laws_small":  # the two wall laws on each small section, the demos' material
         assert sorted((c.material.law, c.tissue.mesh.name) for c in configs) == sorted(
             (law, f"{t}_small") for law in ("svk", "hencky") for t in ("ew", "tw", "lw"))
