@@ -203,14 +203,14 @@ def run(args: argparse.Namespace) -> int:
         rows, curve_rows, _, cell_rows = comparison
         study_table.write_table(rows, out.parent / ring_direct.COMPARISON_TABLE)
         study_table.write_table(curve_rows, out.parent / ring_direct.CURVES_TABLE)
-        study_table.write_table(cell_rows, out.parent / ring_direct.CELLS_TABLE)
-        logger.info("\nthe zones' cells and those of the sections their curves came from")
-        logger.info(f"{'tissue':>6} {'cells of':>8} {'tracheids':>9} {'lumen µm²':>9} {'wall µm':>7} "
-                    f"{'lumen fraction':>14} {'Mork':>5}")
-        for r in cell_rows:
-            logger.info(f"{r['tissue']:>6} {('ring' if r['source'] == 'ring' else 'curve'):>8} {r['tracheids']:>9d} "
-                        f"{r['lumen_area_um2']:>9.0f} {r['wall_thickness_um']:>7.2f} {r['lumen_fraction']:>14.3f} "
-                        f"{r['mork_index']:>5.2f}")
+        if cell_rows:  # none when the run's tissue is no longer found
+            study_table.write_table(cell_rows, out.parent / ring_direct.CELLS_TABLE)
+            logger.info("\nthe zones' cells and those of the sections their curves came from")
+            logger.info(f"{'tissue':>6} {'cells of':>8} {'tracheids':>9} {'lumen µm²':>9} {'wall µm':>7} "
+                        f"{'lumen fraction':>14} {'Mork':>5}")
+            for r in cell_rows:
+                logger.info(f"{r['tissue']:>6} {r['source']:>8} {r['tracheids']:>9d} {r['lumen_area_um2']:>9.0f} "
+                            f"{r['wall_thickness_um']:>7.2f} {r['lumen_fraction']:>14.3f} {r['mork_index']:>5.2f}")
         logger.info(f"\ndirect run {args.direct} against the model (strain, model / direct)")
         logger.info(f"{'P MPa':>8} " + " ".join(f"{r['tissue']:>15}" for r in rows
                                                   if r["kind"] in ("zone", "ring") and r["pressure_MPa"] == pressures[0]))
@@ -218,6 +218,7 @@ def run(args: argparse.Namespace) -> int:
             cells = [f"{r['model_strain']:6.3f} / {r['direct_strain']:6.3f}" for r in rows
                      if r["kind"] in ("zone", "ring") and r["pressure_MPa"] == pressure]
             logger.info(f"{pressure:>8.4g} " + " ".join(f"{c:>15}" for c in cells))
-        logger.info(f"comparison {out.parent / ring_direct.COMPARISON_TABLE}, cells {out.parent / ring_direct.CELLS_TABLE}, "
+        logger.info(f"comparison {out.parent / ring_direct.COMPARISON_TABLE}"
+                    + (f", cells {out.parent / ring_direct.CELLS_TABLE}" if cell_rows else "") + ", "
                     f"figure {figures.ring_direct_from_tables(out.parent)}")
     return 0

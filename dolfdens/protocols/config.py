@@ -326,7 +326,7 @@ def _tie_friction(value, key):
 AUTO = "auto"
 #: ``step_time = "N periods"``: N lowest natural periods of the section, for a step slower or faster
 #: than "auto" in the section's own time (a check of how far the results depend on it).
-_PERIODS = re.compile(r"^\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*periods?\s*$")
+_PERIODS = re.compile(r"^\s*([-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][-+]?[0-9]+)?)\s*periods?\s*$")
 
 
 def step_time_periods(value: float | str) -> float | None:
@@ -342,8 +342,9 @@ def _step_time(value, key):
     periods = step_time_periods(value)
     if periods is not None:
         if not 0.0 < periods < float("inf"):
-            raise InputError(f"{key} = {value!r}: the number of lowest periods must be positive")
-        return f"{periods:g} periods"
+            raise InputError(f"{key} = {value!r}: the number of lowest periods must be a positive, finite number")
+        short = f"{periods:g}"
+        return f"{short if float(short) == periods else repr(periods)} periods"  # written back without rounding
     try:
         return _positive("time")(value, key)
     except InputError as error:

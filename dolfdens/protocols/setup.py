@@ -31,7 +31,7 @@ from dolfdens.model import materials
 from dolfdens.model.tissue import tissue_stiffness, wall_density
 from dolfdens.outputs import run_folder
 from dolfdens.protocols import step_time
-from dolfdens.protocols.config import RunConfig, step_time_periods
+from dolfdens.protocols.config import AUTO, RunConfig, step_time_periods
 from dolfdens.solvers import amplitudes
 from dolfdens.solvers.explicit import ExplicitSettings, ExplicitSolver
 from dolfdens.solvers.problem import Body
@@ -149,6 +149,9 @@ def build(config: RunConfig, out: pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,
     choice = None
     if isinstance(numerics.step_time_s, str):  # "auto" or "N periods": from the section's lowest period
         periods = step_time_periods(numerics.step_time_s)
+        if periods is None and numerics.step_time_s != AUTO:
+            raise InputError(f"[numerics] step_time = {numerics.step_time_s!r}: a time in seconds, \"{AUTO}\" or "
+                             "\"N periods\"")
         box = tissue.bounding_box
         held = step_time.held_row_dofs(V, outer.owned_local_nodes, (box[0, 1], box[1, 1]),
                                        step_time.HELD_ROW_BAND * tissue.height)

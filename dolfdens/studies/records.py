@@ -82,6 +82,19 @@ def _made_with(files: run_folder.RunFolder, config: RunConfig) -> RunConfig:
     return dataclasses.replace(config, output=own.output)
 
 
+def _recorded_output(record: pathlib.Path, config: RunConfig) -> RunConfig:
+    """``config`` with the [output] table its record says the run was made with (a record made
+    under other output settings is put back as what it was, and published again unchanged)."""
+    try:
+        recorded = json.loads((record / RECORD_ABOUT).read_text())["configuration"]["output"]
+        fields = {f.name for f in dataclasses.fields(config.output)}
+        output = dataclasses.replace(config.output, **{key: tuple(value) if isinstance(value, list) else value
+                                                        for key, value in recorded.items() if key in fields})
+    except (OSError, ValueError, KeyError, TypeError):
+        return config
+    return dataclasses.replace(config, output=output)
+
+
 def save_record(folder: str | pathlib.Path, config: RunConfig, destination: str | pathlib.Path) -> list[pathlib.Path]:
     """Copy the record of the run in ``folder`` (made from ``config``) to ``destination``.
 
@@ -162,7 +175,7 @@ def restore_record(record: str | pathlib.Path, config: RunConfig, folder: str | 
         mesh_path = files.mesh_stem
     else:
         mesh_path = pathlib.Path(config.tissue.mesh).resolve()
-    files.config.write_text(to_toml(config))
+    files.config.write_text(to_toml(_recorded_output(record, config)))
     summary = run_folder.read_summary(files.summary) or {}
     summary.setdefault("mesh", {}).update(path=str(mesh_path), path_from_run=run_folder.path_from(folder, mesh_path))
     summary["restored_from"] = str(record.resolve())

@@ -146,6 +146,8 @@ def cell_statistics(geometry: TissueGeometry, cells: np.ndarray | None = None) -
     band of a ring and a whole section are measured alike) and the median of Mork's index."""
     tracheids = geometry.tracheids
     chosen = np.ones(len(tracheids), dtype=bool) if cells is None else np.asarray(cells, dtype=bool)
+    if chosen.shape != (len(tracheids),):
+        raise ValueError(f"a mask of {chosen.shape} for {len(tracheids)} tracheids")
     picked = [t for t, keep in zip(tracheids, chosen) if keep]
     if not picked:
         nan = float("nan")
@@ -165,10 +167,14 @@ def zone_cells(geometry: TissueGeometry, composition: Composition, curves: dict[
     run on (``source`` = curve; its geometry found through the run folder, and the row left out for
     a curve read from a CSV file)."""
     centre_y = np.array([t.centroid[1] for t in geometry.tracheids])
+    # each tracheid in the zone its lumen centre lies in; those beyond the zones' ends (a given
+    # composition need not span the section) in the first or the last zone
+    zone_of = np.clip(np.searchsorted(np.asarray(composition.end_um), centre_y, side="right"),
+                      0, len(composition.tissue) - 1)
     rows = []
     for k, tissue in enumerate(composition.tissue):
         start, end = composition.start_um[k], composition.end_um[k]
-        inside = (centre_y >= start) & ((centre_y < end) | (k == len(composition.tissue) - 1))
+        inside = zone_of == k
         rows.append({"tissue": tissue, "source": "ring", "start_um": start, "end_um": end,
                      **cell_statistics(geometry, inside)})
         curve = curves.get(tissue)
@@ -340,7 +346,7 @@ def direct_comparison(folder: str | pathlib.Path, curves: dict[str, TissueCurve]
     else:  # zones given: the cells are compared only if the run's tissue is still found
         try:
             geometry = TissueGeometry.load(run_geometry_path(folder))
-        except (OSError, InputError):
+        except (OSError, InputError, ValueError):
             geometry = None
     levels, slab_zone = slab_levels(composition, slab_um)
     direct = read_direct_run(folder, levels, band_um)

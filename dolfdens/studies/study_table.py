@@ -82,10 +82,10 @@ def run_folder_row(folder: str | pathlib.Path, strains, folding_settings: dict |
 
 def run_quality(summary: dict) -> dict:
     """How a run was made, from its ``summary.json``: the step time (s) and, when it was chosen
-    from the section (``step_time = "auto"``), the lowest period T₁ (s) it is a multiple of; the
-    kinetic over internal energy after the ramp (time average and peak, fractions) — how
-    quasi-static the run was; its retries; and the mass variable mass scaling added (a fraction of
-    the model's mass). NaN for what the summary does not hold (an older run, a failed set-up)."""
+    from the section (``step_time = "auto"`` or ``"N periods"``), the lowest period T₁ (s) it is
+    a multiple of; the kinetic over internal energy after the ramp (time average and peak,
+    fractions) — how quasi-static the run was; its retries; and the mass variable mass scaling
+    added (a fraction of the model's mass). NaN for what the summary does not hold (an older run, a failed set-up)."""
     nan = float("nan")
     step_time = summary.get("step_time") or {}
     kinetic = summary.get("kinetic_to_internal_after_ramp") or {}

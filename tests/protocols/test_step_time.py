@@ -71,16 +71,19 @@ def test_step_time_auto_is_read_written_and_checked():
     assert numerics("auto").numerics.step_time_s == "auto"
     assert 'step_time = "auto"' in to_toml(numerics("auto"))
     assert numerics("2 s").numerics.step_time_s == 2.0
-    for bad in ("fast", "-1 s", 0, "periods", "-2 periods"):
+    for bad in ("fast", "-1 s", 0, "periods", "6 Periods"):
         with pytest.raises(InputError, match="step_time.*auto"):
             numerics(bad)
-    # N lowest periods, written back in one spelling
+    # N lowest periods, written back in one spelling and without rounding
     assert numerics("6 periods").numerics.step_time_s == "6 periods"
     assert numerics(" 1.5 period").numerics.step_time_s == "1.5 periods"
+    assert numerics("5. periods").numerics.step_time_s == "5 periods"
+    assert numerics("1.23456789 periods").numerics.step_time_s == "1.23456789 periods"
     assert 'step_time = "6 periods"' in to_toml(numerics("6 periods"))
     assert step_time_periods("6 periods") == 6.0 and step_time_periods("auto") is None and step_time_periods(3.0) is None
-    with pytest.raises(InputError, match="must be positive"):
-        numerics("0 periods")
+    for bad in ("0 periods", "-2 periods", "1e400 periods"):
+        with pytest.raises(InputError, match="positive, finite"):
+            numerics(bad)
 
 
 def test_a_run_with_step_time_auto_records_its_choice_and_resumes_with_it(tiny_ew, tmp_path):
@@ -112,3 +115,7 @@ def test_a_run_with_step_time_auto_records_its_choice_and_resumes_with_it(tiny_e
     assert six["setting"] == "6 periods" and six["periods_per_step"] == 6.0
     assert six["lowest_period_s"] == pytest.approx(chosen["lowest_period_s"], rel=1e-12)
     assert six["step_time_s"] == pytest.approx(2.0 * chosen["step_time_s"], rel=1e-12)
+    # a configuration built in code with any other string is refused, not run at some step time
+    wrong = dataclasses.replace(config, numerics=dataclasses.replace(config.numerics, step_time_s="3 s"))
+    with pytest.raises(InputError, match="step_time = '3 s'"):
+        runner.run(wrong, tmp_path / "wrong", MPI.COMM_SELF, stop_after_outputs=1)

@@ -242,6 +242,17 @@ def test_the_zones_cells_beside_the_sections_their_curves_came_from(tmp_path):
         assert row["lumen_fraction"] == pytest.approx(lumen_t * lumen_r / (FILE_WIDTH * (lumen_r + 2 * wall)), rel=1e-12)
         assert row["mork_index"] == pytest.approx(4 * wall / (lumen_t * lumen_r / (FILE_WIDTH - 2 * wall)), rel=1e-12)
     assert cells[1]["tracheids"] == 3 and cells[1]["lumen_area_um2"] == pytest.approx(26.0 * 26.0, rel=1e-12)
+    # mixed cells: means of the areas and walls, Σ lumen / Σ outer (not a mean of ratios), the median Mork index
+    mixed = ring_direct.cell_statistics(ring_geometry([[0, 0, 2]]))
+    lumen = [CELLS[c][1] * CELLS[c][2] for c in (0, 0, 2)]
+    outer = [FILE_WIDTH * (CELLS[c][2] + 2 * CELLS[c][0]) for c in (0, 0, 2)]
+    assert mixed["lumen_area_um2"] == pytest.approx(np.mean(lumen), rel=1e-12)
+    assert mixed["wall_thickness_um"] == pytest.approx((2 * 2.0 + 4.0) / 3, rel=1e-12)
+    assert mixed["lumen_fraction"] == pytest.approx(sum(lumen) / sum(outer), rel=1e-12)
+    assert mixed["lumen_fraction"] != pytest.approx(np.mean(np.divide(lumen, outer)), rel=1e-3)
+    assert mixed["mork_index"] == pytest.approx(4 * 2.0 / (lumen[0] / (FILE_WIDTH - 4.0)), rel=1e-12)
+    with pytest.raises(ValueError, match="mask"):
+        ring_direct.cell_statistics(ring_geometry([[0, 0, 2]]), np.ones(2, dtype=bool))
     # given zones and a run whose tissue is gone: the comparison stands, without the cells
     composition = ring_direct.ring_zones(ring_geometry(RING)).composition
     (tmp_path / "run" / "ring.geometry.json").unlink()

@@ -20,6 +20,7 @@ from mpi4py import MPI
 
 from dolfdens.errors import InputError
 from dolfdens.protocols import runner
+from dolfdens.protocols import config as run_config
 from dolfdens.protocols.config import MODEL_TABLES
 from dolfdens.studies import sweep
 from dolfdens.studies.study_table import read_table
@@ -325,6 +326,12 @@ def test_a_run_made_under_other_output_settings_is_kept(tiny_mesh, tmp_path):
     assert records.record_mismatch(published / records.RECORDS / "red-1", changed.points[0].config) is None
     shutil.rmtree(changed.out)
     assert records.restore_records(changed, published) == ["red-1"]
+    # put back as what it was, and published again unchanged
+    restored = run_config.load_config(changed.folder(changed.points[0]) / "config.toml")
+    assert restored.output == study.points[0].config.output
+    records.save_records(changed, tmp_path / "published_third")
+    again = json.loads((tmp_path / "published_third" / records.RECORDS / "red-1" / records.RECORD_ABOUT).read_text())
+    assert again["configuration"]["output"] == about["configuration"]["output"]
 
 
 # ---------------------------------------------------------------------------- MPI
