@@ -95,6 +95,7 @@ def test_study_files_are_refused_naming_the_key(tiny_mesh, tmp_path, change, mes
 STUDY_FILES = [
     ("p1_moisture_red", 30, "P1"), ("p2_frequency_amplitude", 16, "P2"), ("p3_tissues", 3, "P3"),
     ("p1_ew_small", 6, "P1"), ("p1_tissues_small", 3, "P1"), ("step_time_auto_small", 3, "P1"), ("step_time_auto", 6, "P1"), ("step_time_periods_small", 4, "P1"),
+    ("step_time_damping_small", 4, "P1"),
     ("laws_small", 6, "P1"),
     ("p1_corners_ew_small", 4, "P1"), ("p1_corners_tw_small", 4, "P1"), ("p1_corners_lw_small", 4, "P1"),
     ("p2_map_small", 10, "P2"), ("p1_moisture_red_small", 12, "P1"),
@@ -159,6 +160,10 @@ def test_the_study_files_of_the_spec_table_are_valid(name, runs, protocol):
         from dolfdens.protocols.config import AUTO
 
         assert [c.numerics.step_time_s for c in configs] == ["12 periods", "6 periods", AUTO, "1.5 periods"]
+        assert {(c.tissue.mesh.name, c.material.moisture, c.material.red) for c in configs} == {("ew_small", 0.12, 1.0)}
+    if name == "step_time_damping_small":  # with and without the demos' mass damping, at two step times
+        assert sorted((c.numerics.step_time_s, c.numerics.mass_damping_per_s) for c in configs) == sorted(
+            (step, damping) for step in ("6 periods", "12 periods") for damping in (0.0, 5.0))
         assert {(c.tissue.mesh.name, c.material.moisture, c.material.red) for c in configs} == {("ew_small", 0.12, 1.0)}
     if name == "laws_small":  # the two wall laws on each small section, the demos' material
         assert sorted((c.material.law, c.tissue.mesh.name) for c in configs) == sorted(
