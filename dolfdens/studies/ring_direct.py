@@ -72,14 +72,16 @@ class RingZones:
     disagreement: float
 
 
-def tracheid_classes(geometry: TissueGeometry) -> np.ndarray:
-    """Mork class (0 = EW, 1 = TW, 2 = LW) of each tracheid, in the order of ``geometry.tracheids``.
+def file_widths(tracheids) -> np.ndarray:
+    """Each tracheid's radial-file width (µm), which Mork's index needs: the grower's
+    ``file_width_um`` attribute where it is recorded, else the tracheid's outer tangential extent."""
+    return np.array([float(t.attributes.get("file_width_um", np.ptp(t.outer[:, 0]))) for t in tracheids])
 
-    The file width is the grower's ``file_width_um`` attribute where it is recorded, else the
-    tracheid's outer tangential extent (µm).
-    """
-    width = np.array([float(t.attributes.get("file_width_um", np.ptp(t.outer[:, 0]))) for t in geometry.tracheids])
-    index = morphometry.mork_index(geometry.lumen_areas, geometry.wall_thicknesses, width)
+
+def tracheid_classes(geometry: TissueGeometry) -> np.ndarray:
+    """Mork class (0 = EW, 1 = TW, 2 = LW) of each tracheid, in the order of ``geometry.tracheids``
+    (file widths from :func:`file_widths`)."""
+    index = morphometry.mork_index(geometry.lumen_areas, geometry.wall_thicknesses, file_widths(geometry.tracheids))
     return morphometry.classify_mork(index)
 
 
@@ -153,12 +155,11 @@ def cell_statistics(geometry: TissueGeometry, cells: np.ndarray | None = None) -
         nan = float("nan")
         return {"tracheids": 0, "lumen_area_um2": nan, "wall_thickness_um": nan, "lumen_fraction": nan,
                 "mork_index": nan}
-    width = np.array([float(t.attributes.get("file_width_um", np.ptp(t.outer[:, 0]))) for t in picked])
     lumen = np.array([t.lumen_area for t in picked])
     wall = np.array([t.wall_thickness for t in picked])
     return {"tracheids": len(picked), "lumen_area_um2": float(lumen.mean()), "wall_thickness_um": float(wall.mean()),
             "lumen_fraction": float(lumen.sum() / sum(t.outer_area for t in picked)),
-            "mork_index": float(np.median(morphometry.mork_index(lumen, wall, width)))}
+            "mork_index": float(np.median(morphometry.mork_index(lumen, wall, file_widths(picked))))}
 
 
 def zone_cells(geometry: TissueGeometry, composition: Composition, curves: dict[str, TissueCurve]) -> list[dict]:
@@ -338,16 +339,16 @@ def direct_comparison(folder: str | pathlib.Path, curves: dict[str, TissueCurve]
     """The comparison of a direct ring run folder against the series model of ``curves``: the
     tables' rows (:func:`compare`, :func:`ring_curves`), the zones found in the run's geometry
     (None when ``composition`` is given) and the zones' cells beside the curves' (:func:`zone_cells`)."""
-    zones, geometry = None, None
-    if composition is None:
+    try:
         geometry = TissueGeometry.load(run_geometry_path(folder))
+    except (OSError, InputError, ValueError):
+        if composition is None:  # the zones come from the run's tissue
+            raise
+        geometry = None  # zones given: the cells are compared only if the run's tissue is still found
+    zones = None
+    if composition is None:
         zones = ring_zones(geometry)
         composition = zones.composition
-    else:  # zones given: the cells are compared only if the run's tissue is still found
-        try:
-            geometry = TissueGeometry.load(run_geometry_path(folder))
-        except (OSError, InputError, ValueError):
-            geometry = None
     levels, slab_zone = slab_levels(composition, slab_um)
     direct = read_direct_run(folder, levels, band_um)
     cells = zone_cells(geometry, composition, curves) if geometry is not None else []

@@ -85,7 +85,8 @@ def run_quality(summary: dict) -> dict:
     from the section (``step_time = "auto"`` or ``"N periods"``), the lowest period T₁ (s) it is
     a multiple of; the kinetic over internal energy after the ramp (time average and peak,
     fractions) — how quasi-static the run was; its retries; and the mass variable mass scaling
-    added (a fraction of the model's mass). NaN for what the summary does not hold (an older run, a failed set-up)."""
+    added (a fraction of the model's mass). NaN for what the summary does not hold (an older run,
+    a failed set-up)."""
     nan = float("nan")
     step_time = summary.get("step_time") or {}
     kinetic = summary.get("kinetic_to_internal_after_ramp") or {}
