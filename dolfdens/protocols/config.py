@@ -57,6 +57,7 @@ time, which is chosen from the section (the study's was 1 s)::
 from __future__ import annotations
 
 import dataclasses
+import os
 import pathlib
 import re
 import tomllib
@@ -215,20 +216,25 @@ class RunConfig:
                 for name in ("tissue", "material", "protocol", "numerics", "output")}
 
 
-def _toml_value(value) -> str:
+def _toml_value(value, relative_to: pathlib.Path | None = None) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, (int, float)):
         return repr(value)
     if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+        return "[" + ", ".join(_toml_value(v, relative_to) for v in value) + "]"
     if isinstance(value, pathlib.Path):
-        value = str(value.resolve())
+        value = value.resolve()
+        if relative_to is not None:
+            value = pathlib.Path(os.path.relpath(value, relative_to.resolve())).as_posix()
     return '"' + str(value).replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
-def to_toml(config: RunConfig) -> str:
-    """The configuration as a TOML run file, with absolute paths and every value in the key's unit."""
+def to_toml(config: RunConfig, relative_to: str | pathlib.Path | None = None) -> str:
+    """The configuration as a TOML run file, with every value in the key's unit and absolute paths,
+    or with ``relative_to`` (a folder) paths relative to it: a file that stays valid wherever the
+    folder and the files it names move together (what a study's record keeps)."""
+    relative_to = None if relative_to is None else pathlib.Path(relative_to)
     fields = {table: {f.name: f for f in dataclasses.fields(_CLASSES[table])} for table in _CLASSES}
     reverse = {table: {field: key for key, (field, _) in keys.items()} for table, keys in schema(pathlib.Path(".")).items()}
     lines = [f"# written by dolfdens {__import__('dolfdens').__version__} from {config.source}"]
@@ -244,9 +250,9 @@ def to_toml(config: RunConfig) -> str:
                 continue
             if isinstance(value, dict):
                 lines.append(f"[{table}.{key}]")
-                lines.extend(f"{k} = {_toml_value(v)}" for k, v in value.items())
+                lines.extend(f"{k} = {_toml_value(v, relative_to)}" for k, v in value.items())
                 continue
-            lines.append(f"{key} = {_toml_value(value)}")
+            lines.append(f"{key} = {_toml_value(value, relative_to)}")
     return "\n".join(lines) + "\n"
 
 

@@ -5,7 +5,9 @@ disk, another machine), and put back into the study folder before a sweep plans 
 A record is ``DIR/runs/NAME/`` of a published study ``DIR`` (``dolfdens sweep --publish DIR``):
 the run's ``config.toml``, ``summary.json``, ``history.csv`` and ``lumens.csv`` (and the geometry of a
 mesh the run made itself), without its fields and checkpoints, and ``record.json``: the point's
-configuration and the SHA-256 of the tissue files it ran on. That is what the study's table and
+configuration and the SHA-256 of the tissue files it ran on. The record's ``config.toml`` and
+``summary.json`` name those files by paths relative to the record, not by the machine's absolute
+paths, so a record committed in a repository reads the same in every clone. That is what the study's table and
 its folding analytics read (:mod:`dolfdens.studies.study_table`), so a restored run counts as the
 run itself there; its fields (pictures, snapshots, ``fields.xdmf``) are not kept.
 
@@ -107,17 +109,49 @@ def save_record(folder: str | pathlib.Path, config: RunConfig, destination: str 
     shutil.rmtree(destination, ignore_errors=True)
     destination.mkdir(parents=True)
     files = run_folder.RunFolder(folder)
+    made_with = _made_with(files, config)
     written = [pathlib.Path(shutil.copyfile(folder / name, destination / name))
-               for name in RECORD_FILES if (folder / name).is_file()]
+               for name in RECORD_FILES if name not in (run_folder.CONFIG, run_folder.SUMMARY)
+               and (folder / name).is_file()]
+    # the record names files by paths relative to itself, not by this machine's absolute paths
+    files_config = destination / run_folder.CONFIG
+    files_config.write_text(to_toml(made_with, relative_to=destination))
+    written.append(files_config)
+    summary = run_folder.read_summary(files.summary)
+    if summary is not None:
+        run_folder.write_summary(destination / run_folder.SUMMARY, _portable_summary(summary, folder, destination))
+        written.append(destination / run_folder.SUMMARY)
     made_mesh = mesh_files(files.mesh_stem)["geometry"]
     if made_mesh.is_file():  # a run from a geometry or an image meshed it in its folder
         target = destination / made_mesh.relative_to(folder)
         target.parent.mkdir(parents=True, exist_ok=True)
         written.append(pathlib.Path(shutil.copyfile(made_mesh, target)))
-    about = {"status": status, "configuration": comparable(_made_with(files, config)),
-             "tissue_sha256": tissue_sha256(config)}
+    about = {"status": status, "configuration": comparable(made_with), "tissue_sha256": tissue_sha256(config)}
     (destination / RECORD_ABOUT).write_text(json.dumps(about, indent=1))
     return written + [destination / RECORD_ABOUT]
+
+
+def _portable_summary(summary: dict, folder: pathlib.Path, destination: pathlib.Path) -> dict:
+    """The run's ``summary.json`` as its record keeps it: every tissue file it names by its path
+    relative to the record (a file inside the run folder by its path within it, as the record
+    holds it too), and without where a restored run was put back from."""
+    def portable(path: str) -> str:
+        path = pathlib.Path(path).resolve()
+        if path.is_relative_to(folder.resolve()):
+            return path.relative_to(folder.resolve()).as_posix()
+        return run_folder.path_from(destination, path)
+
+    summary = json.loads(json.dumps(summary))
+    summary.pop("restored_from", None)
+    mesh = summary.get("mesh")
+    if isinstance(mesh, dict) and mesh.get("path"):
+        mesh["path"] = mesh["path_from_run"] = portable(mesh["path"])
+    inputs = summary.get("inputs")
+    tissue = inputs.get("tissue", {}) if isinstance(inputs, dict) else {}
+    for key in _TISSUE_FILES:
+        if isinstance(tissue.get(key), str) and pathlib.Path(tissue[key]).is_absolute():
+            tissue[key] = portable(tissue[key])
+    return summary
 
 
 def record_mismatch(record: str | pathlib.Path, config: RunConfig) -> str | None:

@@ -49,7 +49,8 @@ def run_geometry_path(folder: str | pathlib.Path) -> pathlib.Path:
             stems = [str(tissue.mesh) if tissue.mesh is not None else str(files.mesh_stem)]
     if not stems:
         raise FileNotFoundError(f"{files.path}: neither summary.json nor config.toml says which mesh the run used")
-    paths = [_geometry_of(pathlib.Path(stem)) for stem in stems]
+    # a relative path in a summary (a study's record) is relative to the run folder
+    paths = [_geometry_of(files.path / stem) for stem in stems]
     for path in paths:
         if path.is_file():
             return path

@@ -22,7 +22,7 @@ from dolfdens.errors import InputError
 from dolfdens.protocols import runner
 from dolfdens.protocols import config as run_config
 from dolfdens.protocols.config import MODEL_TABLES
-from dolfdens.studies import sweep
+from dolfdens.studies import runs, sweep
 from dolfdens.studies.study_table import read_table
 
 from tests.paths import REPO
@@ -267,6 +267,21 @@ def test_a_published_study_puts_back_the_runs_its_folder_lost(tiny_mesh, tmp_pat
     for name in first.ran:
         kept = {p.name for p in (published / records.RECORDS / name).iterdir()}
         assert kept == {"config.toml", "summary.json", "history.csv", "lumens.csv", "record.json"}
+    # a record names the tissue by paths relative to itself, so it reads the same where the
+    # published folder and the mesh move together (another clone of a repository)
+    geometry = mesh.with_name(mesh.name + ".geometry.json")
+    for name in first.ran:
+        record = published / records.RECORDS / name
+        for kept_file in ("config.toml", "summary.json"):
+            assert str(tmp_path) not in (record / kept_file).read_text(), kept_file
+        assert run_config.load_config(record / "config.toml").tissue.mesh.resolve() == mesh.resolve()
+        assert runs.run_geometry_path(record).resolve() == geometry.resolve()
+    moved = tmp_path / "elsewhere"
+    shutil.copytree(published, moved / "published")
+    shutil.copytree(mesh.parent, moved / "mesh")
+    assert runs.run_geometry_path(moved / "published" / records.RECORDS / "red-1").resolve() == (
+        moved / "mesh" / geometry.name).resolve()
+    shutil.rmtree(moved)
     before = read_table(study.out / "study.csv")
     shutil.rmtree(study.out)  # the study folder is lost
     second = sweep.run_sweep(study, MPI.COMM_SELF, figures=False, records=published)
@@ -294,7 +309,6 @@ def test_a_published_study_puts_back_the_runs_its_folder_lost(tiny_mesh, tmp_pat
     assert "outputs = 10, the study now asks for 12" in records.record_mismatch(
         published / records.RECORDS / "red-1", changed.points[1].config)
     # the same configuration on a mesh whose files changed since: not taken either
-    geometry = mesh.with_name(mesh.name + ".geometry.json")
     geometry.write_text(geometry.read_text() + "\n")
     assert "SHA-256" in records.record_mismatch(published / records.RECORDS / "red-1", study.points[1].config)
     assert records.restore_records(study, published) == []
