@@ -25,7 +25,7 @@ from dolfdens.log import Progress, get_logger
 from dolfdens.model import materials
 from dolfdens.outputs import pictures, render, run_folder
 from dolfdens.outputs.xdmf import DeformedSeries
-from dolfdens.protocols import setup
+from dolfdens.protocols import setup, step_time
 from dolfdens.protocols.config import MODEL_TABLES, RunConfig, load_config, reaches_strain, to_toml
 from dolfdens.solvers import checkpoint
 from dolfdens.solvers.explicit import StopRequested
@@ -290,7 +290,8 @@ class Run:
     """One densification run in ``out`` (collective on ``comm``)."""
 
     def __init__(self, config: RunConfig, out: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,
-                 resume_time: float | None = None, label: str | None = None):
+                 resume_time: float | None = None, label: str | None = None,
+                 step_time_choice: step_time.StepTimeChoice | None = None):
         self.config = config
         #: what the progress lines start with (the protocol's name; a sweep adds the point's)
         self.label = label or config.protocol.name
@@ -305,7 +306,7 @@ class Run:
         self.started = _time.perf_counter()
         #: wall time of the segments this run was resumed from (s; NaN when a checkpoint did not say)
         self.wall_before = 0.0
-        self.dens = setup.build(config, self.out, comm)
+        self.dens = setup.build(config, self.out, comm, step_time_choice=step_time_choice)
         self.recorder = Recorder(self.dens, self.out, resume_time)
         self.output_index = 0
 
@@ -323,6 +324,8 @@ class Run:
             state = {"output_index": self.output_index, "step": self.dens.solver.step,
                      "wall_time_s": self.wall_time(),
                      "configuration": _model_configuration(self.config), **self.recorder.state()}
+            if self.dens.step_time_choice is not None:
+                state["step_time_choice"] = self.dens.step_time_choice.to_dict()
             run_folder.write_checkpoint_state(self.out, state, partial)
             run_folder.commit_checkpoint(self.out)
         self.comm.barrier()
@@ -531,7 +534,11 @@ def resume(out: str | pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,
     config = load_config(files.config)
     # the solver's own checkpoint file (dolfdens.solvers.checkpoint) says when it was taken
     checkpoint_time = checkpoint.saved_time(files.checkpoint)
-    job = Run(config, out, comm, resume_time=checkpoint_time, label=label)
+    # a step time chosen from the section ("auto") is kept, not chosen again (checkpoints written
+    # before it was kept choose it again, from the same section and ranks: the same value)
+    choice = comm.bcast(run_folder.read_checkpoint_state(out).get("step_time_choice") if comm.rank == 0 else None)
+    choice = None if choice is None else step_time.StepTimeChoice(**choice)
+    job = Run(config, out, comm, resume_time=checkpoint_time, label=label, step_time_choice=choice)
     job.load_checkpoint()
     return job.execute(stop_after_outputs)
 

@@ -125,8 +125,13 @@ def _lumen_tags(tissue: TissueMesh) -> np.ndarray:
 
 
 def build(config: RunConfig, out: pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,
-          tissue: TissueMesh | None = None) -> Densification:
-    """Build the tissue, its materials, the contact hooks and the protocol's loading."""
+          tissue: TissueMesh | None = None,
+          step_time_choice: step_time.StepTimeChoice | None = None) -> Densification:
+    """Build the tissue, its materials, the contact hooks and the protocol's loading.
+
+    ``step_time_choice``: for ``numerics.step_time = "auto"`` or ``"N periods"``, the step time a
+    resumed run was started with (its checkpoint keeps it); without it, the step time is chosen
+    from the section's lowest period (an eigen-solve)."""
     tissue = tissue or resolve_tissue(config, out, comm)
     material, protocol, numerics = config.material, config.protocol, config.numerics
     params = CellWallParameters.from_dict(material.cellwall) if material.cellwall else None
@@ -152,15 +157,23 @@ def build(config: RunConfig, out: pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,
         if periods is None and numerics.step_time_s != AUTO:
             raise InputError(f"[numerics] step_time = {numerics.step_time_s!r}: a time in seconds, \"{AUTO}\" or "
                              "\"N periods\"")
-        box = tissue.bounding_box
-        held = step_time.held_row_dofs(V, outer.owned_local_nodes, (box[0, 1], box[1, 1]),
-                                       step_time.HELD_ROW_BAND * tissue.height)
-        choice = step_time.automatic_step_time(body, numerics.mass_scaling, held,
-                                               step_time.LOWEST_PERIODS_PER_STEP if periods is None else periods)
+        periods = step_time.LOWEST_PERIODS_PER_STEP if periods is None else periods
+        if step_time_choice is not None:
+            # a resumed run goes on at the step time it started with, not at a new eigen-solve's
+            if step_time_choice.periods_per_step != periods:
+                raise InputError(f"[numerics] step_time = {numerics.step_time_s!r} asks for {periods:g} lowest "
+                                 f"periods; the run was started with {step_time_choice.periods_per_step:g}")
+            choice = step_time_choice
+        else:
+            box = tissue.bounding_box
+            held = step_time.held_row_dofs(V, outer.owned_local_nodes, (box[0, 1], box[1, 1]),
+                                           step_time.HELD_ROW_BAND * tissue.height)
+            choice = step_time.automatic_step_time(body, numerics.mass_scaling, held, periods)
         numerics = dataclasses.replace(numerics, step_time_s=choice.step_time_s)
         config = dataclasses.replace(config, numerics=numerics)
         logger.info(f"step time {choice.step_time_s:.4g} s: {choice.periods_per_step:g} × the lowest period "
-                    f"{choice.lowest_period_s:.4g} s of the section held at its top and bottom rows")
+                    f"{choice.lowest_period_s:.4g} s of the section held at its top and bottom rows"
+                    + (" (as the run was started)" if step_time_choice is not None else ""))
     ramp_end = numerics.step_time_s
     if protocol.name in ("P1", "P2"):
         travel = 0.5 * protocol.strain * tissue.height

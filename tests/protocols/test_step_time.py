@@ -15,6 +15,7 @@ from mpi4py import MPI
 from dolfdens import _compat
 from dolfdens.errors import InputError
 from dolfdens.model import materials
+from dolfdens.outputs import run_folder
 from dolfdens.protocols import runner, step_time
 from dolfdens.protocols.config import config_from_dict, load_config, step_time_periods, to_toml
 from dolfdens.solvers.problem import Body
@@ -86,11 +87,11 @@ def test_step_time_auto_is_read_written_and_checked():
             numerics(bad)
 
 
-def test_a_run_with_step_time_auto_records_its_choice_and_resumes_with_it(tiny_ew, tmp_path):
+def test_a_run_with_step_time_auto_records_its_choice_and_resumes_with_it(tiny_ew, tmp_path, monkeypatch):
     """A P1 run on the tiny EW section with step_time = "auto", stopped after 1 of 200 outputs and
     resumed for one more: summary.json gives the lowest period, the factor and the step time (their
     product); the run folder's configuration keeps "auto"; the resumed run goes on with the same
-    step time (its second output at 2/200 of it)."""
+    step time (its second output at 2/200 of it), kept in its checkpoint, not chosen again."""
     config = config_from_dict({"tissue": {"mesh": str(tiny_ew)},
                                "numerics": {"step_time": "auto", "outputs": 200, "target_time_increment": "6e-5 s"},
                                "output": {"field_frames": 0, "snapshot_strains": [], "plots": False}})
@@ -103,7 +104,14 @@ def test_a_run_with_step_time_auto_records_its_choice_and_resumes_with_it(tiny_e
     assert chosen["step_time_s"] == pytest.approx(chosen["periods_per_step"] * chosen["lowest_period_s"], rel=1e-12)
     assert 0.01 < chosen["lowest_period_s"] < 10.0
     assert load_config(out / "config.toml").numerics.step_time_s == "auto"
+    # the checkpoint keeps the choice: the resumed run takes it and does not solve for T₁ again
+    kept = run_folder.read_checkpoint_state(out)["step_time_choice"]
+    assert kept["step_time_s"] == chosen["step_time_s"]
+    solve = step_time.automatic_step_time
+    monkeypatch.setattr(step_time, "automatic_step_time",
+                        lambda *args: pytest.fail("a resumed run chose its step time again"))
     second = runner.resume(out, MPI.COMM_SELF, stop_after_outputs=2)  # outputs counted from the start
+    monkeypatch.setattr(step_time, "automatic_step_time", solve)
     assert second.summary["step_time"]["step_time_s"] == chosen["step_time_s"]
     # outputs fall on the first step at or after each output time
     assert 0.0 <= second.summary["time_s"] - 2 * chosen["step_time_s"] / 200 <= second.summary["time_increment_s"]
