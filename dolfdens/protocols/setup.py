@@ -159,10 +159,8 @@ def build(config: RunConfig, out: pathlib.Path, comm: MPI.Comm = MPI.COMM_WORLD,
                              "\"N periods\"")
         periods = step_time.LOWEST_PERIODS_PER_STEP if periods is None else periods
         if step_time_choice is not None:
-            # a resumed run goes on at the step time it started with, not at a new eigen-solve's
-            if step_time_choice.periods_per_step != periods:
-                raise InputError(f"[numerics] step_time = {numerics.step_time_s!r} asks for {periods:g} lowest "
-                                 f"periods; the run was started with {step_time_choice.periods_per_step:g}")
+            # a resumed run goes on at the step time it started with, not at a new eigen-solve's (a
+            # changed setting is refused by the checkpoint's configuration check, Run.load_checkpoint)
             choice = step_time_choice
         else:
             box = tissue.bounding_box

@@ -117,6 +117,14 @@ def test_a_run_with_step_time_auto_records_its_choice_and_resumes_with_it(tiny_e
     assert 0.0 <= second.summary["time_s"] - 2 * chosen["step_time_s"] / 200 <= second.summary["time_increment_s"]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["step_time"]["lowest_period_s"] == chosen["lowest_period_s"]
+    # the setting edited before a resume: refused, naming the change, not run at the old choice
+    path = out / "config.toml"
+    original = path.read_text()
+    assert 'step_time = "auto"' in original
+    path.write_text(original.replace('step_time = "auto"', 'step_time = "6 periods"'))
+    with pytest.raises(InputError, match=r"numerics.step_time.*auto.*6 periods"):
+        runner.resume(out, MPI.COMM_SELF)
+    path.write_text(original)
     # the same section at "6 periods": the same lowest period, twice the step time
     slower = dataclasses.replace(config, numerics=dataclasses.replace(config.numerics, step_time_s="6 periods"))
     six = runner.run(slower, tmp_path / "six", MPI.COMM_SELF, stop_after_outputs=1).summary["step_time"]
