@@ -98,7 +98,7 @@ STUDY_FILES = [
     ("step_time_damping_small", 4, "P1"),
     ("laws_small", 6, "P1"),
     ("p1_corners_ew_small", 4, "P1"), ("p1_corners_tw_small", 4, "P1"), ("p1_corners_lw_small", 4, "P1"),
-    ("p2_map_small", 10, "P2"), ("p1_moisture_red_small", 12, "P1"),
+    ("p2_map_small", 10, "P2"), ("p2_corners_ew", 5, "P2"), ("p1_moisture_red_small", 12, "P1"),
     ("p1_corners_ew", 4, "P1"), ("p1_tissues", 6, "P1"), ("p1_scatter_small", 3, "P1")]
 
 
@@ -127,6 +127,11 @@ def test_the_study_files_of_the_spec_table_are_valid(name, runs, protocol):
             (0.24, 0.8, 0.3, "ew_small")}
         assert sorted((c.protocol.frequency_hz, c.protocol.amplitude_um) for c in configs) == [
             (0, 0)] + [(f, a) for f in (3, 6, 9) for a in (3, 6, 9)]
+    if name == "p2_corners_ew":  # the small map's four vibrated corners and its P1 run, on ew
+        assert {(c.material.moisture, c.material.red, c.protocol.strain, c.tissue.mesh.name) for c in configs} == {
+            (0.24, 0.8, 0.3, "ew")}
+        assert sorted((c.protocol.frequency_hz, c.protocol.amplitude_um) for c in configs) == [
+            (0, 0)] + [(f, a) for f in (3, 9) for a in (3, 9)]
     if name == "p1_moisture_red_small":
         assert {(c.material.moisture, c.material.red, c.tissue.mesh.name) for c in configs} == {
             (m, r, "ew_small") for m in (0.0, 0.12, 0.24, 0.30) for r in (0.2, 0.6, 1.0)}
